@@ -1,0 +1,442 @@
+"""Path geometry (4.14-4.17): parameterized planar paths and their differential quantities.
+
+A path is ``p(tau) = (x_r(tau), y_r(tau))`` in local NED metres (x north, y east). With
+primes for d/dtau, :meth:`Path.point` returns, at any ``tau`` (scalar or array):
+
+- ``psi``   = atan2(y', x'), the path heading psi_r (= psi_F of the Frenet frame), rad;
+- ``ubar``  = sqrt(x'^2 + y'^2), metres of path per unit tau;
+- ``wbar``  = (x' y'' - x'' y') / (x'^2 + y'^2), heading rate per unit tau, rad;
+- ``cc``    = wbar / ubar, the signed curvature, 1/m;
+- ``gc``    = d cc / ds, its arc-length derivative, 1/m^2;
+- ``ubar_p``, ``wbar_p`` = d ubar / dtau and d wbar / dtau (needed by the backstepping
+  laws, which differentiate the kinematic commands in time).
+
+Every concrete path gives the derivatives of (x, y) up to order 4 in closed form; the
+differential quantities are computed from them once, here. Regularity
+(Assumption 4.3.1, ``0 < ubar``) is checked where the path is built (degenerate inputs
+raise ``ValueError`` naming what is wrong).
+
+Shapes: :class:`StraightLine`, :class:`Circle`, :class:`Sinusoid` (Fig. 1.12 and 4.7,
+made a path along x), :class:`PolynomialPath` (the S-path 5.65 with Tables 5.2 and 6.2),
+:class:`WaypointPath` (a C2 natural cubic spline through waypoints) and
+:class:`OffsetPath` (a baseline shifted in its own Frenet frame, 6.1 and 6.16).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+__all__ = [
+    "PathPoint",
+    "Path",
+    "StraightLine",
+    "Circle",
+    "Sinusoid",
+    "PolynomialPath",
+    "WaypointPath",
+    "OffsetPath",
+    "S_PATH_TABLE_5_2",
+    "PIPELINE_TABLE_6_2",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class PathPoint:
+    """Differential geometry of a path at one parameter value (see the module doc)."""
+
+    tau: float
+    x: float
+    y: float
+    dx: float
+    dy: float
+    psi: float
+    ubar: float
+    wbar: float
+    cc: float
+    gc: float
+    ubar_p: float
+    wbar_p: float
+
+
+class Path:
+    """Base class: subclasses implement :meth:`derivatives`.
+
+    Attributes
+    ----------
+    tau_min, tau_max : float
+        The parameter range where the path is defined (may be infinite).
+    """
+
+    tau_min: float = -math.inf
+    tau_max: float = math.inf
+
+    def derivatives(self, tau):
+        """Derivatives of (x, y) in tau, orders 0..4.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(5, 2) + shape(tau)``: ``d[k, 0]`` is the k-th derivative of x,
+            ``d[k, 1]`` that of y.
+        """
+        raise NotImplementedError
+
+    # Derived quantities -------------------------------------------------------------
+    def point(self, tau) -> PathPoint:
+        """The path's geometry at ``tau`` (scalar or array; see the module doc)."""
+        d = self.derivatives(tau)
+        x, y = d[0, 0], d[0, 1]
+        x1, y1 = d[1, 0], d[1, 1]
+        x2, y2 = d[2, 0], d[2, 1]
+        x3, y3 = d[3, 0], d[3, 1]
+        q = x1 * x1 + y1 * y1
+        ubar = np.sqrt(q)
+        num = x1 * y2 - x2 * y1
+        wbar = num / q
+        q_p = 2.0 * (x1 * x2 + y1 * y2)
+        num_p = x1 * y3 - x3 * y1
+        wbar_p = (num_p * q - num * q_p) / (q * q)
+        ubar_p = 0.5 * q_p / ubar
+        cc = wbar / ubar
+        cc_p = (wbar_p * ubar - wbar * ubar_p) / q
+        gc = cc_p / ubar
+        psi = np.arctan2(y1, x1)
+        return PathPoint(tau, x, y, x1, y1, psi, ubar, wbar, cc, gc, ubar_p, wbar_p)
+
+    def position(self, tau) -> np.ndarray:
+        """``[x, y]`` at ``tau``."""
+        d = self.derivatives(tau)
+        return d[0]
+
+    def arc_length(self, tau_a: float, tau_b: float, n: int = 2001) -> float:
+        """Arc length between two parameter values (Simpson's rule on ``ubar``)."""
+        if n % 2 == 0:
+            n += 1
+        taus = np.linspace(tau_a, tau_b, n)
+        ub = self.point(taus).ubar
+        h = (tau_b - tau_a) / (n - 1)
+        return float(h / 3.0 * (ub[0] + ub[-1] + 4.0 * ub[1:-1:2].sum() + 2.0 * ub[2:-1:2].sum()))
+
+    def project(self, x: float, y: float, tau_guess: float, *, window: float | None = None,
+                iterations: int = 20) -> float:
+        """Parameter of the point of the path nearest to (x, y), searched near ``tau_guess``.
+
+        A coarse search over ``tau_guess +- window`` (default: about 50 m of path) is
+        refined by Newton steps on ``(p(tau) - q) . p'(tau) = 0``; the result is clipped to
+        ``[tau_min, tau_max]``.
+        """
+        pt = self.point(tau_guess)
+        if window is None:
+            window = 50.0 / max(float(pt.ubar), 1e-9)
+        lo = max(self.tau_min, tau_guess - window)
+        hi = min(self.tau_max, tau_guess + window)
+        taus = np.linspace(lo, hi, 401)
+        pos = self.position(taus)
+        dist2 = (pos[0] - x) ** 2 + (pos[1] - y) ** 2
+        tau = float(taus[int(np.argmin(dist2))])
+        for _ in range(iterations):
+            d = self.derivatives(tau)
+            ex, ey = d[0, 0] - x, d[0, 1] - y
+            g = ex * d[1, 0] + ey * d[1, 1]
+            h = d[1, 0] ** 2 + d[1, 1] ** 2 + ex * d[2, 0] + ey * d[2, 1]
+            if h <= 0.0:
+                break
+            step = g / h
+            tau = float(np.clip(tau - step, self.tau_min, self.tau_max))
+            if abs(step) < 1e-12:
+                break
+        return tau
+
+    def _check_regular(self, taus: np.ndarray, what: str) -> None:
+        ub = self.point(taus).ubar
+        if not np.all(np.isfinite(ub)) or np.min(ub) <= 1e-9:
+            bad = taus[int(np.argmin(np.nan_to_num(ub, nan=0.0)))]
+            raise ValueError(
+                f"{what}: path is not regular (ubar = |dp/dtau| vanishes near tau = {bad:.6g});"
+                " Assumption 4.3.1 needs 0 < ubar"
+            )
+
+
+def _finite(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    return v
+
+
+class StraightLine(Path):
+    """``p(tau) = start + tau * direction`` with ``|direction| = speed`` (ubar constant).
+
+    Parameters
+    ----------
+    start_m : (float, float)
+        Point at tau = 0 (x, y) in m.
+    heading_rad : float
+        Direction of the line, rad from x (north) toward y (east).
+    ubar_m : float
+        Metres of path per unit tau (> 0); 1 makes tau the arc length.
+    """
+
+    def __init__(self, start_m=(0.0, 0.0), heading_rad: float = 0.0, ubar_m: float = 1.0):
+        self.x0 = _finite("start_m[0]", start_m[0])
+        self.y0 = _finite("start_m[1]", start_m[1])
+        self.heading = _finite("heading_rad", heading_rad)
+        self.ubar_m = _finite("ubar_m", ubar_m)
+        if self.ubar_m <= 0.0:
+            raise ValueError(f"ubar_m: expected a value > 0, got {ubar_m!r}")
+        self._c, self._s = math.cos(self.heading), math.sin(self.heading)
+
+    def derivatives(self, tau):
+        tau = np.asarray(tau, dtype=float)
+        d = np.zeros((5, 2) + tau.shape)
+        d[0, 0] = self.x0 + self.ubar_m * self._c * tau
+        d[0, 1] = self.y0 + self.ubar_m * self._s * tau
+        d[1, 0] = self.ubar_m * self._c
+        d[1, 1] = self.ubar_m * self._s
+        return d
+
+
+class Circle(Path):
+    """Circle of radius R about a centre, tau in radians of arc angle.
+
+    ``p(tau) = centre + R (cos(phase + dir tau), sin(phase + dir tau))``: with
+    ``direction = +1`` the heading increases along the path (a turn to starboard in NED,
+    curvature +1/R), with ``-1`` it decreases. ``ubar = R``, ``cc = direction / R``.
+
+    Parameters
+    ----------
+    center_m : (float, float)
+        Centre in m.
+    radius_m : float
+        Radius R in m (> 0).
+    phase_rad : float
+        Angle of the point at tau = 0 about the centre, measured from the x axis.
+    direction : int
+        +1 (curvature +1/R) or -1 (curvature -1/R).
+    """
+
+    def __init__(self, center_m=(0.0, 0.0), radius_m: float = 10.0, phase_rad: float = 0.0,
+                 direction: int = 1):
+        self.cx = _finite("center_m[0]", center_m[0])
+        self.cy = _finite("center_m[1]", center_m[1])
+        self.R = _finite("radius_m", radius_m)
+        if self.R <= 0.0:
+            raise ValueError(f"radius_m: expected a value > 0, got {radius_m!r}")
+        self.phase = _finite("phase_rad", phase_rad)
+        if direction not in (1, -1):
+            raise ValueError(f"direction: expected +1 or -1, got {direction!r}")
+        self.dir = int(direction)
+
+    def derivatives(self, tau):
+        tau = np.asarray(tau, dtype=float)
+        a = self.phase + self.dir * tau
+        c, s = np.cos(a), np.sin(a)
+        R, k = self.R, self.dir
+        d = np.empty((5, 2) + tau.shape)
+        d[0, 0] = self.cx + R * c
+        d[0, 1] = self.cy + R * s
+        d[1, 0] = -R * k * s
+        d[1, 1] = R * k * c
+        d[2, 0] = -R * c
+        d[2, 1] = -R * s
+        d[3, 0] = R * k * s
+        d[3, 1] = -R * k * c
+        d[4, 0] = R * c
+        d[4, 1] = R * s
+        return d
+
+
+class Sinusoid(Path):
+    """Sinusoid along x: ``x = x0 + tau``, ``y = offset + amplitude cos(omega tau)``.
+
+    The thesis writes the path of Fig. 1.12 and 4.7 as ``x(g) = 0``,
+    ``y(g) = -6 + 6 cos(0.04 pi g)`` with ``gdot = 1 m/s``: read literally it is a segment
+    of the y axis traced back and forth, which no vehicle could follow "smoothly" as the
+    figures show. The figures are a wave along x, so ``g`` is the along-axis coordinate:
+    ``x = g``. The defaults are that path.
+    """
+
+    def __init__(self, amplitude_m: float = 6.0, omega_rad_per_m: float = 0.04 * math.pi,
+                 offset_m: float = -6.0, x0_m: float = 0.0):
+        self.A = _finite("amplitude_m", amplitude_m)
+        self.w = _finite("omega_rad_per_m", omega_rad_per_m)
+        self.offset = _finite("offset_m", offset_m)
+        self.x0 = _finite("x0_m", x0_m)
+
+    def derivatives(self, tau):
+        tau = np.asarray(tau, dtype=float)
+        A, w = self.A, self.w
+        c, s = np.cos(w * tau), np.sin(w * tau)
+        d = np.zeros((5, 2) + tau.shape)
+        d[0, 0] = self.x0 + tau
+        d[0, 1] = self.offset + A * c
+        d[1, 0] = 1.0
+        d[1, 1] = -A * w * s
+        d[2, 1] = -A * w**2 * c
+        d[3, 1] = A * w**3 * s
+        d[4, 1] = A * w**4 * c
+        return d
+
+
+#: Table 5.2: the S-path of AUV path following case 1 (coefficients a_1..a_5, b_1..b_5).
+S_PATH_TABLE_5_2 = ((0.0, 0.87, -0.02, -1e-6, 1.5e-6), (0.0, 0.5, -1e-3, -1e-5, 1e-7))
+#: Table 6.2: the pipeline of coordinated path following.
+PIPELINE_TABLE_6_2 = ((0.0, 0.87, -0.02, 1e-5, 1.5e-6), (0.0, 0.5, -5e-4, 1e-5, 1e-7))
+
+
+class PolynomialPath(Path):
+    """Polynomial path (5.65): ``x = sum a_i eta^(i-1)``, ``y = sum b_i eta^(i-1)``.
+
+    Parameters
+    ----------
+    a, b : sequence of float
+        Coefficients in increasing power (Tables 5.2 and 6.2 give five each).
+    tau_range : (float, float)
+        Where the path is used; it must be regular there (checked).
+    """
+
+    def __init__(self, a: Sequence[float], b: Sequence[float],
+                 tau_range: tuple[float, float] = (0.0, 200.0)):
+        self.a = np.array([_finite(f"a[{i}]", v) for i, v in enumerate(a)], dtype=float)
+        self.b = np.array([_finite(f"b[{i}]", v) for i, v in enumerate(b)], dtype=float)
+        if self.a.size == 0 or self.b.size == 0:
+            raise ValueError("a, b: expected at least one coefficient each")
+        lo, hi = (_finite("tau_range[0]", tau_range[0]), _finite("tau_range[1]", tau_range[1]))
+        if not hi > lo:
+            raise ValueError(f"tau_range: expected (lo, hi) with hi > lo, got {tau_range!r}")
+        self.tau_min, self.tau_max = lo, hi
+        # numpy.polynomial wants increasing powers, as the tables give them.
+        self._px = [np.polynomial.Polynomial(self.a)]
+        self._py = [np.polynomial.Polynomial(self.b)]
+        for _ in range(4):
+            self._px.append(self._px[-1].deriv())
+            self._py.append(self._py[-1].deriv())
+        self._check_regular(np.linspace(lo, hi, 2001), "PolynomialPath")
+
+    def derivatives(self, tau):
+        tau = np.asarray(tau, dtype=float)
+        d = np.empty((5, 2) + tau.shape)
+        for k in range(5):
+            d[k, 0] = self._px[k](tau)
+            d[k, 1] = self._py[k](tau)
+        return d
+
+
+class WaypointPath(Path):
+    """A C2 curve through waypoints: natural cubic splines in cumulative chord length.
+
+    ``tau`` is the chord-length parameter in metres (close to arc length), from 0 at the
+    first waypoint to the sum of the chords at the last.
+
+    Parameters
+    ----------
+    waypoints_m : sequence of (x, y)
+        At least two points; consecutive points must be distinct.
+    closed : bool
+        Join the last point to the first with periodic end conditions.
+
+    Raises
+    ------
+    ValueError
+        For fewer than two waypoints, non-finite coordinates or repeated consecutive
+        waypoints (the message gives the index).
+    """
+
+    def __init__(self, waypoints_m, closed: bool = False):
+        from scipy.interpolate import CubicSpline
+
+        pts = np.asarray(waypoints_m, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ValueError(f"waypoints: expected a list of [x, y] pairs, got shape {pts.shape}")
+        if pts.shape[0] < 2:
+            raise ValueError(f"waypoints: expected at least 2 points, got {pts.shape[0]}")
+        if not np.all(np.isfinite(pts)):
+            raise ValueError("waypoints: coordinates must be finite numbers")
+        if closed and np.allclose(pts[0], pts[-1]):
+            pts = pts[:-1]
+        if closed:
+            pts = np.vstack([pts, pts[:1]])
+        chords = np.hypot(*np.diff(pts, axis=0).T)
+        for i, c in enumerate(chords):
+            if c < 1e-6:
+                raise ValueError(
+                    f"waypoints: points {i} and {i + 1} repeat ({pts[i, 0]:g}, {pts[i, 1]:g}); "
+                    "consecutive waypoints must be distinct"
+                )
+        if closed and pts.shape[0] < 4:
+            raise ValueError("waypoints: a closed path needs at least 3 distinct points")
+        self.waypoints = pts
+        self.knots = np.concatenate([[0.0], np.cumsum(chords)])
+        bc = "periodic" if closed else ("natural" if pts.shape[0] > 2 else "not-a-knot")
+        self._sx = CubicSpline(self.knots, pts[:, 0], bc_type=bc)
+        self._sy = CubicSpline(self.knots, pts[:, 1], bc_type=bc)
+        self.closed = closed
+        self.tau_min, self.tau_max = 0.0, float(self.knots[-1])
+        if not closed:
+            self.tau_min, self.tau_max = 0.0, float(self.knots[-1])
+        self._check_regular(np.linspace(0.0, self.tau_max, 20 * len(pts) + 1), "WaypointPath")
+
+    def derivatives(self, tau):
+        tau = np.asarray(tau, dtype=float)
+        t = np.mod(tau, self.tau_max) if self.closed else tau
+        d = np.zeros((5, 2) + tau.shape)
+        for k in range(4):
+            d[k, 0] = self._sx(t, k)
+            d[k, 1] = self._sy(t, k)
+        return d
+
+
+class OffsetPath(Path):
+    """A baseline shifted by a constant offset in its own Frenet frame (6.1, 6.16).
+
+    ``p_i(tau) = p_0(tau) + R(psi_0(tau)) [along_m, lateral_m]``, with ``lateral_m`` > 0 to
+    the right of the direction of travel in NED (toward +y when the baseline heads +x).
+
+    Derivatives up to order 3 are exact (they use the baseline's up to order 4); the 4th is
+    a central difference of the 3rd.
+    """
+
+    def __init__(self, baseline: Path, lateral_m: float = 0.0, along_m: float = 0.0):
+        self.base = baseline
+        self.lx = _finite("along_m", along_m)
+        self.ly = _finite("lateral_m", lateral_m)
+        self.tau_min, self.tau_max = baseline.tau_min, baseline.tau_max
+
+    def _upto3(self, tau):
+        d = self.base.derivatives(tau)
+        x1, y1, x2, y2, x3, y3, x4, y4 = d[1, 0], d[1, 1], d[2, 0], d[2, 1], d[3, 0], d[3, 1], d[4, 0], d[4, 1]
+        q = x1 * x1 + y1 * y1
+        n = x1 * y2 - x2 * y1
+        q1 = 2 * (x1 * x2 + y1 * y2)
+        n1 = x1 * y3 - x3 * y1
+        q2 = 2 * (x2 * x2 + y2 * y2 + x1 * x3 + y1 * y3)
+        n2 = x1 * y4 - x4 * y1 + x2 * y3 - x3 * y2
+        p1 = n / q                                    # psi'
+        p2 = (n1 * q - n * q1) / q**2                 # psi''
+        p3 = (n2 * q - n * q2) / q**2 - 2 * q1 * (n1 * q - n * q1) / q**3  # psi'''
+        psi = np.arctan2(y1, x1)
+        c, s = np.cos(psi), np.sin(psi)
+        ox = c * self.lx - s * self.ly                # R(psi) l
+        oy = s * self.lx + c * self.ly
+        sx, sy = -oy, ox                              # S R(psi) l (rotated by +90 deg)
+        out = np.empty((5, 2) + np.shape(tau))
+        out[0, 0], out[0, 1] = d[0, 0] + ox, d[0, 1] + oy
+        out[1, 0], out[1, 1] = x1 + p1 * sx, y1 + p1 * sy
+        out[2, 0] = x2 + p2 * sx - p1**2 * ox
+        out[2, 1] = y2 + p2 * sy - p1**2 * oy
+        out[3, 0] = x3 + (p3 - p1**3) * sx - 3 * p1 * p2 * ox
+        out[3, 1] = y3 + (p3 - p1**3) * sy - 3 * p1 * p2 * oy
+        return out
+
+    def derivatives(self, tau):
+        tau = np.asarray(tau, dtype=float)
+        out = self._upto3(tau)
+        h = 1e-4
+        out[4] = (self._upto3(tau + h)[3] - self._upto3(tau - h)[3]) / (2 * h)
+        return out
