@@ -10,8 +10,17 @@ makes it steeper (and reach its ends inside the interval).
 from __future__ import annotations
 
 import math
+from enum import Enum
 
-__all__ = ["transition_factor"]
+__all__ = ["Actuation", "transition_factor"]
+
+
+class Actuation(Enum):
+    """How an AUV law uses the sway force."""
+
+    UNDER = "under"            #: tau_v = 0 (5.10)
+    FULL = "full"              #: tau_v from the fully actuated law (5.35, 5.62)
+    TRANSITION = "transition"  #: blended by f(vt) (5.40, 5.64)
 
 
 def transition_factor(vt: float, vt1: float, vt2: float, k_vt: float = 1.0) -> tuple[float, float]:
