@@ -151,12 +151,18 @@ class Path:
         return tau
 
     def _check_regular(self, taus: np.ndarray, what: str) -> None:
-        ub = self.point(taus).ubar
-        if not np.all(np.isfinite(ub)) or np.min(ub) <= 1e-9:
-            bad = taus[int(np.argmin(np.nan_to_num(ub, nan=0.0)))]
+        """Refuse a path whose tangent vanishes on ``taus`` (or between two samples, which
+        shows as the tangent turning by more than 90 degrees from one sample to the next)."""
+        d1 = self.derivatives(taus)[1]
+        ub = np.hypot(d1[0], d1[1])
+        turn = d1[0, :-1] * d1[0, 1:] + d1[1, :-1] * d1[1, 1:]
+        bad = np.flatnonzero(~np.isfinite(ub) | (ub <= 1e-9 * max(1.0, float(np.nanmax(ub)))))
+        if bad.size == 0:
+            bad = np.flatnonzero(turn <= 0.0)
+        if bad.size:
             raise ValueError(
-                f"{what}: path is not regular (ubar = |dp/dtau| vanishes near tau = {bad:.6g});"
-                " Assumption 4.3.1 needs 0 < ubar"
+                f"{what}: path is not regular (ubar = |dp/dtau| vanishes near tau = "
+                f"{taus[bad[0]]:.6g}); Assumption 4.3.1 needs 0 < ubar"
             )
 
 
