@@ -38,6 +38,7 @@ import difflib
 import enum
 import importlib
 import math
+import re
 import tomllib
 import types
 import typing
@@ -564,7 +565,10 @@ class _Table:
         if self.has(name):
             return self.data[name]
         if default is _REQUIRED:
-            raise self.error(name, "missing required key", expected=expected)
+            close = difflib.get_close_matches(name, [k for k in self.data if k not in self.known],
+                                              n=1, cutoff=0.6)
+            raise self.error(name, "missing required key", expected=expected,
+                             hint=f"found '{close[0]}': misspelled?" if close else "")
         return default
 
     def number(self, name: str, default: Any = _REQUIRED, *, lo: float | None = None,
@@ -811,10 +815,12 @@ def _read_path(root: _Table) -> tuple[PathSpec, _paths.Path]:
     try:
         built = spec.build()
     except (ValueError, TypeError) as exc:
-        key = _key_in_message(str(exc), list(p)) or "type"
+        key = _key_in_message(str(exc), list(p))
         if "waypoints" in str(exc):
             key = "points_m"
-        raise t.error(key, f"degenerate path: {exc}", value=_plain(p.get(key, ptype.value)))
+        if key is None:  # the shape as a whole (e.g. a polynomial whose tangent vanishes)
+            raise t.error(None, f"degenerate path of type '{ptype.value}': {exc}")
+        raise t.error(key, f"degenerate path: {exc}", value=_plain(p[key]))
     return spec, built
 
 
@@ -826,7 +832,7 @@ def _plain(v):
 
 def _key_in_message(msg: str, keys: list[str]) -> str | None:
     """The (longest) key that a ValueError's message names, if any."""
-    hits = [k for k in keys if k in msg]
+    hits = [k for k in keys if re.search(rf"(?<![\w.]){re.escape(k)}(?![\w])", msg)]
     return max(hits, key=len) if hits else None
 
 
@@ -1034,7 +1040,8 @@ def _read_gains(layers: list[tuple[_Table, bool]], kind: ControllerKind, warning
             tab.has(k)
             close = difflib.get_close_matches(k, list(fields), n=1, cutoff=0.6)
             raise tab.error(k, f"unknown gain for controller '{kind.value}'",
-                            expected="one of " + ", ".join(fields),
+                            expected="one of " + ", ".join(f for f in fields
+                                                            if f != "actuation"),
                             hint=f"did you mean '{close[0]}'?" if close else "")
         f = fields[k]
         default = f.default if f.default is not dataclasses.MISSING else dataclasses.MISSING
