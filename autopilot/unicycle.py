@@ -317,7 +317,8 @@ class UnicycleTT:
 
     ``ControlOutput``: ``xe, ye, psie = th_e`` in the reference frame;
     ``path_param = path_param_ref = tau_d``; ``lyapunov = V``;
-    ``extras`` holds ``V_dyn``, ``alpha_u_dot``, ``alpha_r_dot``, ``u_r``, ``omega_r``.
+    ``extras`` holds ``V_dyn``, ``alpha_u_dot``, ``alpha_r_dot``, ``z_u``, ``z_r``,
+    ``u_r``, ``omega_r``.
     """
 
     model: UnicycleParams | AUVParams
@@ -362,7 +363,8 @@ class UnicycleTT:
             path_param=ref.tau_d, path_param_ref=ref.tau_d, lyapunov=V,
             u_cmd=AU.v, r_cmd=AW.v,
             extras={"V_dyn": V + 0.5 * (m * zu * zu + inertia * zw * zw),
-                    "alpha_u_dot": AU.d, "alpha_r_dot": AW.d, "u_r": ur_v, "omega_r": wr_v},
+                    "alpha_u_dot": AU.d, "alpha_r_dot": AW.d, "z_u": zu, "z_r": zw,
+                    "u_r": ur_v, "omega_r": wr_v},
         )
         return out, memory
 
@@ -445,7 +447,7 @@ class UnicyclePF:
     ``V2dot = -k_x xe^2 + u ye sin(delta) + u ye (sin psi_e - sin delta)``; only the
     last term can be positive and it vanishes on ``psi_e = delta`` (the invariant set
     of the proof). ``extras``: ``V1``, ``V2``, ``V_dyn`` (4.12 with ``z``), ``delta``,
-    ``s_dot``, ``tau_dot``, ``alpha_r_dot``.
+    ``s_dot``, ``tau_dot``, ``alpha_r_dot``, ``z_u``, ``z_r``.
 
     ``path_param = path_param_ref`` = the virtual target's ``tau`` after the step.
     """
@@ -501,7 +503,8 @@ class UnicyclePF:
             u_cmd=AU.v, r_cmd=AR.v,
             extras={"V1": v1, "V2": v2,
                     "V_dyn": v1 + v2 + 0.5 * (m * zu * zu + inertia * zr * zr),
-                    "delta": DEL.v, "s_dot": sd, "tau_dot": tau_dot, "alpha_r_dot": AR.d},
+                    "delta": DEL.v, "s_dot": sd, "tau_dot": tau_dot, "alpha_r_dot": AR.d,
+                    "z_u": zu, "z_r": zr},
         )
         return out, UnicyclePFMemory(tau=tau_new)
 
@@ -633,7 +636,7 @@ class UnicyclePT:
     the step, ``path_param_ref = ref.tau_d``; ``lyapunov`` = V (4.23) for the static
     law, V_F (4.34) for the filtered law. ``extras``: ``V`` (4.23), ``V_dyn``,
     ``phi_e``, ``delta``, ``tau_dot``, ``w_tau_dot``, ``c``, ``alpha_u_dot``,
-    ``alpha_r_dot``.
+    ``alpha_r_dot``, ``z_u = u - u_cmd``, ``z_r = r - r_cmd``.
     """
 
     model: UnicycleParams | AUVParams
@@ -713,6 +716,6 @@ class UnicyclePT:
             u_cmd=AU.v, r_cmd=AW.v,
             extras={"V": V, "V_dyn": lyap + 0.5 * (m * zu * zu + inertia * zw * zw),
                     "phi_e": phi, "delta": delta, "tau_dot": tau_dot, "w_tau_dot": w_dot,
-                    "c": CF.v, "alpha_u_dot": AU.d, "alpha_r_dot": AW.d},
+                    "c": CF.v, "alpha_u_dot": AU.d, "alpha_r_dot": AW.d, "z_u": zu, "z_r": zw},
         )
         return out, UnicyclePTMemory(tau=tau_new, w_tau=w_new)
