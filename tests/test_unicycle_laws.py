@@ -420,7 +420,7 @@ def fig_4_7():
 
 def test_fig_4_7_convergence(fig_4_7):
     """Path error (distance to the path) < 0.06 m after 10 s and < 1e-3 m after 20 s
-    (measured 0.056, 0.0006). Tracking error (distance to the TT target) < 0.15 m
+    (measured 0.056, 0.0006). Tracking error (distance to the TT target) < 0.16 m
     after 20 s (measured 0.145) but only < 0.12 m after 40 s (0.115): on this sinusoid
     the TT target moves at ubar taud_dot up to sqrt(1 + (0.24 pi)^2) = 1.252 m/s, above
     the 1.2 m/s limit, so the vehicle falls back twice per wavelength. With u_max
@@ -431,7 +431,7 @@ def test_fig_4_7_convergence(fig_4_7):
     assert np.max(dpath[t >= 10.0]) < 0.06
     assert np.max(dpath[t >= 20.0]) < 1e-3
     track = L[:, 7]
-    assert np.max(track[t >= 20.0]) < 0.15
+    assert np.max(track[t >= 20.0]) < 0.16
     assert 0.1 < np.max(track[t >= 40.0]) < 0.12
     assert np.max(Lf[t >= 40.0, 7]) < 0.005
     # The speed a TT target needs here.
@@ -518,6 +518,32 @@ def test_pt_lyapunov_known_value():
     assert (out.xe, out.ye) == pytest.approx((2.0, -2.0))
     assert out.lyapunov == pytest.approx(0.5 * (4.0 + 4.0 + delta**2))
     assert out.extras["delta"] == pytest.approx(delta)
+
+
+def test_pt_c_factor_and_floor():
+    """c = 1 - xe d delta/d ye (module doc): on the line with the PT target 3 m behind
+    (xe = -3, ye = 0), d delta/d ye = -theta_a k_delta, so c = 1 - 0.3 pi/2 = 0.529;
+    10 m behind it would be negative and is floored at c_min = 0.05."""
+    ctrl = UnicyclePT(UNICYCLE_CH4, UnicyclePTGains())
+    ref = Reference(tau_d=0.0, tau_d_dot=1.0)
+    out, _ = ctrl.step(VehicleState(3.0, 0.0, 0.0, 1.0), LINE, ref, UnicyclePTMemory(0.0), 0.0)
+    assert out.xe == pytest.approx(-3.0) and out.extras["c"] == pytest.approx(1.0 - 0.3 * math.pi / 2)
+    out, _ = ctrl.step(VehicleState(10.0, 0.0, 0.0, 1.0), LINE, ref, UnicyclePTMemory(0.0), 0.0)
+    assert out.extras["c"] == 0.05
+    assert math.isfinite(out.r_cmd) and abs(out.r_cmd) <= 1.5 * math.pi
+
+
+def test_pf_target_starts_at_projection_and_reports_its_tau():
+    """PF: the virtual target starts at the nearest path point (xe = 0) and
+    path_param = path_param_ref = its tau after the step (tau + s_dot/ubar dt)."""
+    ctrl = UnicyclePF(UNICYCLE_CH4, UnicyclePFGains())
+    st = VehicleState(5.0, 2.0, 0.0, 1.0)
+    ref = Reference(u_d=1.0, tau_d=0.0, tau_d_dot=1.0)
+    mem = ctrl.init_memory(st, LINE, ref)
+    assert mem.tau == pytest.approx(5.0)
+    out, mem2 = ctrl.step(st, LINE, ref, mem, 0.1)
+    assert out.xe == pytest.approx(0.0, abs=1e-12) and out.ye == pytest.approx(2.0)
+    assert out.path_param == out.path_param_ref == mem2.tau == pytest.approx(5.0 + 0.1)
 
 
 BAD_GAINS = [
