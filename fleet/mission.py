@@ -405,6 +405,9 @@ class VehicleSpec:
     options : mapping
         Controller-class options other than model, gains and actuation (e.g. the AUV
         path-tracking law's ``target_start``), converted to their Enum types.
+    mismatch : mapping of str to float
+        The scale factors that made ``plant_model`` from ``model`` (field name to factor;
+        the same as ``vehicle_sim.world.ParamMismatch(mismatch).apply(model)``).
     """
 
     id: int
@@ -421,6 +424,7 @@ class VehicleSpec:
     gains: Mapping[str, Any]
     reference: ReferenceSpec
     options: Mapping[str, Any] = field(default_factory=dict)
+    mismatch: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def law(self) -> LawInfo:
@@ -908,22 +912,23 @@ def _read_model_overrides(tab: _Table, model):
         raise tab.error(key, str(exc), value=changes[key]) from None
 
 
-def _read_mismatch(tab: _Table, model):
+def _read_mismatch(tab: _Table, model) -> dict[str, float]:
+    """Scale factors (> 0) by model field name."""
     fields = _model_fields(model)
-    changes = {}
+    factors = {}
     for k in tab.data:
-        if k not in fields:
-            continue
-        factor = tab.number(k, lo=0.0, lo_open=True, unit="scale factor")
-        changes[k] = getattr(model, k) * factor
+        if k in fields:
+            factors[k] = tab.number(k, lo=0.0, lo_open=True, unit="scale factor")
     tab.finish(known_elsewhere=tuple(fields), context=f" for model {model.name!r}")
-    if not changes:
+    return factors
+
+
+def _apply_mismatch(model, factors: Mapping[str, float]):
+    """The truth model: ``model`` with each named field multiplied by its factor."""
+    if not factors:
         return model
-    try:
-        return dataclasses.replace(model, name=f"{model.name} (mismatched)", **changes)
-    except (ValueError, TypeError) as exc:  # pragma: no cover - positive factors keep signs
-        key = _key_in_message(str(exc), list(changes)) or next(iter(changes))
-        raise tab.error(key, str(exc), value=changes[key]) from None
+    changes = {k: getattr(model, k) * f for k, f in factors.items()}
+    return dataclasses.replace(model, name=f"{model.name} (mismatched)", **changes)
 
 
 def _enum_from(value: Any, enum_cls: type[enum.Enum]):
@@ -1195,11 +1200,12 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table,
         if applies and tab.data:
             model = _read_model_overrides(tab, model)
             model_key = tab.prefix
-    plant = model
+    factors: dict[str, float] = {}
     for tab, applies in ((dflt.table("mismatch"), model_from_defaults),
                          (veh.table("mismatch"), True)):
         if applies and tab.data:
-            plant = _read_mismatch(tab, plant)
+            factors.update(_read_mismatch(tab, model))  # the vehicle's factor wins
+    plant = _apply_mismatch(model, factors)
 
     if info.vehicle is VehicleKind.AUV and not model.m_u < model.m_v:
         raise MissionError(
@@ -1251,7 +1257,7 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table,
     return VehicleSpec(id=vid, index=index, name=name, start=start, tau0=tau0,
                        model_name=model_name, model=model, plant_model=plant, controller=kind,
                        mode=info.mode, actuation=actuation, gains=gains, reference=reference,
-                       options=options)
+                       options=options, mismatch=dict(sorted(factors.items())))
 
 
 def _check_defaults(dflt: _Table, warnings: list[str]) -> None:

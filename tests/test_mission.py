@@ -338,3 +338,18 @@ def test_defaults_are_checked_even_when_no_vehicle_inherits(tmp_path):
     text += 'controller = "auv-pt"\n'
     err = error_of(tmp_path, text)
     assert err.key == "defaults.gains.k9"
+
+
+def test_mismatch_factors_merge_vehicle_over_defaults(tmp_path):
+    text = BASE.replace("[defaults.reference]",
+                        "[defaults.mismatch]\nX_uu = 1.2\nY_vdot = 0.9\n\n[defaults.reference]")
+    text += "mismatch = { X_uu = 1.5 }\n"
+    v = load_text(tmp_path, text).vehicles[0]
+    assert v.mismatch == {"X_uu": 1.5, "Y_vdot": 0.9}
+    assert v.plant_model.X_uu == pytest.approx(-805.0 * 1.5)
+    assert v.plant_model.Y_vdot == pytest.approx(-310.0 * 0.9)
+    assert v.model.X_uu == -805.0
+    err = error_of(tmp_path, BASE + "mismatch = { X_uu = 0.0 }\n")
+    assert err.key == "vehicle[0].mismatch.X_uu" and "> 0" in str(err)
+    err = error_of(tmp_path, BASE + "mismatch = { X_uuu = 1.1 }\n")
+    assert err.key == "vehicle[0].mismatch.X_uuu" and "did you mean 'X_uu'?" in str(err)
