@@ -33,8 +33,8 @@ class VehicleState:
 
     @property
     def beta(self) -> float:
-        """Side-slip angle atan2(v, u) in rad (0 at rest)."""
-        return math.atan2(self.v, self.u) if (self.u or self.v) else 0.0
+        """Side-slip angle atan2(v, u) in rad (0 without sway, so also at rest)."""
+        return math.atan2(self.v, self.u) if self.v else 0.0
 
     @property
     def vt(self) -> float:
