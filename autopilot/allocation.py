@@ -581,6 +581,7 @@ def allocate(table: ThrusterTable, tau_u: float, tau_v: float, tau_r: float,
                             ("u_m_s", u_m_s)):
             _finite(name, value)
     demand = (float(tau_u), float(tau_v), float(tau_r))
+    u_m_s = float(u_m_s)  # numpy scalars would slow every operation below
     gu, gv, gr = table._gu, table._gv, table._gr
     n = len(gu)
     fade = table._fade

@@ -76,8 +76,7 @@ def test_unsaturated_demand_is_reproduced(model, with_tunnel):
     checked = 0
     for u in SPEEDS:
         P, cap = _feasible_box(t, u)
-        # scale each DOF so the worst-case thrust is 90 % of the tightest limit
-        weight = np.abs(P).sum(axis=0)
+        # scale the demand so its worst-case thrust is 90 % of the tightest limit
         for _ in range(50):
             tau = rng.uniform(-1.0, 1.0, 3)
             if not with_tunnel:
@@ -95,7 +94,6 @@ def test_unsaturated_demand_is_reproduced(model, with_tunnel):
             for (lo, hi), th in zip(t.bounds_n, a.thrust_n):
                 assert lo <= th <= hi
             checked += 1
-        assert weight.shape == (3,)
     assert checked == 50 * len(SPEEDS)
 
 
