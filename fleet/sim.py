@@ -20,7 +20,9 @@ Telemetry is logged at the log rate (a multiple of the control period; logging h
 at control ticks, the values being those of the period that starts there): the contract
 columns of :data:`fleet.report.TELEMETRY_COLUMNS`, plus ``u_cmd``, ``r_cmd``,
 ``lyapunov``, ``dist_target`` (distance from the vehicle to the scheduled target
-``p(tau_d(t))``), ``tau_u_applied``/``tau_v_applied``/``tau_r_applied``, ``saturated``
+``p(tau_d(t))``), ``tau_u_applied``/``tau_v_applied``/``tau_r_applied`` (the force that acted over the
+previous physics step, after thruster lag and fade), ``tau_*_alloc`` (what allocation
+asked of the thrusters), ``saturated``
 (1 when allocation cut a demand) and ``thrust_<name>`` columns with thrusters.
 """
 from __future__ import annotations
@@ -129,7 +131,9 @@ class VehicleRun:
         }
         if self.allocation is not None:
             a = self.allocation
-            row["tau_u_applied"], row["tau_v_applied"], row["tau_r_applied"] = a.tau_achieved
+            row["tau_u_applied"], row["tau_v_applied"], row["tau_r_applied"] = \
+                self.world.tau_applied
+            row["tau_u_alloc"], row["tau_v_alloc"], row["tau_r_alloc"] = a.tau_achieved
             row["saturated"] = 1.0 if a.saturated else 0.0
             for name, f in zip(self.table.names, a.thrust_n):
                 row[f"thrust_{name}"] = f
