@@ -178,6 +178,19 @@ def _jsonable(v: Any) -> Any:
     return str(v)
 
 
+def _target_distance(c: Mapping[str, np.ndarray], mission, spec) -> np.ndarray:
+    """Distance to the scheduled (TT) target ``p(tau_d(t))`` when the runner did not log
+    ``dist_target``: ``tau_d`` from the vehicle's schedule (or ``path_param_ref``)."""
+    t = c["t"].astype(float)
+    if spec is not None:
+        sch = spec.reference.schedule
+        tau_d = sch.tau0 + sch.tau_dot * t
+    else:
+        tau_d = c["path_param_ref"].astype(float)
+    tgt = mission.path.position(tau_d)
+    return np.hypot(c["x"].astype(float) - tgt[0], c["y"].astype(float) - tgt[1])
+
+
 def _vehicle_summary(cols: Mapping[str, np.ndarray], sel: np.ndarray, mission,
                      spec) -> dict[str, Any]:
     t = cols["t"][sel].astype(float)
@@ -188,11 +201,7 @@ def _vehicle_summary(cols: Mapping[str, np.ndarray], sel: np.ndarray, mission,
     rep = mission.report
     ok = (pos <= rep.converge_position_m) & (np.abs(psie) <= rep.converge_heading_rad)
     t_conv = _time_to_converge(t, ok)
-    if "dist_target" in c:
-        dist = g("dist_target")
-    else:  # distance to the scheduled (TT) target at path_param_ref
-        tgt = mission.path.position(g("path_param_ref"))
-        dist = np.hypot(g("x") - tgt[0], g("y") - tgt[1])
+    dist = g("dist_target") if "dist_target" in c else _target_distance(c, mission, spec)
     beta = g("beta")
     i_beta = int(np.nanargmax(np.abs(beta))) if beta.size else 0
     dt = _sample_dt(t)
@@ -412,10 +421,9 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
     dist_key = "dist_target" if "dist_target" in cols else None
     err_panels = [("xe", "xe [m]", None), ("ye", "ye [m]", None), ("psie", "psie [rad]", None)]
     if dist_key is None:
-        for _, _, c in groups:
-            tgt = path.position(c["path_param_ref"].astype(float))
-            c["_dist_target"] = np.hypot(c["x"].astype(float) - tgt[0],
-                                         c["y"].astype(float) - tgt[1])
+        specs = {v.id: v for v in mission.vehicles}
+        for vid, _, c in groups:
+            c["_dist_target"] = _target_distance(c, mission, specs.get(vid))
         dist_key = "_dist_target"
     err_panels.append((dist_key, "to TT target [m]", None))
     series("errors.png", err_panels, "path errors")

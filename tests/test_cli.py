@@ -274,14 +274,21 @@ def test_progress_bar_only_on_a_tty_or_forced():
 
 
 # --- end to end with the real runner --------------------------------------------------
-def test_end_to_end_fleet_sim(tmp_path):
+@pytest.mark.parametrize("example, duration_s", [("unicycle_pt_dynamic.toml", 4.0),
+                                                 ("auv_pf_case1.toml", 4.0)])
+def test_end_to_end_fleet_sim(tmp_path, example, duration_s):
+    """The real runner through the CLI (auv_pf_case1 is the README's demo)."""
     pytest.importorskip("fleet.sim", reason="fleet.sim (the in-process runner) not there yet")
     out = tmp_path / "e2e"
-    code, stdout, stderr = run_cli("sim", os.path.join(EX, "auv_pf_case1.toml"), "--out",
-                                   str(out), "--duration", "4", "--quiet")
+    code, stdout, stderr = run_cli("sim", os.path.join(EX, example), "--out", str(out),
+                                   "--duration", str(duration_s), "--quiet")
     assert code == 0, stderr
     assert stdout == ""
     s = check_outputs(out, n_vehicles=1, expect_thrusters=False)
     v = s["vehicles"]["1"]
-    assert v["t_end_s"] == pytest.approx(4.0, abs=0.11)
-    assert v["samples"] >= 40
+    assert v["t_end_s"] == pytest.approx(duration_s, abs=0.11)
+    assert v["samples"] == int(round(duration_s * 10)) + 1  # 10 Hz log, both ends
+    with open(out / "telemetry.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert all(math.isfinite(float(r["x"])) and math.isfinite(float(r["tau_r"])) for r in rows)
+    assert float(rows[0]["x"]) == load_mission(os.path.join(EX, example)).vehicles[0].start.x
