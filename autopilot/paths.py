@@ -84,9 +84,21 @@ class Path:
         """
         raise NotImplementedError
 
+    def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        """x, y and their first three tau-derivatives at one scalar ``tau``, as 8 floats
+        ordered ``(x, y, dx, dy, ddx, ddy, dddx, dddy)``.
+
+        The default converts :meth:`derivatives`; shapes used every control period
+        override it with plain ``math`` (the per-step budget is tens of microseconds).
+        """
+        d = self.derivatives(float(tau))
+        return tuple(float(d[k, j]) for k in range(4) for j in range(2))
+
     # Derived quantities -------------------------------------------------------------
     def point(self, tau) -> PathPoint:
         """The path's geometry at ``tau`` (scalar or array; see the module doc)."""
+        if isinstance(tau, (float, int)) and not isinstance(tau, bool):
+            return self._point_scalar(float(tau))
         d = self.derivatives(tau)
         x, y = d[0, 0], d[0, 1]
         x1, y1 = d[1, 0], d[1, 1]
@@ -105,6 +117,21 @@ class Path:
         gc = cc_p / ubar
         psi = np.arctan2(y1, x1)
         return PathPoint(tau, x, y, x1, y1, psi, ubar, wbar, cc, gc, ubar_p, wbar_p)
+
+    def _point_scalar(self, tau: float) -> PathPoint:
+        x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)
+        q = x1 * x1 + y1 * y1
+        ubar = math.sqrt(q)
+        num = x1 * y2 - x2 * y1
+        wbar = num / q
+        q_p = 2.0 * (x1 * x2 + y1 * y2)
+        num_p = x1 * y3 - x3 * y1
+        wbar_p = (num_p * q - num * q_p) / (q * q)
+        ubar_p = 0.5 * q_p / ubar
+        cc = wbar / ubar
+        gc = (wbar_p * ubar - wbar * ubar_p) / q / ubar
+        return PathPoint(tau, x, y, x1, y1, math.atan2(y1, x1), ubar, wbar, cc, gc,
+                         ubar_p, wbar_p)
 
     def position(self, tau) -> np.ndarray:
         """``[x, y]`` at ``tau``."""
@@ -207,6 +234,10 @@ class StraightLine(Path):
         d[1, 1] = self.ubar_m * self._s
         return d
 
+    def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        a, b = self.ubar_m * self._c, self.ubar_m * self._s
+        return (self.x0 + a * tau, self.y0 + b * tau, a, b, 0.0, 0.0, 0.0, 0.0)
+
 
 class Circle(Path):
     """Circle of radius R about a centre, tau in radians of arc angle.
@@ -257,6 +288,13 @@ class Circle(Path):
         d[4, 1] = R * s
         return d
 
+    def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        a = self.phase + self.dir * tau
+        c, s = math.cos(a), math.sin(a)
+        R, k = self.R, self.dir
+        return (self.cx + R * c, self.cy + R * s, -R * k * s, R * k * c, -R * c, -R * s,
+                R * k * s, -R * k * c)
+
 
 class Sinusoid(Path):
     """Sinusoid along x: ``x = x0 + tau``, ``y = offset + amplitude cos(omega tau)``.
@@ -288,6 +326,12 @@ class Sinusoid(Path):
         d[3, 1] = A * w**3 * s
         d[4, 1] = A * w**4 * c
         return d
+
+    def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        A, w = self.A, self.w
+        c, s = math.cos(w * tau), math.sin(w * tau)
+        return (self.x0 + tau, self.offset + A * c, 1.0, -A * w * s, 0.0, -A * w * w * c,
+                0.0, A * w * w * w * s)
 
 
 #: Table 5.2: the S-path of AUV path following case 1 (coefficients a_1..a_5, b_1..b_5).
@@ -323,6 +367,8 @@ class PolynomialPath(Path):
         for _ in range(4):
             self._px.append(self._px[-1].deriv())
             self._py.append(self._py[-1].deriv())
+        self._cx = [tuple(float(c) for c in p.coef[::-1]) for p in self._px[:4]]
+        self._cy = [tuple(float(c) for c in p.coef[::-1]) for p in self._py[:4]]
         self._check_regular(np.linspace(lo, hi, 2001), "PolynomialPath")
 
     def derivatives(self, tau):
@@ -332,6 +378,18 @@ class PolynomialPath(Path):
             d[k, 0] = self._px[k](tau)
             d[k, 1] = self._py[k](tau)
         return d
+
+    def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        out = []
+        for cx, cy in zip(self._cx, self._cy):
+            vx = vy = 0.0
+            for c in cx:          # Horner, highest power first
+                vx = vx * tau + c
+            for c in cy:
+                vy = vy * tau + c
+            out.append(vx)
+            out.append(vy)
+        return tuple(out)
 
 
 class WaypointPath(Path):

@@ -197,3 +197,21 @@ def test_transition_factor_ends_and_continuity():
     vs = np.linspace(0.0, 2.0, 20001)
     f = np.array([transition_factor(v, vt1, vt2)[0] for v in vs])
     assert np.all(np.diff(f) >= 0) and np.max(np.abs(np.diff(f))) < 0.02
+
+
+@pytest.mark.parametrize("path", [
+    paths.StraightLine((1.0, -2.0), 0.4, 1.3),
+    paths.Circle((2.0, 3.0), 8.0, 0.2, -1),
+    paths.Sinusoid(),
+    paths.PolynomialPath(*paths.S_PATH_TABLE_5_2, tau_range=(0.0, 150.0)),
+    paths.WaypointPath([(0, 0), (20, 5), (40, -5)]),
+    paths.OffsetPath(paths.Sinusoid(), lateral_m=4.0),
+])
+def test_scalar_fast_path_matches_array_path(path):
+    """point(float) uses plain math; it must agree with the numpy evaluation."""
+    taus = np.array([0.5, 7.0, 23.0])
+    arr = path.point(taus)
+    for i, tau in enumerate(taus):
+        sc = path.point(float(tau))
+        for name in ("x", "y", "psi", "ubar", "wbar", "cc", "gc", "ubar_p", "wbar_p"):
+            assert getattr(sc, name) == pytest.approx(float(getattr(arr, name)[i]), rel=1e-9, abs=1e-12), name
