@@ -504,3 +504,7 @@ class OffsetPath(Path):
         h = 1e-4
         out[4] = (self._upto3(tau + h)[3] - self._upto3(tau - h)[3]) / (2 * h)
         return out
+
+    def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        out = self._upto3(np.asarray(float(tau)))
+        return tuple(float(out[k, j]) for k in range(4) for j in range(2))
