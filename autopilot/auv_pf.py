@@ -1,0 +1,487 @@
+"""AUV path following with helmsman LOS guidance and model-based side-slip (thesis sec. 5.1).
+
+The law of X. Xiang's thesis, eqs. (5.1)-(5.41), for the horizontal-plane AUV model
+(5.10)/(5.28): a virtual target runs along the path (5.16), the course
+``psi_W = psi + beta`` is steered onto a line-of-sight angle in the target's
+Serret-Frenet frame (5.3)-(5.5), and a backstepping stage turns the kinematic yaw-rate
+command into a surge force and a yaw torque (5.11)-(5.16). The side-slip rate and
+acceleration are computed from the model (5.18)-(5.27), never measured. A sway force is
+added when the vehicle is fully actuated (5.28)-(5.36), and blended in and out with the
+speed (5.37)-(5.40).
+
+Errors and kinematic stage (5.1)-(5.9)
+--------------------------------------
+``[xe, ye] = R(psi_F)^T [x - x_F, y - y_F]``, ``psi_e = psi + beta - psi_F`` (5.1), with
+``(x_F, y_F, psi_F)`` the virtual target on the path. With ``e = psi_e - psi_los`` and the
+look-ahead ``Delta = 2L - L tanh(k0 |cc|)`` (5.5)::
+
+    s_dot   = k1 xe + vt cos psi_e                                     (5.16)
+    omega_d = psilos_dot - ye vt S(psi_e, psi_los) - k2 e + cc s_dot   (course-rate command, 5.7)
+    r_d     = omega_d - beta_dot                                       (5.9, 5.12)
+
+where ``S(a, b) = (sin a - sin b)/(a - b)``, evaluated as ``cos((a+b)/2) sinc((a-b)/2)``
+so that it is smooth at ``a = b``. The path is parameterized by tau (not arc length): the
+target's parameter obeys ``tau_dot = s_dot / ubar``.
+
+Dynamic stage (5.11)-(5.16)::
+
+    tau_u = m_u (u_d_dot - k4 (u - u_d)) - m_v v r + d_u u
+    rdot  = r_d_dot - k3 (r - r_d) - e                                 (5.14)
+    tau_r = m_r rdot - m_uv u v + d_r r
+    V2    = (xe^2 + ye^2 + e^2 + (r - r_d)^2) / 2                      (5.13)
+    V2dot = -k1 xe^2 - k2 e^2 - vt ye^2 / sqrt(ye^2 + Delta^2) - k3 (r - r_d)^2   (5.15)
+
+How the implicit side-slip equation is solved (5.21)-(5.27)
+----------------------------------------------------------
+Underactuated, the sway equation gives ``vdot = -(m_u u r + d_v v)/m_v``, hence (5.18)
+``beta_dot = (u vdot - v udot)/vt^2 = beta_dot_0 - (m_u/m_v) cos^2(beta) r`` depends on
+the yaw rate, and ``beta_ddot`` (5.19)-(5.20) depends on ``rdot`` in the same way. Two
+closed forms follow, both with the denominator ``c = 1 - (m_u/m_v) cos^2 beta``:
+
+* ``r_d`` of (5.12) is evaluated at the *measured* r (this keeps (5.15) exact). The yaw
+  rate at which ``r = r_d`` holds is the fixed point ``alpha_r = (omega_d - beta_dot_0)/c``
+  (5.23)-(5.24), (5.27). It is the yaw rate the dynamic stage drives r to (``r - r_d =
+  c (r - alpha_r)``), so it is the kinematic command reported as ``r_cmd``: a kinematic
+  plant that sets ``r := r_cmd`` has ``r = r_d`` exactly.
+* (5.14) with ``r_d_dot = omega_d_dot - beta_ddot(rdot)`` is linear in rdot and gives
+  ``rdot = [omega_d_dot - beta_ddot_0 - k3 (r - r_d) - e] / c`` (5.25)-(5.26).
+
+``c >= 1 - m_u/m_v > 0`` for a stern-dominant vehicle (checked when the controller is
+built: :meth:`AUVParams.check_stern_dominant`), so nothing divides by zero; but for
+SIRENE ``1 - m_u/m_v = 0.0046`` at ``beta = 0``: the course responds to the yaw rate only
+through the slow sway dynamics, and the law asks for large yaw accelerations when the
+course must change while the side-slip is still small. The thesis's printed (5.21)
+drops the ``ye vt S`` term of (5.12) and its (5.26) mixes ``r - alpha_r`` into C; here
+(5.12) is kept whole, so that the Lyapunov function decreases as (5.15) says.
+
+``SideSlip.ZERO_BETA_DDOT`` sets ``beta_ddot = 0`` in ``r_d_dot`` (the simplification
+the thesis warns against); ``beta_dot`` is still model-based.
+
+Full actuation and the transition (5.28)-(5.40)
+-----------------------------------------------
+Fully actuated, beta is commanded to ``beta_d`` (5.33)-(5.34):
+``tau_beta = -f_beta + betad_dot - k5 (beta - beta_d)``, so
+``beta_dot = betad_dot - k5 (beta - beta_d)`` and ``beta_ddot = betad_ddot + k5^2 (beta -
+beta_d)`` (5.36). ``tau_u`` is the same surge law as underactuated (the total-speed
+variant (5.41) is not used: it would change tau_u between the modes and break the blend),
+and ``tau_v`` follows from (5.31)/(5.32) given tau_u and tau_beta, i.e. (5.35)::
+
+    tau_v2 = m_v (vt tau_beta + sin(beta) tau_u / m_u) / cos(beta)
+           = (m_v vt / cos beta) (beta_dot_c - beta_dot_under)
+
+with ``beta_dot_c`` the commanded and ``beta_dot_under`` the underactuated side-slip rate.
+The desired side-slip is a constant ``beta_d`` (gain, default 0: at low speed the vehicle
+points where it goes; the thesis leaves beta_d free), so ``betad_dot = betad_ddot = 0``.
+
+Transition: ``tau_v = f tau_v1 + (1 - f) tau_v2`` with ``tau_v1 = 0`` and
+``f = transition_factor(vt, vt1, vt2, k_vt)`` (5.38)-(5.40). The side-slip rate is then
+exactly the blend ``beta_dot = f beta_dot_under + (1 - f) beta_dot_c``, and the
+``beta_ddot`` used in ``r_d_dot`` is the same blend of the two accelerations (5.19) and
+(5.36): ``beta_ddot = f d/dt(beta_dot_under) + (1 - f) d/dt(beta_dot_c)``. The implicit
+``rdot`` then has the denominator ``1 - f (m_u/m_v) cos^2 beta``, which tends to 1 at low
+speed. ``UNDER`` is ``f = 1``, ``FULL`` is ``f = 0``; every quantity is continuous in f,
+so no command jumps.
+
+What the blend leaves out, on purpose: the exact time derivative of beta_dot also has
+``f_dot (beta_dot_under - beta_dot_c)`` with ``f_dot = (df/dvt) vt_dot``. The factor
+(5.38) is an arcsine, whose slope is infinite at both ends of the band (at vt1 and vt2
+for k_vt = 1), so that term, and tau_r with it, has an integrable but unbounded spike
+each time the speed enters or leaves the band (measured: a 13.5 kN m step of tau_r in
+one 0.02 s period at vt2, against tens of N m without it). Without it, (5.15) holds
+exactly outside the band and, inside it, up to ``-(r - r_d) f_dot (beta_dot_under -
+beta_dot_c)``.
+
+Geometry: the step takes the path's derivatives up to order 4 in one call
+(:meth:`Path.derivatives`), because ``r_d_dot`` needs ``d^2 cc/dt^2`` (through the
+helmsman's ``Delta_ddot``). Everything else is scalar ``math``.
+
+Singularities kept away: ``vt`` is floored at ``gains.vt_min_m_s`` where it divides
+(the propositions assume ``vt >= vt_min > 0``); ``cos beta`` is floored at 1e-3 in
+(5.35) (``beta = pi/2`` means ``u = 0``, excluded by ``u_d > 0``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from .guidance import los_angle, los_lookahead
+from .models import AUVParams
+from .paths import Path
+from .transition import Actuation, transition_factor
+from .types import ControlOutput, Reference, VehicleState
+
+__all__ = ["YawRateLaw", "SideSlip", "AUVPFGains", "AUVPFMemory", "AUVPathFollowing"]
+
+_TWO_PI = 2.0 * math.pi
+_COS_BETA_MIN = 1e-3
+
+
+class YawRateLaw(Enum):
+    """Which kinematic yaw-rate command the backstepping stage tracks."""
+
+    #: r_d of (5.9)/(5.12), with the cross term ``-ye vt S(psi_e, psi_los)``: the
+    #: Lyapunov derivative (5.15) holds exactly.
+    LYAPUNOV = "lyapunov"
+    #: alpha_r of (5.21), which the thesis uses for its side-slip computation
+    #: (5.22)-(5.27): the cross term is dropped (cascade / LaSalle argument of sec.
+    #: 5.1.3), so (5.15) holds only up to the term ``ye vt S e``.
+    CASCADE = "cascade"
+
+
+class SideSlip(Enum):
+    """How the side-slip acceleration in ``r_d_dot`` is obtained."""
+
+    MODEL = "model"                    #: from the model, (5.19)-(5.27) (or (5.36) when fully actuated)
+    ZERO_BETA_DDOT = "zero_beta_ddot"  #: beta_ddot = 0 (the simplification of sec. 5.1.3)
+
+
+def _gain_positive(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class AUVPFGains:
+    """Gains of the AUV path-following law (Table 5.3 and sec. 5.1.4).
+
+    Parameters
+    ----------
+    k0 : float
+        Helmsman curvature gain of (5.5), in m (it multiplies the curvature |cc|, 1/m).
+        Table 5.3: 0.1.
+    k1 : float
+        Along-track gain of the virtual target (5.16), 1/s. Table 5.3: 0.5.
+    k2 : float
+        Course-error gain (5.7), 1/s. Table 5.3: 0.1.
+    k3 : float
+        Yaw-rate error gain (5.14), 1/s. Table 5.3: 0.1.
+    k4 : float
+        Surge-speed error gain (5.11), 1/s. Table 5.3: 0.1.
+    k5 : float
+        Side-slip gain of the fully actuated law (5.33), 1/s. Not in the thesis; 0.5
+        makes beta settle in a few seconds without large sway forces.
+    vt1_m_s, vt2_m_s : float
+        Transition speeds of (5.37)-(5.38), m/s, ``0 < vt1 < vt2``: fully actuated below
+        vt1, underactuated above vt2 (k_vt = 1). Not in the thesis; 0.5 and 1.0 m/s
+        (lateral tunnel thrusters lose most of their effect near 1 m/s).
+    k_vt : float
+        Steepness of the transition factor (5.38), > 0. 1 spans [vt1, vt2] exactly.
+    beta_d : float
+        Desired side-slip (rad, |beta_d| < pi/2) when the sway force acts; constant, so
+        ``betad_dot = betad_ddot = 0``. 0: no side-slip at low speed.
+    lookahead_m : float or None
+        L of (5.5) in m; ``None`` uses the model's length (thesis: L = 4 m, SIRENE's).
+    vt_min_m_s : float
+        Floor on the total speed where it divides (beta_dot, vt_dot), m/s.
+    yaw_rate_law : YawRateLaw
+        The yaw-rate command: (5.12) (default, V2 of (5.13) decreases as (5.15)) or the
+        thesis's simplified (5.21).
+    side_slip : SideSlip
+        Model-based beta_ddot (default) or beta_ddot = 0.
+    actuation : Actuation
+        UNDER (tau_v = 0), FULL (beta commanded) or TRANSITION (blended with f(vt)).
+    """
+
+    k0: float = 0.1
+    k1: float = 0.5
+    k2: float = 0.1
+    k3: float = 0.1
+    k4: float = 0.1
+    k5: float = 0.5
+    vt1_m_s: float = 0.5
+    vt2_m_s: float = 1.0
+    k_vt: float = 1.0
+    beta_d: float = 0.0
+    lookahead_m: float | None = None
+    vt_min_m_s: float = 0.05
+    yaw_rate_law: YawRateLaw = YawRateLaw.LYAPUNOV
+    side_slip: SideSlip = SideSlip.MODEL
+    actuation: Actuation = Actuation.UNDER
+
+    def __post_init__(self) -> None:
+        for name in ("k0", "k1", "k2", "k3", "k4", "k5", "vt1_m_s", "vt2_m_s", "k_vt",
+                     "vt_min_m_s"):
+            _gain_positive(name, getattr(self, name))
+        if not self.vt2_m_s > self.vt1_m_s:
+            raise ValueError(
+                f"vt2_m_s: expected a value > vt1_m_s = {self.vt1_m_s!r} (5.37), "
+                f"got {self.vt2_m_s!r}"
+            )
+        if isinstance(self.beta_d, bool) or not isinstance(self.beta_d, (int, float)):
+            raise TypeError(f"beta_d: expected a number, got {type(self.beta_d).__name__} "
+                            f"{self.beta_d!r}")
+        if not (math.isfinite(self.beta_d) and abs(self.beta_d) < 0.5 * math.pi):
+            raise ValueError(f"beta_d: expected a finite angle with |beta_d| < pi/2 rad, "
+                             f"got {self.beta_d!r}")
+        if self.lookahead_m is not None:
+            _gain_positive("lookahead_m", self.lookahead_m)
+        if not isinstance(self.yaw_rate_law, YawRateLaw):
+            raise TypeError(f"yaw_rate_law: expected a YawRateLaw member, got "
+                            f"{self.yaw_rate_law!r}")
+        if not isinstance(self.side_slip, SideSlip):
+            raise TypeError(f"side_slip: expected a SideSlip member, got {self.side_slip!r}")
+        if not isinstance(self.actuation, Actuation):
+            raise TypeError(f"actuation: expected an Actuation member, got {self.actuation!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class AUVPFMemory:
+    """Controller memory: the virtual target's path parameter.
+
+    Attributes
+    ----------
+    tau : float
+        Path parameter of the virtual target P (the thesis integrates its arc length s;
+        here ``tau_dot = s_dot / ubar``).
+    """
+
+    tau: float
+
+
+@dataclass(frozen=True, slots=True)
+class AUVPathFollowing:
+    """Path following for an AUV with LOS guidance (Propositions 5.1.1-5.1.3).
+
+    Parameters
+    ----------
+    model : AUVParams
+        The controller's internal model (5.10)/(5.28); must be stern-dominant.
+    gains : AUVPFGains
+        Gains and options.
+
+    Raises
+    ------
+    NotSternDominantError
+        When ``model.m_u / model.m_v >= 1`` (the side-slip computation (5.25)-(5.27) is
+        ill-posed).
+    TypeError
+        When ``model`` is not an :class:`AUVParams` or ``gains`` not :class:`AUVPFGains`.
+    """
+
+    model: AUVParams
+    gains: AUVPFGains = AUVPFGains()
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, AUVParams):
+            raise TypeError(f"model: expected AUVParams, got {type(self.model).__name__}")
+        if not isinstance(self.gains, AUVPFGains):
+            raise TypeError(f"gains: expected AUVPFGains, got {type(self.gains).__name__}")
+        self.model.check_stern_dominant()
+
+    # ------------------------------------------------------------------------------
+    def init_memory(self, state: VehicleState, path: Path, ref: Reference,
+                    tau0: float | None = None) -> AUVPFMemory:
+        """Memory at the start of the task.
+
+        Parameters
+        ----------
+        state, path, ref
+            Initial measurement, the path, the reference (unused).
+        tau0 : float, optional
+            Initial parameter of the virtual target (the thesis's case 1: s(0) = 0, i.e.
+            tau = 0). ``None`` projects the vehicle onto the path near
+            ``clip(0, tau_min, tau_max)``.
+        """
+        lo, hi = path.tau_min, path.tau_max
+        if tau0 is None:
+            guess = min(max(0.0, lo), hi)
+            tau0 = path.project(state.x, state.y, guess)
+        return AUVPFMemory(tau=min(max(float(tau0), lo), hi))
+
+    # ------------------------------------------------------------------------------
+    def step(self, state: VehicleState, path: Path, ref: Reference, memory: AUVPFMemory,
+             dt: float) -> tuple[ControlOutput, AUVPFMemory]:
+        """One control period: forces (N, N, N m) and the kinematic commands.
+
+        Parameters
+        ----------
+        state : VehicleState
+            Measured pose (m, rad) and body velocities (m/s, rad/s).
+        path : Path
+            The path to follow.
+        ref : Reference
+            Desired surge speed ``u_d`` (m/s) and its derivatives ``u_d_dot``, ``u_d_ddot``.
+        memory : AUVPFMemory
+            The virtual target's parameter at the start of the period.
+        dt : float
+            Control period in s; the target's parameter is advanced over it.
+
+        Returns
+        -------
+        (ControlOutput, AUVPFMemory)
+            ``tau_u, tau_v, tau_r``; errors ``xe, ye, psie`` (= psi_e, course error);
+            ``path_param`` = ``path_param_ref`` = the target's tau after the step;
+            ``lyapunov`` = V2 (5.13); ``u_cmd`` = u_d; ``r_cmd`` = alpha_r (the yaw rate
+            at which r = r_d, see the module doc); ``beta_dot`` (model-based);
+            extras ``beta, beta_ddot, psi_los, f`` (transition factor, 1 = underactuated),
+            ``r_d`` ((5.12) at the measured r) and ``c`` (the denominator of (5.25)).
+        """
+        g = self.gains
+        mdl = self.model
+        m_u = mdl.m_u
+        m_v = mdl.m_v
+        m_r = mdl.m_r
+        m_uv = m_u - m_v
+        mu_mv = m_u / m_v
+        L = mdl.length_m if g.lookahead_m is None else g.lookahead_m
+        k1, k2, k3, k4 = g.k1, g.k2, g.k3, g.k4
+
+        x, y, psi, u, v, r = state.x, state.y, state.psi, state.u, state.v, state.r
+        u_d, u_d_dot, u_d_ddot = ref.u_d, ref.u_d_dot, ref.u_d_ddot
+
+        # --- Path geometry at the target (one numpy call, then scalars) -------------
+        tau = memory.tau
+        d = path.derivatives(tau)
+        xF, yF = float(d[0, 0]), float(d[0, 1])
+        x1, y1 = float(d[1, 0]), float(d[1, 1])
+        x2, y2 = float(d[2, 0]), float(d[2, 1])
+        x3, y3 = float(d[3, 0]), float(d[3, 1])
+        x4, y4 = float(d[4, 0]), float(d[4, 1])
+        q = x1 * x1 + y1 * y1
+        ubar = math.sqrt(q)
+        psiF = math.atan2(y1, x1)
+        cF, sF = x1 / ubar, y1 / ubar
+        num = x1 * y2 - x2 * y1
+        num1 = x1 * y3 - x3 * y1
+        num2 = x2 * y3 + x1 * y4 - x4 * y1 - x3 * y2
+        q1 = 2.0 * (x1 * x2 + y1 * y2)
+        q2 = 2.0 * (x2 * x2 + x1 * x3 + y2 * y2 + y1 * y3)
+        q15 = q * ubar                       # q^(3/2)
+        cc = num / q15
+        cc_t = num1 / q15 - 1.5 * num * q1 / (q15 * q)
+        cc_tt = (num2 / q15 - 3.0 * num1 * q1 / (q15 * q)
+                 + 3.75 * num * q1 * q1 / (q15 * q * q) - 1.5 * num * q2 / (q15 * q))
+        ubar_t = 0.5 * q1 / ubar
+        gc = cc_t / ubar                     # d cc / ds
+
+        # --- Errors (5.1) ------------------------------------------------------------
+        vt_true = math.hypot(u, v)
+        beta = math.atan2(v, u) if vt_true > 0.0 else 0.0
+        cb, sb = math.cos(beta), math.sin(beta)
+        vt = vt_true if vt_true > g.vt_min_m_s else g.vt_min_m_s
+        vt2 = vt * vt
+        dx, dy = x - xF, y - yF
+        xe = cF * dx + sF * dy
+        ye = -sF * dx + cF * dy
+        psie = (psi + beta - psiF + math.pi) % _TWO_PI - math.pi
+        cpe, spe = math.cos(psie), math.sin(psie)
+
+        # --- Surge law (5.11), (5.16) ---------------------------------------------------
+        udot = u_d_dot - k4 * (u - u_d)
+        uddot = u_d_ddot - k4 * (udot - u_d_dot)        # = u_d_ddot + k4^2 (u - u_d)
+        d_u = float(mdl.d_u(u))
+        d_v = float(mdl.d_v(v))
+        d_r = float(mdl.d_r(r))
+        tau_u = m_u * udot - m_v * v * r + d_u * u
+
+        # --- Side-slip rate: underactuated (5.18), commanded (5.33), blend (5.40) --------
+        vdot_u = -(m_u * u * r + d_v * v) / m_v          # sway accel. with tau_v = 0 (5.10)
+        bdot_u = (u * vdot_u - v * udot) / vt2            # beta_dot_under (5.18)
+        bdot_c = -g.k5 * (beta - g.beta_d)               # commanded (5.33), betad_dot = 0
+        act = g.actuation
+        if act is Actuation.UNDER:
+            f = 1.0
+        elif act is Actuation.FULL:
+            f = 0.0
+        else:
+            f, _ = transition_factor(vt_true, g.vt1_m_s, g.vt2_m_s, g.k_vt)
+        if f < 1.0:
+            cbs = cb if cb > _COS_BETA_MIN else _COS_BETA_MIN
+            tau_v2 = (m_v * vt / cbs) * (bdot_c - bdot_u)  # (5.35) with (5.31)
+            tau_v = (1.0 - f) * tau_v2                     # (5.40), tau_v1 = 0
+        else:
+            tau_v = 0.0
+        vdot = vdot_u + tau_v / m_v
+        beta_dot = f * bdot_u + (1.0 - f) * bdot_c
+        # r enters beta_dot through bdot_u only: d beta_dot / d r = -f (m_u/m_v) u^2/vt^2.
+        b_r = -f * mu_mv * u * u / vt2
+        c_sd = 1.0 + b_r                                  # 1 - f (m_u/m_v) cos^2 beta > 0
+        vt_dot = (u * udot + v * vdot) / vt
+
+        # --- Kinematic stage (5.3)-(5.9), (5.16) ------------------------------------------
+        s_dot = k1 * xe + vt_true * cpe
+        tau_dot = s_dot / ubar
+        cc_dot = cc_t * tau_dot
+        xe_dot = -s_dot * (1.0 - cc * ye) + vt_true * cpe
+        ye_dot = -cc * s_dot * xe + vt_true * spe
+        psie_dot = r + beta_dot - cc * s_dot
+        s_ddot = k1 * xe_dot + vt_dot * cpe - vt_true * spe * psie_dot
+        tau_ddot = (s_ddot - ubar_t * tau_dot * tau_dot) / ubar
+        cc_ddot = cc_tt * tau_dot * tau_dot + cc_t * tau_ddot
+        ye_ddot = (-(cc_dot * s_dot + cc * s_ddot) * xe - cc * s_dot * xe_dot
+                   + vt_dot * spe + vt_true * cpe * psie_dot)
+
+        Delta, Delta_dot = los_lookahead(cc, gc, s_dot, L, g.k0)
+        a_th = math.tanh(g.k0 * abs(cc))
+        sech2 = 1.0 - a_th * a_th
+        sgn_cc = 1.0 if cc > 0.0 else (-1.0 if cc < 0.0 else 0.0)
+        a_dot = g.k0 * sgn_cc * cc_dot
+        Delta_ddot = -L * (sech2 * g.k0 * sgn_cc * cc_ddot - 2.0 * sech2 * a_th * a_dot * a_dot)
+        psilos, psilos_dot = los_angle(ye, ye_dot, Delta, Delta_dot)
+        Nl = -ye_dot * Delta + ye * Delta_dot
+        Dl = Delta * Delta + ye * ye
+        Nl_dot = -ye_ddot * Delta + ye * Delta_ddot
+        Dl_dot = 2.0 * (Delta * Delta_dot + ye * ye_dot)
+        psilos_ddot = (Nl_dot * Dl - Nl * Dl_dot) / (Dl * Dl)
+
+        e = psie - psilos
+        e_dot = psie_dot - psilos_dot
+        omega_d = psilos_dot - k2 * e + cc * s_dot
+        omega_d_dot = psilos_ddot - k2 * e_dot + cc_dot * s_dot + cc * s_ddot
+        if g.yaw_rate_law is YawRateLaw.LYAPUNOV:
+            # S = (sin psie - sin psilos)/(psie - psilos) = cos(m) sinc(h), m, h the half
+            # sum and half difference: smooth at psie = psilos.
+            hm = 0.5 * (psie + psilos)
+            hh = 0.5 * e
+            if abs(hh) > 1e-4:
+                sinc_h = math.sin(hh) / hh
+                dsinc_h = (hh * math.cos(hh) - math.sin(hh)) / (hh * hh)
+            else:
+                h2 = hh * hh
+                sinc_h = 1.0 - h2 / 6.0
+                dsinc_h = -hh / 3.0 + hh * h2 / 30.0
+            chm = math.cos(hm)
+            S = chm * sinc_h
+            S_dot = (-math.sin(hm) * sinc_h * 0.5 * (psie_dot + psilos_dot)
+                     + chm * dsinc_h * 0.5 * e_dot)
+            omega_d -= ye * vt_true * S
+            omega_d_dot -= ye_dot * vt_true * S + ye * vt_dot * S + ye * vt_true * S_dot
+
+        r_d = omega_d - beta_dot                          # (5.12) at the measured r
+        alpha_r = (omega_d - (beta_dot - b_r * r)) / c_sd  # fixed point r = r_d (5.27)
+        z = r - r_d
+
+        # --- Side-slip acceleration (5.19)-(5.20), (5.36), blended --------------------------
+        if g.side_slip is SideSlip.MODEL:
+            # d/dt of bdot_u = (u vdot_u - v udot)/vt^2, without its rdot term (b_r rdot).
+            d_v_dot = float(mdl.d_v_dot(v, vdot))
+            vdot_u_dot0 = -(m_u * udot * r + d_v_dot * v + d_v * vdot) / m_v
+            n_dot0 = udot * vdot_u + u * vdot_u_dot0 - vdot * udot - v * uddot
+            bddot_u0 = (n_dot0 - bdot_u * 2.0 * (u * udot + v * vdot)) / vt2
+            bddot_c = -g.k5 * beta_dot                     # (5.36): betad_dot = betad_ddot = 0
+            bddot0 = f * bddot_u0 + (1.0 - f) * bddot_c   # blend; no f_dot term (module doc)
+            rdot = (omega_d_dot - bddot0 - k3 * z - e) / c_sd       # (5.25)
+            beta_ddot = bddot0 + b_r * rdot
+        else:
+            beta_ddot = 0.0
+            rdot = omega_d_dot - k3 * z - e
+        tau_r = m_r * rdot - m_uv * u * v + d_r * r
+
+        V2 = 0.5 * (xe * xe + ye * ye + e * e + z * z)
+
+        # --- Advance the virtual target (second order in dt) ---------------------------
+        tau_new = tau + tau_dot * dt + 0.5 * tau_ddot * dt * dt
+        if tau_new < path.tau_min:
+            tau_new = path.tau_min
+        elif tau_new > path.tau_max:
+            tau_new = path.tau_max
+
+        out = ControlOutput(
+            tau_u, tau_v, tau_r, xe, ye, psie, tau_new, tau_new, V2, u_d, alpha_r, beta_dot,
+            {"beta": beta, "beta_ddot": beta_ddot, "psi_los": psilos, "f": f, "r_d": r_d,
+             "c": c_sd, "s_dot": s_dot, "tau_dot": tau_dot},
+        )
+        return out, AUVPFMemory(tau_new)
