@@ -384,9 +384,10 @@ class VehicleSpec:
         Label for reports and plots (default ``"v<id>"``).
     start : VehicleState
         Initial state (NED m, rad; body m/s, rad/s).
-    tau0 : float
-        Initial path parameter of the vehicle's virtual target (default: the schedule's
-        ``tau0``).
+    tau0 : float or None
+        Initial path parameter of the vehicle's virtual target (PF and PT), as the
+        mission gives it; ``None``: where the law's ``init_memory`` puts it (the laws'
+        own choice, e.g. the nearest path point or the schedule's start).
     model_name : str
         Preset the model came from.
     model : UnicycleParams or AUVParams
@@ -414,7 +415,7 @@ class VehicleSpec:
     index: int
     name: str
     start: VehicleState
-    tau0: float
+    tau0: float | None
     model_name: str
     model: UnicycleParams | AUVParams
     plant_model: UnicycleParams | AUVParams
@@ -1241,7 +1242,7 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table,
                              (veh.table("options"), True)], kind, warnings, warn_where)
 
     # reference and start
-    reference, sched_tau0 = _read_reference(veh.table("reference"), dflt.table("reference"))
+    reference, _ = _read_reference(veh.table("reference"), dflt.table("reference"))
     st = veh.table("start", required=True)
     start = VehicleState(
         x=st.number("x", unit="m"), y=st.number("y", unit="m"),
@@ -1251,7 +1252,7 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table,
     st.finish()
     if model.kind is VehicleKind.UNICYCLE and start.v != 0.0:
         raise st.error("v", "a unicycle has no sway velocity", value=start.v, expected="0")
-    tau0 = veh.number("tau0", sched_tau0, unit="path parameter")
+    tau0 = veh.number("tau0", None, unit="path parameter")
 
     veh.finish(known_elsewhere=_DEFAULT_KEYS)
     return VehicleSpec(id=vid, index=index, name=name, start=start, tau0=tau0,

@@ -72,7 +72,7 @@ def test_base_mission_loads_with_defaults_filled(tmp_path):
     assert v.model.name == "SIRENE" and v.plant_model == v.model
     assert v.reference.speed.value(3.0) == (1.5, 0.0)
     assert v.reference.schedule.tau0 == 0.0 and v.reference.schedule.tau_dot == 1.0
-    assert v.tau0 == 0.0 and v.actuation is Actuation.UNDER
+    assert v.tau0 is None and v.actuation is Actuation.UNDER
     assert m.world.current_m_s == (0.0, 0.0) and m.world.thrusters.enabled is False
     pt = m.path.point(5.0)
     assert (float(pt.x), float(pt.y)) == (5.0, 0.0)
@@ -126,6 +126,7 @@ id = 3
 model = "unicycle-ch4"
 controller = "unicycle-pf"
 mismatch = { mass_kg = 1.2 }
+tau0 = 2.5
 start = { x = 0.0, y = 0.0 }
 """
     m = load_text(tmp_path, text)
@@ -134,8 +135,10 @@ start = { x = 0.0, y = 0.0 }
     # [defaults.gains] belongs to auv-pf: not inherited by the auv-pt vehicle
     assert "k1" not in v2.gains and v2.gains["lam"] == 0.99
     assert v2.actuation is Actuation.FULL and v2.mode is Mode.PATH_TRACKING
-    assert v2.reference.schedule.tau_dot == 0.5 and v2.tau0 == 3.0
+    assert v2.reference.schedule.tau_dot == 0.5 and v2.reference.schedule.tau0 == 3.0
+    assert v2.tau0 is None and v1.tau0 is None
     assert v2.reference.speed.value(0.0)[0] == 1.5  # speed still inherited
+    assert v3.tau0 == 2.5
     assert v3.model.mass_kg == 1.0 and v3.plant_model.mass_kg == pytest.approx(1.2)
     if laws_available(M.ControllerKind.AUV_PT):
         from autopilot.auv_pt import TargetStart
