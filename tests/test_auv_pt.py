@@ -111,7 +111,9 @@ def case2_runs():
     for lam in (0.1, 0.5, 0.99):
         gains = AUVPTGains(lam=lam, speed_law=SpeedLaw.TANH, vt_floor=0.3, course_rate_max=0.3)
         ctrl = AUVPathTracking(SIRENE, gains, Actuation.FULL)
-        res = simulate(ctrl, SINUSOID, CASE2_START, CASE2_T_END, dt_c=0.05, dt_p=0.01)
+        # control at 0.02 s: at 0.05 s the zero-order hold already shows (a yaw-rate spike
+        # to 0.72 rad/s at t = 3.7 s, against 0.38 at 0.02 s and 0.33 at 0.01 s)
+        res = simulate(ctrl, SINUSOID, CASE2_START, CASE2_T_END, dt_c=0.02, dt_p=0.01)
         d_path = distance_to_path(SINUSOID, res["x"], res["y"], tau0=-10.0)
         td = res["tau_d"]
         ref_pos = SINUSOID.position(td)
@@ -127,7 +129,8 @@ def test_case2_spatial_convergence_slows_as_lambda_grows(case2_runs):
     t_target = [case2_runs[lam]["t_target"] for lam in (0.1, 0.5, 0.99)]
     print(f"case 2: time to path (< {PATH_TOL_M} m) {t_path} s; "
           f"time to TT target (< {TARGET_TOL_M} m) {t_target} s")
-    # measured: 17.15, 17.20, 22.75 s
+    # measured (0.02 s control): 18.64, 18.76, 25.24 s. The step from 0.1 to 0.5 is small
+    # (0.12 s; it vanishes at a 1 m threshold), the one to 0.99 is not.
     assert all(math.isfinite(t) for t in t_path), t_path
     assert t_path[0] < t_path[1] < t_path[2], t_path
     assert t_path[2] - t_path[0] > 3.0, t_path
@@ -137,8 +140,9 @@ def test_case2_spatial_convergence_slows_as_lambda_grows(case2_runs):
 
 def test_case2_temporal_convergence_speeds_up_as_lambda_grows(case2_runs):
     t_target = [case2_runs[lam]["t_target"] for lam in (0.1, 0.5, 0.99)]
-    # measured: lambda = 0.1 not within 100 s (0.0 5 (tau - tau_d) decays at 0.015/s),
-    # 61.15 s, 23.70 s
+    # measured (0.02 s control): lambda = 0.1 not within 100 s (near the path
+    # Phi_e -> lam k_tau (tau - tau_d), so tau - tau_d decays at k_v lam k_tau = 0.015/s),
+    # 63.78 s, 25.74 s
     assert t_target[0] > t_target[1] > t_target[2], t_target
     assert math.isfinite(t_target[1]) and math.isfinite(t_target[2])
     # the PT target lags the schedule most for small lambda
@@ -254,7 +258,7 @@ def test_full_actuation_uses_sway_force_and_converges():
     ctrl = AUVPathTracking(SIRENE, AUVPTGains(lam=0.5), Actuation.FULL)
     res = simulate(ctrl, SINUSOID, (0.0, 1.0, 0.0, 0.2, 0.1, 0.0), 30.0, dt_c=0.05, dt_p=0.01)
     slow = res["vt"] < ctrl.gains.vt1
-    assert slow[0] and abs(res["tau_v"][0]) > 500.0          # measured 2.6e3 N
+    assert slow[0] and abs(res["tau_v"][0]) > 500.0          # measured 5.0e3 N
     beta = np.arctan2(res["v"], res["u"])
     assert abs(beta[-1]) < 1e-3                              # beta regulated to beta_d = 0
     assert np.abs(res["tau_v"][res["t"] > 10.0]).max() > 100.0   # still working at speed
