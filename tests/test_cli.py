@@ -161,7 +161,7 @@ def test_failure_while_writing_leaves_nothing_half_written(tmp_path, fake_runner
 def test_validate_ok_and_json(tmp_path):
     code, stdout, stderr = run_cli("validate", os.path.join(EX, "auv_pt_case2.toml"))
     assert code == 0 and "error" not in stderr  # warnings only while a law is not installed
-    assert "mission 'auv-pt-case2', 3 vehicle(s), 150 s" in stdout
+    assert "mission 'auv-pt-case2', 3 vehicle(s), 100 s" in stdout
     assert stdout.count("auv-pt (PATH_TRACKING)") == 3
     code, stdout, _ = run_cli("validate", "--json", os.path.join(EX, "line_tt_pf_pt.toml"))
     desc = json.loads(stdout)

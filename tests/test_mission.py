@@ -97,6 +97,7 @@ def test_examples_cover_the_thesis_cases():
             "auv_pf_case1.toml", "auv_pt_case2.toml", "auv_speed_sweep.toml"} <= names
     case2 = load_mission(os.path.join(ROOT, "examples", "auv_pt_case2.toml"))
     assert [v.gains["lam"] for v in case2.vehicles] == [0.1, 0.5, 0.99]
+    assert all(v.gains["k_v"] == 0.3 and v.gains["k_tau"] == 0.5 for v in case2.vehicles)
     assert {(v.start.x, v.start.y, v.start.u) for v in case2.vehicles} == {(-10.0, 10.0, 1.0)}
     case1 = load_mission(os.path.join(ROOT, "examples", "auv_pf_case1.toml"))
     v = case1.vehicles[0]
