@@ -47,12 +47,27 @@ closed forms follow, both with the denominator ``c = 1 - (m_u/m_v) cos^2 beta``:
   ``rdot = [omega_d_dot - beta_ddot_0 - k3 (r - r_d) - e] / c`` (5.25)-(5.26).
 
 ``c >= 1 - m_u/m_v > 0`` for a stern-dominant vehicle (checked when the controller is
-built: :meth:`AUVParams.check_stern_dominant`), so nothing divides by zero; but for
-SIRENE ``1 - m_u/m_v = 0.0046`` at ``beta = 0``: the course responds to the yaw rate only
-through the slow sway dynamics, and the law asks for large yaw accelerations when the
-course must change while the side-slip is still small. The thesis's printed (5.21)
-drops the ``ye vt S`` term of (5.12) and its (5.26) mixes ``r - alpha_r`` into C; here
-(5.12) is kept whole, so that the Lyapunov function decreases as (5.15) says.
+built: :meth:`AUVParams.check_stern_dominant`), so nothing divides by zero. But for
+SIRENE ``1 - m_u/m_v = 20/4310 = 0.0046`` at ``beta = 0``: with ``m_u ~ m_v`` a yaw rate
+barely turns the velocity (the course turns through the sway drag ``d_v v``, i.e. only
+once there is side-slip), and the exact law buys course rate with ``1/c`` = 217 times
+as much yaw acceleration. Measured on the thesis's case 1 (tests/test_auv_pf.py):
+
+* law (5.12) (``YawRateLaw.LYAPUNOV``): in continuous time V2 decreases and the errors
+  converge, but the yaw rate peaks at ~100 rad/s and the side-slip at 1.02 rad; no
+  sampled loop (zero-order hold) down to 1 kHz survives the run;
+* law (5.21) (``YawRateLaw.CASCADE``, the thesis's own side-slip computation): converges
+  when sampled at 200 Hz (diverges at 100 and 50 Hz), with up to 4.2 MN m of yaw torque
+  and 10 rad/s of yaw rate in the transient.
+
+With INFANTE (m_u/m_v = 0.60) both laws run at 50 Hz with moderate commands.
+
+The two yaw-rate laws: (5.12) keeps the cross term ``-ye vt S`` of the Lyapunov design,
+so that V2 decreases exactly as (5.15) says; the thesis's (5.21)-(5.27) drop it (a
+cascade / LaSalle argument), which removes a course-rate demand that grows with
+``|ye| vt`` and makes the transient far milder. The thesis's (5.26) also writes
+``k3 (r - alpha_r)`` where ``k3 (r - r_d) = k3 c (r - alpha_r)`` keeps (5.15): the latter
+is used for both laws.
 
 ``SideSlip.ZERO_BETA_DDOT`` sets ``beta_ddot = 0`` in ``r_d_dot`` (the simplification
 the thesis warns against); ``beta_dot`` is still model-based.
@@ -86,10 +101,12 @@ What the blend leaves out, on purpose: the exact time derivative of beta_dot als
 ``f_dot (beta_dot_under - beta_dot_c)`` with ``f_dot = (df/dvt) vt_dot``. The factor
 (5.38) is an arcsine, whose slope is infinite at both ends of the band (at vt1 and vt2
 for k_vt = 1), so that term, and tau_r with it, has an integrable but unbounded spike
-each time the speed enters or leaves the band (measured: a 13.5 kN m step of tau_r in
-one 0.02 s period at vt2, against tens of N m without it). Without it, (5.15) holds
-exactly outside the band and, inside it, up to ``-(r - r_d) f_dot (beta_dot_under -
-beta_dot_c)``.
+each time the speed enters or leaves the band (measured on a straight-line speed ramp
+at 50 Hz: a 13.5 kN m step of tau_r in one period at vt2 with the term, 0.7 kN m
+without). Without it, (5.15) holds exactly outside the band and, inside it, up to the
+added term ``+(r - r_d) f_dot (beta_dot_under - beta_dot_c)``. The remaining cusp is of
+square-root type (``1 - f ~ sqrt(vt2 - vt)``), so the per-period change of the commands
+shrinks with the control period instead of staying a jump.
 
 Geometry: the step takes the path's derivatives up to order 4 in one call
 (:meth:`Path.derivatives`), because ``r_d_dot`` needs ``d^2 cc/dt^2`` (through the
