@@ -349,14 +349,9 @@ class AUVPathFollowing:
         x, y, psi, u, v, r = state.x, state.y, state.psi, state.u, state.v, state.r
         u_d, u_d_dot, u_d_ddot = ref.u_d, ref.u_d_dot, ref.u_d_ddot
 
-        # --- Path geometry at the target (one numpy call, then scalars) -------------
+        # --- Path geometry at the target (plain-math derivatives up to order 4) -----
         tau = memory.tau
-        d = path.derivatives(tau)
-        xF, yF = float(d[0, 0]), float(d[0, 1])
-        x1, y1 = float(d[1, 0]), float(d[1, 1])
-        x2, y2 = float(d[2, 0]), float(d[2, 1])
-        x3, y3 = float(d[3, 0]), float(d[3, 1])
-        x4, y4 = float(d[4, 0]), float(d[4, 1])
+        xF, yF, x1, y1, x2, y2, x3, y3, x4, y4 = path.scalar_derivatives(tau)
         q = x1 * x1 + y1 * y1
         ubar = math.sqrt(q)
         psiF = math.atan2(y1, x1)

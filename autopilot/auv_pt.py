@@ -274,14 +274,13 @@ def _sinc(x: float) -> tuple[float, float]:
 
 
 def _geometry(path: Path, tau: float):
-    """Scalar path geometry at ``tau`` (4.14-4.17, 5.44-5.45), from ``path.derivatives``.
+    """Scalar path geometry at ``tau`` (4.14-4.17, 5.44-5.45), from ``path.scalar_derivatives``.
 
     Returns ``(x_r, y_r, psi_r, vbar, wbar, vbar', wbar', vbar'')`` (primes: d/dtau);
     the same formulas as :meth:`Path.point`, plus ``vbar''`` which the jerk of the speed
     law needs.
     """
-    d = path.derivatives(tau).tolist()
-    (x, y), (x1, y1), (x2, y2), (x3, y3) = d[0], d[1], d[2], d[3]
+    x, y, x1, y1, x2, y2, x3, y3 = path.scalar_derivatives(tau)[:8]
     q = x1 * x1 + y1 * y1
     ub = math.sqrt(q)
     num = x1 * y2 - x2 * y1
@@ -342,8 +341,12 @@ class AUVPathTracking:
         object.__setattr__(self, "_c", (m.m_u, m.m_v, m.m_r, m.m_uv))
 
     # ------------------------------------------------------------------------------
-    def init_memory(self, state: VehicleState, path: Path, ref: Reference) -> AUVPTMemory:
-        """PT target at ``tau_d(0)`` (``SCHEDULE``) or at the nearest path point."""
+    def init_memory(self, state: VehicleState, path: Path, ref: Reference,
+                    tau0: float | None = None) -> AUVPTMemory:
+        """PT target at ``tau0`` if given, else at ``tau_d(0)`` (``SCHEDULE``) or at the
+        nearest path point (``NEAREST``)."""
+        if tau0 is not None:
+            return AUVPTMemory(tau=float(tau0))
         if self.target_start is TargetStart.NEAREST:
             return AUVPTMemory(tau=float(path.project(state.x, state.y, ref.tau_d)))
         return AUVPTMemory(tau=float(ref.tau_d))

@@ -150,6 +150,9 @@ class Task:
     model : vehicle params
         The controller's model (used by HOLD).
     hold : HoldGains
+    tau0 : float or None
+        Initial path parameter of the virtual target when a path mode starts (``None``:
+        the law chooses; see each controller's ``init_memory``).
     """
 
     controllers: Mapping[Mode, Any]
@@ -158,6 +161,7 @@ class Task:
     speed: SpeedProfile = field(default_factory=SpeedProfile)
     schedule: Schedule = field(default_factory=Schedule)
     hold: HoldGains = field(default_factory=HoldGains)
+    tau0: float | None = None
 
     def can_enter(self, mode: Mode) -> tuple[bool, str]:
         """Whether ``mode`` can run with this task, and why not."""
@@ -228,7 +232,7 @@ def loop_step(task: Task, meas: VehicleState, t: float, state: LoopState,
     ref = task.schedule.reference(t_task, task.speed.value(t_task), t)
     memory = state.memory
     if not state.started:
-        memory = ctrl.init_memory(meas, task.path, ref)
+        memory = ctrl.init_memory(meas, task.path, ref, task.tau0)
     out, memory = ctrl.step(meas, task.path, ref, memory, dt)
     new_state = replace(state, memory=memory, started=True)
     return LoopOutput(mode, (out.tau_u, out.tau_v, out.tau_r), out, ref), new_state

@@ -61,6 +61,21 @@ class PathPoint:
     wbar_p: float
 
 
+def _point_from(tau, x, y, x1, y1, x2, y2, x3, y3) -> PathPoint:
+    """:class:`PathPoint` from scalar derivatives (the formulas of the module doc)."""
+    q = x1 * x1 + y1 * y1
+    ubar = math.sqrt(q)
+    num = x1 * y2 - x2 * y1
+    wbar = num / q
+    q_p = 2.0 * (x1 * x2 + y1 * y2)
+    num_p = x1 * y3 - x3 * y1
+    wbar_p = (num_p * q - num * q_p) / (q * q)
+    ubar_p = 0.5 * q_p / ubar
+    cc = wbar / ubar
+    gc = (wbar_p * ubar - wbar * ubar_p) / q / ubar
+    return PathPoint(tau, x, y, x1, y1, math.atan2(y1, x1), ubar, wbar, cc, gc, ubar_p, wbar_p)
+
+
 class Path:
     """Base class: subclasses implement :meth:`derivatives`.
 
@@ -85,14 +100,14 @@ class Path:
         raise NotImplementedError
 
     def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
-        """x, y and their first three tau-derivatives at one scalar ``tau``, as 8 floats
-        ordered ``(x, y, dx, dy, ddx, ddy, dddx, dddy)``.
+        """x, y and their first four tau-derivatives at one scalar ``tau``, as 10 floats
+        ordered ``(x, y, x', y', x'', y'', x3, y3, x4, y4)``.
 
         The default converts :meth:`derivatives`; shapes used every control period
         override it with plain ``math`` (the per-step budget is tens of microseconds).
         """
         d = self.derivatives(float(tau))
-        return tuple(float(d[k, j]) for k in range(4) for j in range(2))
+        return tuple(float(d[k, j]) for k in range(5) for j in range(2))
 
     # Derived quantities -------------------------------------------------------------
     def point(self, tau) -> PathPoint:
@@ -119,19 +134,8 @@ class Path:
         return PathPoint(tau, x, y, x1, y1, psi, ubar, wbar, cc, gc, ubar_p, wbar_p)
 
     def _point_scalar(self, tau: float) -> PathPoint:
-        x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)
-        q = x1 * x1 + y1 * y1
-        ubar = math.sqrt(q)
-        num = x1 * y2 - x2 * y1
-        wbar = num / q
-        q_p = 2.0 * (x1 * x2 + y1 * y2)
-        num_p = x1 * y3 - x3 * y1
-        wbar_p = (num_p * q - num * q_p) / (q * q)
-        ubar_p = 0.5 * q_p / ubar
-        cc = wbar / ubar
-        gc = (wbar_p * ubar - wbar * ubar_p) / q / ubar
-        return PathPoint(tau, x, y, x1, y1, math.atan2(y1, x1), ubar, wbar, cc, gc,
-                         ubar_p, wbar_p)
+        x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)[:8]
+        return _point_from(tau, x, y, x1, y1, x2, y2, x3, y3)
 
     def position(self, tau) -> np.ndarray:
         """``[x, y]`` at ``tau``."""
@@ -236,7 +240,7 @@ class StraightLine(Path):
 
     def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
         a, b = self.ubar_m * self._c, self.ubar_m * self._s
-        return (self.x0 + a * tau, self.y0 + b * tau, a, b, 0.0, 0.0, 0.0, 0.0)
+        return (self.x0 + a * tau, self.y0 + b * tau, a, b, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 class Circle(Path):
@@ -293,7 +297,7 @@ class Circle(Path):
         c, s = math.cos(a), math.sin(a)
         R, k = self.R, self.dir
         return (self.cx + R * c, self.cy + R * s, -R * k * s, R * k * c, -R * c, -R * s,
-                R * k * s, -R * k * c)
+                R * k * s, -R * k * c, R * c, R * s)
 
 
 class Sinusoid(Path):
@@ -330,8 +334,9 @@ class Sinusoid(Path):
     def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
         A, w = self.A, self.w
         c, s = math.cos(w * tau), math.sin(w * tau)
-        return (self.x0 + tau, self.offset + A * c, 1.0, -A * w * s, 0.0, -A * w * w * c,
-                0.0, A * w * w * w * s)
+        w2 = w * w
+        return (self.x0 + tau, self.offset + A * c, 1.0, -A * w * s, 0.0, -A * w2 * c,
+                0.0, A * w2 * w * s, 0.0, A * w2 * w2 * c)
 
 
 #: Table 5.2: the S-path of AUV path following case 1 (coefficients a_1..a_5, b_1..b_5).
@@ -367,8 +372,8 @@ class PolynomialPath(Path):
         for _ in range(4):
             self._px.append(self._px[-1].deriv())
             self._py.append(self._py[-1].deriv())
-        self._cx = [tuple(float(c) for c in p.coef[::-1]) for p in self._px[:4]]
-        self._cy = [tuple(float(c) for c in p.coef[::-1]) for p in self._py[:4]]
+        self._cx = [tuple(float(c) for c in p.coef[::-1]) for p in self._px]
+        self._cy = [tuple(float(c) for c in p.coef[::-1]) for p in self._py]
         self._check_regular(np.linspace(lo, hi, 2001), "PolynomialPath")
 
     def derivatives(self, tau):
@@ -506,5 +511,11 @@ class OffsetPath(Path):
         return out
 
     def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        out = self.derivatives(np.asarray(float(tau)))
+        return tuple(float(out[k, j]) for k in range(5) for j in range(2))
+
+    def _point_scalar(self, tau: float) -> PathPoint:
+        # point() needs orders up to 3 only: skip the 4th-order difference.
         out = self._upto3(np.asarray(float(tau)))
-        return tuple(float(out[k, j]) for k in range(4) for j in range(2))
+        x, y, x1, y1, x2, y2, x3, y3 = (float(out[k, j]) for k in range(4) for j in range(2))
+        return _point_from(tau, x, y, x1, y1, x2, y2, x3, y3)

@@ -110,8 +110,10 @@ class ControlOutput:
 class Controller(Protocol):
     """What the onboard loop calls. Implementations are frozen dataclasses."""
 
-    def init_memory(self, state: VehicleState, path: Any, ref: Reference) -> Any:
-        """Memory at the start of a task (e.g. the virtual target's initial parameter)."""
+    def init_memory(self, state: VehicleState, path: Any, ref: Reference,
+                    tau0: float | None = None) -> Any:
+        """Memory at the start of a task; ``tau0`` (if given) is the virtual target's
+        initial path parameter, otherwise the law chooses (nearest point, or tau_d)."""
         ...
 
     def step(self, state: VehicleState, path: Any, ref: Reference, memory: Any,

@@ -324,7 +324,8 @@ class UnicycleTT:
     model: UnicycleParams | AUVParams
     gains: UnicycleTTGains = UnicycleTTGains()
 
-    def init_memory(self, state: VehicleState, path, ref: Reference) -> UnicycleTTMemory:
+    def init_memory(self, state: VehicleState, path, ref: Reference,
+                    tau0: float | None = None) -> UnicycleTTMemory:
         """No memory: the target is ``ref.tau_d``."""
         return UnicycleTTMemory()
 
@@ -455,9 +456,12 @@ class UnicyclePF:
     model: UnicycleParams | AUVParams
     gains: UnicyclePFGains = UnicyclePFGains()
 
-    def init_memory(self, state: VehicleState, path, ref: Reference) -> UnicyclePFMemory:
-        """Start the virtual target at the point of the path nearest to the vehicle
-        (searched near ``ref.tau_d``), so that ``xe(0) = 0``."""
+    def init_memory(self, state: VehicleState, path, ref: Reference,
+                    tau0: float | None = None) -> UnicyclePFMemory:
+        """Start the virtual target at ``tau0`` if given, else at the point of the path
+        nearest to the vehicle (searched near ``ref.tau_d``), so that ``xe(0) = 0``."""
+        if tau0 is not None:
+            return UnicyclePFMemory(tau=float(tau0))
         return UnicyclePFMemory(tau=float(path.project(state.x, state.y, ref.tau_d)))
 
     def step(self, state: VehicleState, path, ref: Reference, memory: UnicyclePFMemory,
@@ -642,9 +646,11 @@ class UnicyclePT:
     model: UnicycleParams | AUVParams
     gains: UnicyclePTGains = UnicyclePTGains()
 
-    def init_memory(self, state: VehicleState, path, ref: Reference) -> UnicyclePTMemory:
-        """The PT target starts on the TT target: ``tau(0) = tau_d(0)``, ``w_tau = 0``."""
-        return UnicyclePTMemory(tau=float(ref.tau_d), w_tau=0.0)
+    def init_memory(self, state: VehicleState, path, ref: Reference,
+                    tau0: float | None = None) -> UnicyclePTMemory:
+        """The PT target starts at ``tau0`` if given, else on the TT target:
+        ``tau(0) = tau_d(0)``; ``w_tau = 0``."""
+        return UnicyclePTMemory(tau=float(ref.tau_d if tau0 is None else tau0), w_tau=0.0)
 
     def step(self, state: VehicleState, path, ref: Reference, memory: UnicyclePTMemory,
              dt: float) -> tuple[ControlOutput, UnicyclePTMemory]:

@@ -525,7 +525,8 @@ def build_task(mission: Mission, vehicle: VehicleSpec) -> Task:
     its speed profile and schedule."""
     ctrl = vehicle.build_controller()
     return Task(controllers={vehicle.mode: ctrl}, path=mission.path, model=vehicle.model,
-                speed=vehicle.reference.speed, schedule=vehicle.reference.schedule)
+                speed=vehicle.reference.speed, schedule=vehicle.reference.schedule,
+                tau0=vehicle.tau0)
 
 
 # --------------------------------------------------------------------------------------

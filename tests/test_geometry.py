@@ -215,3 +215,17 @@ def test_scalar_fast_path_matches_array_path(path):
         sc = path.point(float(tau))
         for name in ("x", "y", "psi", "ubar", "wbar", "cc", "gc", "ubar_p", "wbar_p"):
             assert getattr(sc, name) == pytest.approx(float(getattr(arr, name)[i]), rel=1e-9, abs=1e-12), name
+
+
+@pytest.mark.parametrize("path", [
+    paths.StraightLine((1.0, -2.0), 0.4, 1.3),
+    paths.Circle((2.0, 3.0), 8.0, 0.2, -1),
+    paths.Sinusoid(),
+    paths.PolynomialPath(*paths.S_PATH_TABLE_5_2, tau_range=(0.0, 150.0)),
+    paths.OffsetPath(paths.Circle(radius_m=20.0), lateral_m=4.0),
+])
+def test_scalar_derivatives_match_array_derivatives(path):
+    for tau in (0.5, 7.0, 23.0):
+        d = path.derivatives(np.array(tau))
+        expect = [float(d[k, j]) for k in range(5) for j in range(2)]
+        np.testing.assert_allclose(path.scalar_derivatives(tau), expect, rtol=1e-7, atol=1e-9)
