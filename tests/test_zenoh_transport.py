@@ -1,0 +1,296 @@
+"""zenoh transport: separate processes exchange coordination records on loopback (multicast
+scouting off); malformed and foreign records are dropped and counted, never delivered."""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+zenoh = pytest.importorskip("zenoh")
+
+from comms.coordination import CoordRecord, encode  # noqa: E402
+from comms.zenoh_transport import (  # noqa: E402
+    CoordTransport,
+    RecordKind,
+    Reject,
+    ZenohMode,
+    coord_key,
+    frp_key,
+    make_config,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+DEADLINE_S = 40.0  # generous: the machine is shared; every wait below is on an event
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def ep(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+class Child:
+    """A transport process; its stdout JSON lines are collected by a reader thread."""
+
+    def __init__(self, args: list[str]) -> None:
+        env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "comms.zenoh_transport", *args], cwd=ROOT, env=env,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.lines: queue.Queue[dict | None] = queue.Queue()
+        self.events: list[dict] = []
+        self.stderr: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+        threading.Thread(target=lambda: self.stderr.extend(self.proc.stderr), daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.put(json.loads(line))
+        self.lines.put(None)
+
+    def pump(self, timeout: float) -> bool:
+        """Move lines into self.events, waiting up to timeout for the first; False at EOF."""
+        try:
+            item = self.lines.get(timeout=timeout)
+        except queue.Empty:
+            return True
+        while True:
+            if item is None:
+                return False
+            self.events.append(item)
+            try:
+                item = self.lines.get_nowait()
+            except queue.Empty:
+                return True
+
+    def send(self, cmd: str) -> None:
+        self.proc.stdin.write(cmd + "\n")
+        self.proc.stdin.flush()
+
+    def of(self, event: str) -> list[dict]:
+        return [e for e in self.events if e["event"] == event]
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(timeout=10)
+
+
+@pytest.fixture
+def spawn():
+    children: list[Child] = []
+
+    def _spawn(*args: str) -> Child:
+        c = Child(list(args))
+        children.append(c)
+        return c
+
+    try:
+        yield _spawn
+    finally:
+        for c in children:
+            c.kill()
+
+
+def wait_for(children, cond, what: str, deadline_s: float = DEADLINE_S) -> None:
+    """Pump children's output until cond() holds; fail naming `what` at the deadline."""
+    deadline = time.monotonic() + deadline_s
+    while not cond():
+        if time.monotonic() > deadline:
+            diag = {c.proc.args[4] if len(c.proc.args) > 4 else "?": (c.events[-3:], c.stderr[-5:])
+                    for c in children}
+            pytest.fail(f"timed out waiting for {what}: {diag}")
+        for c in children:
+            if not c.pump(0.02) and not cond():
+                pytest.fail(f"child exited early while waiting for {what}: "
+                            f"rc={c.proc.poll()} stderr={''.join(c.stderr)[-2000:]}")
+
+
+def poll_until(cond, deadline_s: float = DEADLINE_S) -> bool:
+    """Check cond every 10 ms until it holds (True) or the deadline passes (False)."""
+    deadline = time.monotonic() + deadline_s
+    pause = threading.Event()
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        pause.wait(0.01)
+    return True
+
+
+def rx_from(child: Child, sender: int) -> list[dict]:
+    return [e for e in child.of("rx") if e["sender"] == sender]
+
+
+def quit_all(children) -> list[dict]:
+    for c in children:
+        c.send("quit")
+    wait_for(children, lambda: all(c.of("final") for c in children), "final stats")
+    for c in children:
+        assert c.proc.wait(timeout=DEADLINE_S) == 0, "".join(c.stderr)
+    return [c.of("final")[0] for c in children]
+
+
+def test_three_processes_exchange_and_reject_bad_records(spawn):
+    p = [free_port() for _ in range(3)]
+    fleet = "alpha"
+    common = ["--fleet", fleet, "--period", "0.05", "--print-rx", "--no-gossip"]
+    # explicit full mesh: each listens on its port and connects to those started before
+    a = spawn("peer", "--id", "1", "--listen", ep(p[0]), "--value0", "100", "--rate", "1.0", *common)
+    b = spawn("peer", "--id", "2", "--listen", ep(p[1]), "--connect", ep(p[0]),
+              "--value0", "200", "--rate", "2.0", *common)
+    c = spawn("peer", "--id", "3", "--listen", ep(p[2]), "--connect", ep(p[0]),
+              "--connect", ep(p[1]), "--value0", "300", "--rate", "3.0", *common)
+    kids = [a, b, c]
+    ids = {a: 1, b: 2, c: 3}
+    wait_for(kids, lambda: all(k.of("ready") for k in kids), "ready")
+    wait_for(kids, lambda: all(len(rx_from(k, j)) >= 5 for k in kids for j in ids.values()
+                               if j != ids[k]), "5 records from each other vehicle")
+
+    # inject bad samples from a fourth session connected to all three
+    cfg = make_config(ZenohMode.PEER, [], [ep(x) for x in p], gossip=False)
+    good_foreign = encode(CoordRecord.at(9, 0, 1.0, 666.0))
+    corrupted = bytearray(encode(CoordRecord.at(9, 1, 1.0, 666.0)))
+    corrupted[9] ^= 0x10
+    bad = {
+        Reject.MALFORMED: [(coord_key(fleet, 9), b"\x01garbage"), (coord_key(fleet, 9), bytes(corrupted)),
+                           (coord_key(fleet, 9), good_foreign + b"\x00")],
+        Reject.FOREIGN_FLEET: [(coord_key("beta", 9), good_foreign), (frp_key("beta"), good_foreign)],
+        Reject.SENDER_MISMATCH: [(coord_key(fleet, 8), good_foreign)],
+        Reject.BAD_KEY: [(f"fleet/{fleet}/nine/coord", good_foreign)],
+    }
+    # (OWN_ID is tested in process: a record with a child's own id on its own key is, for
+    # the other children, a valid record of that vehicle, as on a real shared medium)
+    checked = [r for r in Reject if r is not Reject.OWN_ID]
+    with zenoh.open(cfg) as inj:
+        def counts_ok() -> bool:
+            for k in kids:
+                st = k.of("stats")
+                if not st or any(st[-1]["rejected"][r.value] < 1 for r in checked):
+                    return False
+            return True
+
+        deadline = time.monotonic() + DEADLINE_S
+        while not counts_ok():
+            assert time.monotonic() < deadline, [k.of("stats")[-1:] for k in kids]
+            for samples in bad.values():
+                for key, data in samples:
+                    inj.put(key, data)
+            for k in kids:
+                k.send("stats")
+            n_stats = [len(k.of("stats")) for k in kids]
+            wait_for(kids, lambda: all(len(k.of("stats")) > n for k, n in zip(kids, n_stats)),
+                     "stats reply")
+
+    finals = quit_all(kids)
+    for k, fin in zip(kids, finals):
+        me = ids[k]
+        rx = k.of("rx")
+        # nothing bad was ever delivered
+        assert all(e["value"] != 666.0 for e in rx)
+        assert {e["sender"] for e in rx} == set(ids.values()) - {me}
+        assert all(e["kind"] == RecordKind.COORD.value for e in rx)
+        # bytes per message, measured at the receiver
+        assert all(e["bytes"] == 16 for e in rx)
+        assert fin["received"] == len(rx) and fin["received_bytes"] == 16 * len(rx)
+        assert fin["published_bytes"] == 16 * fin["published"] and fin["published"] >= 5
+        for r in checked:
+            assert fin["rejected"][r.value] >= 1, (me, r, fin)
+        assert fin["rejected"][Reject.OWN_ID.value] == 0
+        # per sender: in order (reliable TCP), values are value0 + rate t to float32
+        for j in set(ids.values()) - {me}:
+            seqs = [e["seq"] for e in rx_from(k, j)]
+            assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+            for e in rx_from(k, j):
+                want = np.float32(100.0 * j + j * e["t_ms"] * 1e-3)
+                assert abs(e["value"] - float(want)) <= 1e-4 * abs(float(want))
+                assert e["aux"] == float(j)
+
+
+def test_clients_through_a_router(spawn):
+    port = free_port()
+    r = spawn("router", "--listen", ep(port))
+    wait_for([r], lambda: bool(r.of("ready")), "router ready")
+    common = ["--fleet", "beta", "--mode", "client", "--connect", ep(port), "--period", "0.05",
+              "--print-rx"]
+    x = spawn("peer", "--id", "11", *common)
+    y = spawn("peer", "--id", "12", *common)
+    kids = [r, x, y]
+    wait_for(kids, lambda: len(rx_from(x, 12)) >= 5 and len(rx_from(y, 11)) >= 5,
+             "5 records each way through the router")
+    fin = quit_all([x, y])
+    assert all(f["peers"] >= 1 for f in fin)  # the router
+    assert all(f["rejected"][Reject.MALFORMED.value] == 0 for f in fin)
+    assert all(e["bytes"] == 16 for e in x.of("rx") + y.of("rx"))
+    r.send("quit")
+    wait_for([r], lambda: bool(r.of("final")), "router final")
+    assert r.proc.wait(timeout=DEADLINE_S) == 0
+
+
+def test_in_process_queue_overflow_scope_and_frp():
+    port = free_port()
+    with CoordTransport("gamma", 1, [ep(port)], queue_size=2, hear_other_fleets=False) as rx, \
+            CoordTransport("gamma", 2, connect=[ep(port)]) as tx, \
+            CoordTransport("delta", 3, connect=[ep(port)]) as other:
+        assert rx.wait_for_peers(2, DEADLINE_S) and tx.wait_for_subscribers(DEADLINE_S)
+        for k in range(5):
+            assert tx.publish(CoordRecord.at(2, k, float(k), 10.0 + k)) == 16
+        tx.publish_frp(CoordRecord.at(2, 0, 5.0, 42.0, 0.5))
+        other.publish(CoordRecord.at(3, 0, 1.0, 666.0))  # other fleet: not subscribed to
+        with zenoh.open(make_config(ZenohMode.PEER, [], [ep(port)], gossip=False)) as inj:
+            # a record carrying rx's own id on its own key: an echo or an id clash
+            own = encode(CoordRecord.at(1, 0, 1.0, 666.0))
+            assert poll_until(lambda: (inj.put(coord_key("gamma", 1), own),
+                                       rx.stats().rejected[Reject.OWN_ID] >= 1)[1])
+        assert poll_until(lambda: rx.stats().received >= 6), rx.stats()
+        st = rx.stats()
+        kept = rx.drain()
+        assert st.received == 6 and st.received_bytes == 96
+        # hear_other_fleets=False: delta's key never arrives; only the own-id echo(es)
+        assert st.rejected_total == st.rejected[Reject.OWN_ID] >= 1
+        # bounded queue: the two newest records were kept, the rest counted as overflow
+        assert len(kept) == 2 and st.overflow == 4
+        frp = [r for r in kept if r.kind is RecordKind.FRP]
+        assert len(frp) == 1 and frp[0].record.value == 42.0 and frp[0].key == "fleet/gamma/frp"
+        assert all(r.record.value != 666.0 for r in kept)
+        with pytest.raises(ValueError, match="record sender 1 is not this transport's vehicle id 2"):
+            tx.publish(CoordRecord.at(1, 0, 0.0, 0.0))
+    assert rx.closed and tx.closed
+    rx.close()  # idempotent
+
+
+@pytest.mark.parametrize("make,msg", [
+    (lambda: coord_key("a/b", 1), r"fleet = 'a/b': expected 1\.\.64 characters"),
+    (lambda: coord_key("a*", 1), r"fleet = 'a\*'"),
+    (lambda: coord_key("f", 0), r"vehicle_id = 0: expected a MAVLink system id in 1\.\.250"),
+    (lambda: make_config(ZenohMode.CLIENT), r"mode CLIENT needs a connect endpoint"),
+    (lambda: make_config(listen="tcp/127.0.0.1:1"), r"listen = 'tcp/127\.0\.0\.1:1': expected a list"),
+    (lambda: make_config(connect=["127.0.0.1:1"]), r"connect: '127\.0\.0\.1:1': expected an endpoint"),
+    (lambda: make_config("peer"), r"mode = 'peer': expected a ZenohMode"),
+    (lambda: CoordTransport("f", 251), r"vehicle_id = 251"),
+    (lambda: CoordTransport("f", 1, queue_size=0), r"queue_size = 0: expected an integer >= 1"),
+])
+def test_bad_arguments(make, msg):
+    with pytest.raises(ValueError, match=msg):
+        make()
+
+
+def test_config_disables_multicast_scouting():
+    cfg = make_config(ZenohMode.PEER, [ep(7501)], [ep(7502)], gossip=False)
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(cfg.get_json("scouting/gossip/enabled")) is False
+    assert json.loads(cfg.get_json("mode")) == "peer"
+    assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7501"]
+    assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7502"]
