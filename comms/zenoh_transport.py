@@ -59,13 +59,12 @@ import re
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
 import zenoh
 
 from comms.coordination import (
-    RECORD_SIZE,
     SENDER_MAX,
     SENDER_MIN,
     CoordRecord,

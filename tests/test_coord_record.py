@@ -116,6 +116,22 @@ def test_decode_bad_crc_every_single_bit_flip():
             decode(bytes(bad))
 
 
+def test_decode_bad_crc_every_double_bit_flip():
+    good = _good()
+    ok = 0
+    for i in range(8, 128):
+        for j in range(i + 1, 128):
+            bad = bytearray(good)
+            bad[i // 8] ^= 1 << (i % 8)
+            bad[j // 8] ^= 1 << (j % 8)
+            try:
+                decode(bytes(bad))
+                ok += 1
+            except RecordError:
+                pass
+    assert ok == 0
+
+
 @pytest.mark.parametrize("sender", [0, 251, 255])
 def test_decode_bad_sender(sender):
     body = bytearray(_good()[:14])

@@ -294,3 +294,22 @@ def test_config_disables_multicast_scouting():
     assert json.loads(cfg.get_json("mode")) == "peer"
     assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7501"]
     assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7502"]
+
+
+def test_gossip_star_connects_leaves_without_multicast():
+    """With unicast gossip on, two vehicles that both connect only to a third reach each other."""
+    pa, pb, pc = free_port(), free_port(), free_port()
+    with CoordTransport("eps", 1, [ep(pa)]) as hub, \
+            CoordTransport("eps", 2, [ep(pb)], connect=[ep(pa)]) as b, \
+            CoordTransport("eps", 3, [ep(pc)], connect=[ep(pa)]) as c:
+        assert b.wait_for_peers(2, DEADLINE_S) and c.wait_for_peers(2, DEADLINE_S)
+        assert hub.zid() in b.peers() and c.zid() in b.peers()
+        seq = [0]
+
+        def heard() -> bool:
+            c.publish(CoordRecord.at(3, seq[0], seq[0] * 0.1, 7.0))
+            seq[0] += 1
+            return b.recv(timeout=0.05) is not None
+
+        assert poll_until(heard)
+        assert b.stats().received >= 1 and b.stats().rejected_total == 0
