@@ -61,10 +61,14 @@ class PathPoint:
     wbar_p: float
 
 
-def _point_from(tau, x, y, x1, y1, x2, y2, x3, y3) -> PathPoint:
-    """:class:`PathPoint` from scalar derivatives (the formulas of the module doc)."""
+def _point_from(tau, x, y, x1, y1, x2, y2, x3, y3, sqrt=math.sqrt,
+                atan2=math.atan2) -> PathPoint:
+    """:class:`PathPoint` from derivatives (the formulas of the module doc).
+
+    Scalars by default; pass ``sqrt=np.sqrt, atan2=np.arctan2`` for arrays.
+    """
     q = x1 * x1 + y1 * y1
-    ubar = math.sqrt(q)
+    ubar = sqrt(q)
     num = x1 * y2 - x2 * y1
     wbar = num / q
     q_p = 2.0 * (x1 * x2 + y1 * y2)
@@ -73,7 +77,7 @@ def _point_from(tau, x, y, x1, y1, x2, y2, x3, y3) -> PathPoint:
     ubar_p = 0.5 * q_p / ubar
     cc = wbar / ubar
     gc = (wbar_p * ubar - wbar * ubar_p) / q / ubar
-    return PathPoint(tau, x, y, x1, y1, math.atan2(y1, x1), ubar, wbar, cc, gc, ubar_p, wbar_p)
+    return PathPoint(tau, x, y, x1, y1, atan2(y1, x1), ubar, wbar, cc, gc, ubar_p, wbar_p)
 
 
 class Path:
@@ -115,23 +119,8 @@ class Path:
         if isinstance(tau, (float, int)) and not isinstance(tau, bool):
             return self._point_scalar(float(tau))
         d = self.derivatives(tau)
-        x, y = d[0, 0], d[0, 1]
-        x1, y1 = d[1, 0], d[1, 1]
-        x2, y2 = d[2, 0], d[2, 1]
-        x3, y3 = d[3, 0], d[3, 1]
-        q = x1 * x1 + y1 * y1
-        ubar = np.sqrt(q)
-        num = x1 * y2 - x2 * y1
-        wbar = num / q
-        q_p = 2.0 * (x1 * x2 + y1 * y2)
-        num_p = x1 * y3 - x3 * y1
-        wbar_p = (num_p * q - num * q_p) / (q * q)
-        ubar_p = 0.5 * q_p / ubar
-        cc = wbar / ubar
-        cc_p = (wbar_p * ubar - wbar * ubar_p) / q
-        gc = cc_p / ubar
-        psi = np.arctan2(y1, x1)
-        return PathPoint(tau, x, y, x1, y1, psi, ubar, wbar, cc, gc, ubar_p, wbar_p)
+        return _point_from(tau, d[0, 0], d[0, 1], d[1, 0], d[1, 1], d[2, 0], d[2, 1],
+                           d[3, 0], d[3, 1], sqrt=np.sqrt, atan2=np.arctan2)
 
     def _point_scalar(self, tau: float) -> PathPoint:
         x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)[:8]
