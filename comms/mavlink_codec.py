@@ -1,0 +1,468 @@
+"""MAVLink message encoding for the vehicle endpoint: the one place where values meet the wire.
+
+The vehicle (``vehicle_sim.sitl``) describes itself with plain value objects whose field
+names carry their units (:class:`VehicleSnapshot`, :class:`NavOutput`); the functions
+here turn them into pymavlink (common dialect, MAVLink 2) message objects. Nothing else
+in the project builds telemetry messages field by field, so the unit conversions (rad to
+cdeg, m to 1e-7 deg, m/s to cm/s, s to ms, thrust to PWM) are all in this module.
+
+Telemetry streams (:data:`STREAMS`): each has a message id, a default rate in Hz of
+*simulation* time (at speed-up K the wall-clock rate is K times higher, as in ArduPilot's
+SITL) and an encoder that returns the messages of one emission (NAMED_VALUE_FLOAT sends
+three named values per emission). ``docs/mavlink.md`` lists them.
+
+Local frame and home: positions are local NED metres from a home point; latitude and
+longitude come from :class:`LocalGeo`, a tangent-plane (flat-earth) conversion with the
+WGS-84 radii of curvature at home (error below 1 cm at 1 km from home, far below the
+1.1 cm resolution of a 1e-7 degree integer).
+
+PROTOCOL_VERSION (id 300) is missing from pymavlink 2.4.50's dialects although the
+common dialect's MAV_CMD_REQUEST_PROTOCOL_VERSION asks for it; :class:`ProtocolVersionMessage`
+defines it from the MAVLink definition (CRC extra 217, checked against pymavlink's own
+generator in the tests) and registers it in the dialect's decoding map so that both ends
+decode it.
+"""
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+from pymavlink.dialects.v20 import common as mavlink
+
+__all__ = [
+    "mavlink",
+    "NavOutput",
+    "VehicleSnapshot",
+    "LocalGeo",
+    "StreamSpec",
+    "STREAMS",
+    "STREAM_BY_ID",
+    "NAMED_FLOAT_NAMES",
+    "ProtocolVersionMessage",
+    "MSG_ID_PROTOCOL_VERSION",
+    "statustext_messages",
+    "encode_heartbeat",
+    "encode_autopilot_version",
+    "encode_protocol_version",
+    "encode_home_position",
+    "thrust_to_pwm",
+    "time_boot_ms",
+    "CAPABILITIES",
+    "FIRMWARE_VERSION",
+]
+
+#: Software version reported in AUTOPILOT_VERSION (major, minor, patch).
+FIRMWARE_VERSION = (0, 1, 0)
+
+#: MAV_PROTOCOL_CAPABILITY flags the vehicle reports.
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+#: Names of the NAMED_VALUE_FLOAT stream, in emission order (at most 10 characters).
+NAMED_FLOAT_NAMES = ("PATH_TAU", "BETA", "COORD_ERR")
+
+_RAD2DEG = 180.0 / math.pi
+
+
+# --------------------------------------------------------------------------------------
+# PROTOCOL_VERSION (id 300), absent from pymavlink 2.4.50
+# --------------------------------------------------------------------------------------
+MSG_ID_PROTOCOL_VERSION = 300
+
+
+class ProtocolVersionMessage(mavlink.MAVLink_message):
+    """PROTOCOL_VERSION (300): version, min_version, max_version (MAVLink version x 100),
+    spec_version_hash and library_version_hash (8 bytes each)."""
+
+    id = MSG_ID_PROTOCOL_VERSION
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash",
+                  "library_version_hash"]
+    ordered_fieldnames = fieldnames
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: dict = {}
+    fieldenums_by_name: dict = {}
+    fieldunits_by_name: dict = {}
+    native_format = bytearray(b"<HHHBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 1, 1, 8, 8]
+    array_lengths = [0, 0, 0, 8, 8]
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8B8B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version: int, min_version: int, max_version: int,
+                 spec_version_hash: Sequence[int], library_version_hash: Sequence[int]):
+        mavlink.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = None
+        self._instance_offset = -1
+        self.version = version
+        self.min_version = min_version
+        self.max_version = max_version
+        self.spec_version_hash = list(spec_version_hash)
+        self.library_version_hash = list(library_version_hash)
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra,
+                          self.unpacker.pack(self.version, self.min_version, self.max_version,
+                                             *self.spec_version_hash,
+                                             *self.library_version_hash),
+                          force_mavlink1=force_mavlink1)
+
+
+mavlink.mavlink_map.setdefault(MSG_ID_PROTOCOL_VERSION, ProtocolVersionMessage)
+
+
+# --------------------------------------------------------------------------------------
+# Value objects
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class NavOutput:
+    """What NAV_CONTROLLER_OUTPUT reports while a path law runs.
+
+    Attributes
+    ----------
+    xtrack_m : float
+        Cross-track error ``ye`` of the running law, m (signed as the law defines it:
+        the second coordinate of the vehicle in the target's Serret-Frenet frame).
+    nav_bearing_rad : float
+        Desired course: the path's tangent heading at the virtual target (rad, NED).
+    target_bearing_rad : float
+        Bearing from the vehicle to the virtual target (rad, NED).
+    wp_dist_m : float
+        Distance along the path from the virtual target to the next waypoint, or to the
+        end of a finite path (m; 0 when neither exists).
+    speed_error_m_s : float
+        Surge speed minus its command (m/s).
+    """
+
+    xtrack_m: float
+    nav_bearing_rad: float
+    target_bearing_rad: float
+    wp_dist_m: float
+    speed_error_m_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleSnapshot:
+    """The vehicle at one instant, in SI units, as the telemetry encoders need it.
+
+    Attributes
+    ----------
+    time_s : float
+        Simulation time since start, s (every ``time_boot_ms`` is this).
+    unix_time_us : int
+        Simulated UNIX time, microseconds (wall clock at start plus ``time_s``).
+    custom_mode : int
+        Autopilot mode number (``autopilot.loop.Mode`` value).
+    mode_flags : int
+        MAV_MODE_FLAG bits of the mode (the encoder adds CUSTOM_MODE_ENABLED and, when
+        armed, SAFETY_ARMED).
+    armed : bool
+    system_state : int
+        MAV_STATE.
+    x_m, y_m, psi_rad : float
+        Local NED pose (m, m, rad).
+    u_m_s, v_m_s, r_rad_s : float
+        Body velocities (m/s, m/s, rad/s).
+    vn_m_s, ve_m_s : float
+        Velocity over ground in NED, m/s.
+    nav : NavOutput or None
+        Path-law figures (None outside the path modes: NAV_CONTROLLER_OUTPUT then
+        reports zeros).
+    path_param, side_slip_rad, coord_error : float
+        The NAMED_VALUE_FLOAT values (nan when not defined).
+    servo_pwm : tuple of int
+        One PWM value (us) per thruster, table order.
+    mission_seq, mission_total, mission_state, mission_mode : int
+        MISSION_CURRENT fields (MISSION_STATE, and 1 = in mission mode, 2 = suspended).
+    sensors_present, sensors_enabled, sensors_health : int
+        MAV_SYS_STATUS_SENSOR bitmasks.
+    load_permille : int
+        Busy share of the main loop over the last second, 0..1000.
+    errors_comm : int
+        Rejected input (bad frames, MAVLink 1, foreign targets, bad signatures,
+        non-finite fields); saturates at 65535 on the wire.
+    errors_count : tuple of 4 int
+        SYS_STATUS errors_count1..4 (see docs/mavlink.md).
+    failsafe_flags : int
+        Latched failsafe bits (NAMED_VALUE_INT ``FAILSAFE``).
+    """
+
+    time_s: float
+    unix_time_us: int
+    custom_mode: int
+    mode_flags: int
+    armed: bool
+    system_state: int
+    x_m: float
+    y_m: float
+    psi_rad: float
+    u_m_s: float
+    v_m_s: float
+    r_rad_s: float
+    vn_m_s: float
+    ve_m_s: float
+    nav: NavOutput | None = None
+    path_param: float = math.nan
+    side_slip_rad: float = math.nan
+    coord_error: float = math.nan
+    servo_pwm: tuple[int, ...] = ()
+    mission_seq: int = 0
+    mission_total: int = 0
+    mission_state: int = 0
+    mission_mode: int = 0
+    sensors_present: int = 0
+    sensors_enabled: int = 0
+    sensors_health: int = 0
+    load_permille: int = 0
+    errors_comm: int = 0
+    errors_count: tuple[int, int, int, int] = (0, 0, 0, 0)
+    failsafe_flags: int = 0
+
+
+# --------------------------------------------------------------------------------------
+# Geography
+# --------------------------------------------------------------------------------------
+_WGS84_A = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+
+@dataclass(frozen=True)
+class LocalGeo:
+    """Tangent-plane conversion between local NED metres and latitude/longitude.
+
+    Parameters
+    ----------
+    lat0_deg, lon0_deg : float
+        Home, degrees (latitude in [-90, 90], longitude in [-180, 180]).
+    """
+
+    lat0_deg: float = 0.0
+    lon0_deg: float = 0.0
+    _m_per_rad_lat: float = field(init=False, repr=False)
+    _m_per_rad_lon: float = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        for name, lim in (("lat0_deg", 90.0), ("lon0_deg", 180.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and abs(v) <= lim):
+                raise ValueError(f"{name}: expected a finite angle in [-{lim:g}, {lim:g}] deg, "
+                                 f"got {v!r}")
+        phi = math.radians(self.lat0_deg)
+        s2 = math.sin(phi) ** 2
+        w = math.sqrt(1.0 - _WGS84_E2 * s2)
+        meridian = _WGS84_A * (1.0 - _WGS84_E2) / w ** 3
+        prime = _WGS84_A / w
+        object.__setattr__(self, "_m_per_rad_lat", meridian)
+        object.__setattr__(self, "_m_per_rad_lon", max(prime * math.cos(phi), 1e-3))
+
+    def to_global(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """``(lat_deg, lon_deg)`` of a local point."""
+        lat = self.lat0_deg + math.degrees(north_m / self._m_per_rad_lat)
+        lon = self.lon0_deg + math.degrees(east_m / self._m_per_rad_lon)
+        lon = (lon + 180.0) % 360.0 - 180.0
+        return lat, lon
+
+    def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """``(north_m, east_m)`` of a latitude/longitude (nearest longitude branch)."""
+        dlon = (lon_deg - self.lon0_deg + 180.0) % 360.0 - 180.0
+        return (math.radians(lat_deg - self.lat0_deg) * self._m_per_rad_lat,
+                math.radians(dlon) * self._m_per_rad_lon)
+
+
+# --------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------
+def time_boot_ms(time_s: float) -> int:
+    """Simulation time as MAVLink's ``time_boot_ms`` (uint32, wraps after 49.7 days)."""
+    return int(time_s * 1000.0) & 0xFFFFFFFF
+
+
+def _f(x: float) -> float:
+    """A float field: non-finite values are sent as 0 (a NaN on the wire helps no GCS)."""
+    return x if math.isfinite(x) else 0.0
+
+
+def _clamp_int(x: float, lo: int, hi: int) -> int:
+    if not math.isfinite(x):
+        return 0
+    return max(lo, min(hi, int(round(x))))
+
+
+def _cdeg_0_36000(angle_rad: float) -> int:
+    d = math.degrees(angle_rad) % 360.0
+    return _clamp_int(d * 100.0, 0, 35999)
+
+
+def _deg_pm180(angle_rad: float) -> int:
+    d = (math.degrees(angle_rad) + 180.0) % 360.0 - 180.0
+    return _clamp_int(d, -180, 180)
+
+
+def thrust_to_pwm(thrust_n: float, lo_n: float, hi_n: float) -> int:
+    """PWM (us) of a thruster: 1500 at zero thrust, 1900 at the forward limit ``hi_n``
+    (> 0), 1100 at the reverse limit ``lo_n`` (< 0), linear in between."""
+    if thrust_n >= 0.0:
+        frac = thrust_n / hi_n if hi_n > 0.0 else 0.0
+    else:
+        frac = -thrust_n / lo_n if lo_n < 0.0 else 0.0
+    return _clamp_int(1500.0 + 400.0 * max(-1.0, min(1.0, frac)), 1100, 1900)
+
+
+# --------------------------------------------------------------------------------------
+# Encoders
+# --------------------------------------------------------------------------------------
+def encode_heartbeat(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    base = s.mode_flags | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if s.armed:
+        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    return [mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_GENERIC, base & 0xFF,
+        s.custom_mode & 0xFFFFFFFF, s.system_state, 3)]
+
+
+def _sys_status(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    e = [min(max(int(v), 0), 65535) for v in s.errors_count]
+    return [mavlink.MAVLink_sys_status_message(
+        s.sensors_present, s.sensors_enabled, s.sensors_health,
+        min(max(int(s.load_permille), 0), 1000), 65535, -1, -1, 0,
+        min(max(int(s.errors_comm), 0), 65535), e[0], e[1], e[2], e[3])]
+
+
+def _system_time(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    return [mavlink.MAVLink_system_time_message(int(s.unix_time_us), time_boot_ms(s.time_s))]
+
+
+def _attitude(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    psi = (s.psi_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return [mavlink.MAVLink_attitude_message(time_boot_ms(s.time_s), 0.0, 0.0, _f(psi), 0.0,
+                                             0.0, _f(s.r_rad_s))]
+
+
+def _local_position(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    return [mavlink.MAVLink_local_position_ned_message(
+        time_boot_ms(s.time_s), _f(s.x_m), _f(s.y_m), 0.0, _f(s.vn_m_s), _f(s.ve_m_s), 0.0)]
+
+
+def _global_position(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    geo = geo or LocalGeo()
+    lat, lon = geo.to_global(_f(s.x_m), _f(s.y_m))
+    return [mavlink.MAVLink_global_position_int_message(
+        time_boot_ms(s.time_s), _clamp_int(lat * 1e7, -900000000, 900000000),
+        _clamp_int(lon * 1e7, -1800000000, 1800000000), 0, 0,
+        _clamp_int(s.vn_m_s * 100.0, -32768, 32767), _clamp_int(s.ve_m_s * 100.0, -32768, 32767),
+        0, _cdeg_0_36000(s.psi_rad))]
+
+
+def _nav_controller(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    n = s.nav
+    if n is None:
+        return [mavlink.MAVLink_nav_controller_output_message(0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)]
+    return [mavlink.MAVLink_nav_controller_output_message(
+        0.0, 0.0, _deg_pm180(n.nav_bearing_rad), _deg_pm180(n.target_bearing_rad),
+        _clamp_int(n.wp_dist_m, 0, 65535), 0.0, _f(n.speed_error_m_s), _f(n.xtrack_m))]
+
+
+def _servo_output(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    ch = list(s.servo_pwm[:16]) + [0] * (16 - min(16, len(s.servo_pwm)))
+    usec = int(s.time_s * 1e6) & 0xFFFFFFFF
+    return [mavlink.MAVLink_servo_output_raw_message(usec, 0, *ch)]
+
+
+def _mission_current(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    return [mavlink.MAVLink_mission_current_message(
+        min(max(s.mission_seq, 0), 65535), min(max(s.mission_total, 0), 65535),
+        s.mission_state, s.mission_mode)]
+
+
+def _named_floats(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    t = time_boot_ms(s.time_s)
+    vals = (s.path_param, s.side_slip_rad, s.coord_error)
+    return [mavlink.MAVLink_named_value_float_message(t, name.encode(), v if math.isfinite(v) else math.nan)
+            for name, v in zip(NAMED_FLOAT_NAMES, vals)]
+
+
+def _named_ints(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    return [mavlink.MAVLink_named_value_int_message(time_boot_ms(s.time_s), b"FAILSAFE",
+                                                    int(s.failsafe_flags))]
+
+
+def _vfr_hud(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    gs = math.hypot(_f(s.vn_m_s), _f(s.ve_m_s))
+    heading = _cdeg_0_36000(s.psi_rad) // 100
+    return [mavlink.MAVLink_vfr_hud_message(_f(math.hypot(s.u_m_s, s.v_m_s)), gs, heading,
+                                            0, 0.0, 0.0)]
+
+
+def encode_autopilot_version(sysid: int) -> mavlink.MAVLink_autopilot_version_message:
+    major, minor, patch = FIRMWARE_VERSION
+    sw = (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+    return mavlink.MAVLink_autopilot_version_message(
+        CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, int(sysid), [0] * 18)
+
+
+def encode_protocol_version() -> ProtocolVersionMessage:
+    return ProtocolVersionMessage(200, 200, 200, [0] * 8, [0] * 8)
+
+
+def encode_home_position(geo: LocalGeo, time_s: float) -> mavlink.MAVLink_home_position_message:
+    return mavlink.MAVLink_home_position_message(
+        _clamp_int(geo.lat0_deg * 1e7, -900000000, 900000000),
+        _clamp_int(geo.lon0_deg * 1e7, -1800000000, 1800000000), 0, 0.0, 0.0, 0.0,
+        [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(time_s * 1e6))
+
+
+def statustext_messages(severity: int, text: str, chunk_id: int) -> list:
+    """STATUSTEXT messages for ``text``: one when it fits 50 characters, otherwise
+    chunks of 50 sharing ``id = chunk_id`` (1..65535) with ``chunk_seq`` 0, 1, ...
+    (MAVLink 2 extension; the last chunk is shorter than 50 or followed by none)."""
+    raw = text.encode("utf-8", "replace")
+    if len(raw) <= 50:
+        return [mavlink.MAVLink_statustext_message(severity, raw, 0, 0)]
+    out = []
+    for i in range(0, len(raw), 50):
+        out.append(mavlink.MAVLink_statustext_message(severity, raw[i:i + 50], chunk_id,
+                                                      i // 50))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Stream registry
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StreamSpec:
+    """One telemetry stream: message id, name, default rate (Hz of simulation time) and
+    its encoder ``(snapshot, geo) -> list of messages``."""
+
+    msg_id: int
+    name: str
+    default_hz: float
+    encode: Callable[[VehicleSnapshot, LocalGeo | None], list]
+
+
+STREAMS: tuple[StreamSpec, ...] = (
+    StreamSpec(mavlink.MAVLINK_MSG_ID_HEARTBEAT, "HEARTBEAT", 1.0, encode_heartbeat),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_SYS_STATUS, "SYS_STATUS", 1.0, _sys_status),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, "SYSTEM_TIME", 1.0, _system_time),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_ATTITUDE, "ATTITUDE", 10.0, _attitude),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, "LOCAL_POSITION_NED", 10.0,
+               _local_position),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, "GLOBAL_POSITION_INT", 5.0,
+               _global_position),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT, "NAV_CONTROLLER_OUTPUT", 5.0,
+               _nav_controller),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, "SERVO_OUTPUT_RAW", 5.0, _servo_output),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, "MISSION_CURRENT", 1.0, _mission_current),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, "NAMED_VALUE_FLOAT", 5.0, _named_floats),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT, "NAMED_VALUE_INT", 1.0, _named_ints),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_VFR_HUD, "VFR_HUD", 2.0, _vfr_hud),
+)
+
+STREAM_BY_ID: dict[int, StreamSpec] = {s.msg_id: s for s in STREAMS}

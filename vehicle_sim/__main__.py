@@ -1,0 +1,234 @@
+"""Start one simulated vehicle: ``auv-sitl`` (console script) or ``python -m vehicle_sim``.
+
+::
+
+    auv-sitl --id N [--mission FILE.toml] [--mavlink udpin:127.0.0.1:PORT]
+             [--gcs udpout:HOST:PORT] [--speedup K] [--home LAT,LON] [--duration S]
+             [--signing-key FILE] [--mission-timeout S] [--mission-retries N]
+             [--print-params]
+
+The vehicle listens on ``udpin:127.0.0.1:(14560 + N)`` by default and speaks the
+contract of ``docs/mavlink.md``. Exit status: 0 after SIGINT/SIGTERM or ``--duration``,
+2 for bad arguments or an invalid mission (the message names the problem), 1 when the
+vehicle cannot start (e.g. the port is taken).
+
+Mission file: the vehicle with id N of the mission (its model, controller, gains,
+actuation, start state, rates, thrusters and current) and the mission's path, which the
+vehicle holds as its initial path (replaced by a MAVLink mission upload). The mission's
+duration, seed, report settings and other vehicles are not used; a speed profile
+contributes its first speed as the cruise speed. Without ``--mission`` the vehicle is
+:func:`default_mission`: the chapter-6 unicycle model with its thrusters, the unicycle
+TT/PF/PT laws, 50 Hz control, starting at home at rest, with no path (upload one).
+
+Layering: ``vehicle_sim`` may import ``autopilot`` and ``comms`` only. The single
+exception is here: :func:`main` (and the helpers it calls) import ``fleet.mission``
+(the one reader of the mission format) and ``fleet.sim.VehicleRun`` (the one assembly of
+a vehicle from a mission, shared with the in-process runner) lazily, inside the
+functions, so that importing ``vehicle_sim`` never imports ``fleet``.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import math
+import sys
+import threading
+from typing import Any, Sequence
+
+__all__ = ["main", "build_parser", "default_mission", "build_setup", "DEFAULT_PORT_BASE"]
+
+#: Vehicle N listens on 127.0.0.1:(DEFAULT_PORT_BASE + N) by default.
+DEFAULT_PORT_BASE = 14560
+
+
+def default_mission(vehicle_id: int) -> dict:
+    """The mission (as parsed TOML) of a vehicle started without ``--mission``.
+
+    Its ``[path]`` is a placeholder the vehicle drops: it starts with no path.
+    """
+    return {
+        "mission": {"name": f"sitl-{vehicle_id}", "duration_s": 1.0},
+        "sim": {"physics_dt_s": 0.01, "control_rate_hz": 50.0},
+        "path": {"type": "line"},
+        "world": {"thrusters": {"enabled": True, "time_constant_s": 0.1}},
+        "defaults": {"model": "unicycle-ch6", "controller": "unicycle-pf",
+                     "reference": {"speed_m_s": 1.0}},
+        "vehicle": [{"id": vehicle_id,
+                     "start": {"x": 0.0, "y": 0.0, "psi": 0.0, "u": 0.0}}],
+    }
+
+
+def _home(text: str) -> tuple[float, float]:
+    try:
+        lat_s, lon_s = text.split(",")
+        lat, lon = float(lat_s), float(lon_s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--home {text!r}: expected LAT,LON in degrees") from None
+    if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
+        raise argparse.ArgumentTypeError(
+            f"--home {text!r}: expected latitude in [-90, 90] and longitude in [-180, 180]")
+    return lat, lon
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number >= 0")
+    return v
+
+
+def _pos_float(text: str) -> float:
+    v = _nonneg_float(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number > 0")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="auv-sitl",
+                                description="One simulated AUV speaking MAVLink 2 (docs/mavlink.md).")
+    p.add_argument("--id", type=int, required=True, help="vehicle id = MAVLink system id (1..250)")
+    p.add_argument("--mission", metavar="FILE.toml", help="mission file (docs/mission.md)")
+    p.add_argument("--mavlink", metavar="udpin:HOST:PORT",
+                   help="where to listen (default udpin:127.0.0.1:14560+ID)")
+    p.add_argument("--gcs", action="append", default=[], metavar="udpout:HOST:PORT",
+                   help="ground station to push to from the start (repeatable)")
+    p.add_argument("--speedup", type=_nonneg_float, default=1.0, metavar="K",
+                   help="simulation speed over wall clock (default 1; 0 = as fast as possible)")
+    p.add_argument("--home", type=_home, default=(0.0, 0.0), metavar="LAT,LON",
+                   help="home position in degrees (default 0,0)")
+    p.add_argument("--duration", type=_pos_float, default=None, metavar="S",
+                   help="stop after S seconds of simulation time (default: run until signalled)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key file (32 bytes, 64 hex digits or a passphrase)")
+    p.add_argument("--mission-timeout", type=_pos_float, default=1.5, metavar="S",
+                   help="mission upload: wall-clock seconds before re-requesting an item (1.5)")
+    p.add_argument("--mission-retries", type=int, default=5, metavar="N",
+                   help="mission upload: re-requests before giving up (5)")
+    p.add_argument("--print-params", action="store_true",
+                   help="print the parameter table (Markdown) and exit")
+    return p
+
+
+def build_setup(mission: Any, spec: Any, *, has_path: bool = True):
+    """The :class:`vehicle_sim.sitl.VehicleSetup` of one mission vehicle.
+
+    The assembly is :class:`fleet.sim.VehicleRun` (imported here, see the module
+    docstring); the controllers of the vehicle's other path modes are built from the
+    laws registered for its model kind with their default gains (the mission's law keeps
+    the mission's gains).
+    """
+    from fleet.mission import LAWS
+    from fleet.sim import VehicleRun
+
+    from .sitl import PathPlan, PlanKind, VehicleSetup
+
+    run = VehicleRun(mission, spec)
+    controllers = dict(run.task.controllers)
+    kind = spec.model.kind
+    for law_kind, info in LAWS.items():
+        if info.vehicle is not kind or info.mode in controllers:
+            continue
+        try:
+            other = dataclasses.replace(spec, controller=law_kind, mode=info.mode,
+                                        gains=dict(info.gains_defaults), options={})
+            ctrl = other.build_controller()
+            if hasattr(ctrl, "gains") and hasattr(ctrl.gains, "actuation"):
+                ctrl = dataclasses.replace(ctrl, gains=dataclasses.replace(
+                    ctrl.gains, actuation=spec.actuation))
+        except Exception as exc:  # a law not installed, or not valid for this model
+            print(f"auv-sitl: note: no {info.mode.name} law ({law_kind.value}: {exc})",
+                  file=sys.stderr)
+            continue
+        controllers[info.mode] = ctrl
+    speed = float(spec.reference.speed.value(0.0)[0])
+    plan = PathPlan()
+    if has_path:
+        path = mission.path
+        sched = spec.reference.schedule
+        closed = bool(getattr(path, "closed", False))
+        tau_end = math.inf if closed else float(path.tau_max)
+        plan = PathPlan(PlanKind.FILE, path, tau_end=tau_end,
+                        tau_per_speed=(sched.tau_dot / speed) if speed > 0 else 1.0,
+                        schedule_tau0=sched.tau0)
+    return VehicleSetup(run=run, control_dt_s=mission.sim.control_dt_s,
+                        controllers=controllers, auto_mode=spec.mode,
+                        cruise_speed_m_s=speed if speed > 0 else 1.0, file_plan=plan,
+                        name=spec.name)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one vehicle (see the module docstring); returns the exit status."""
+    args = build_parser().parse_args(argv)
+    if not 1 <= args.id <= 250:
+        print(f"auv-sitl: --id {args.id}: expected a vehicle id in 1..250", file=sys.stderr)
+        return 2
+    from fleet.mission import MissionError, load_mission, parse_mission
+
+    from comms.mavlink import parse_udp
+    from comms.mavlink_signing import load_key
+
+    from .sitl import Sitl, SitlSettings
+
+    try:
+        if args.mission:
+            mission = load_mission(args.mission)
+            try:
+                spec = mission.vehicle(args.id)
+            except KeyError:
+                ids = ", ".join(str(v.id) for v in mission.vehicles)
+                print(f"auv-sitl: {args.mission}: no vehicle with id {args.id} "
+                      f"(vehicle ids: {ids})", file=sys.stderr)
+                return 2
+        else:
+            mission = parse_mission(default_mission(args.id), file="<default vehicle>")
+            spec = mission.vehicle(args.id)
+    except MissionError as exc:
+        print(f"auv-sitl: {exc}", file=sys.stderr)
+        return 2
+    listen = args.mavlink or f"udpin:127.0.0.1:{DEFAULT_PORT_BASE + args.id}"
+    try:
+        if parse_udp(listen).kind != "udpin":
+            raise ValueError(f"--mavlink {listen!r}: expected udpin:HOST:PORT")
+        for g in args.gcs:
+            if parse_udp(g, "udpout").kind != "udpout":
+                raise ValueError(f"--gcs {g!r}: expected udpout:HOST:PORT")
+        key = load_key(args.signing_key) if args.signing_key else None
+        if args.mission_retries < 0:
+            raise ValueError(f"--mission-retries {args.mission_retries}: expected >= 0")
+        settings = SitlSettings(sysid=args.id, listen=listen, gcs=tuple(args.gcs),
+                                speedup=args.speedup, home_deg=args.home,
+                                duration_s=args.duration, signing_key=key,
+                                mission_timeout_s=args.mission_timeout,
+                                mission_retries=args.mission_retries)
+    except ValueError as exc:
+        print(f"auv-sitl: {exc}", file=sys.stderr)
+        return 2
+    setup = build_setup(mission, spec, has_path=bool(args.mission))
+    if args.print_params:
+        settings = dataclasses.replace(settings, listen="udpin:127.0.0.1:0", gcs=())
+    try:
+        sitl = Sitl(setup, settings)
+    except OSError as exc:
+        print(f"auv-sitl: {exc}", file=sys.stderr)
+        return 1
+    if args.print_params:
+        sitl.endpoint.close()
+        print(sitl.params.markdown())
+        return 0
+    sitl.install_signal_handlers()
+    # Waypoint paths need scipy.interpolate (about 0.5 s to import): load it beside the
+    # running loop rather than stalling the loop on the first mission upload.
+    threading.Thread(target=importlib.import_module, args=("scipy.interpolate",),
+                     daemon=True).start()
+    print(f"auv-sitl: vehicle {args.id} ({setup.name}) on {listen}, speed-up "
+          f"{args.speedup:g}", file=sys.stderr, flush=True)
+    return sitl.run_loop()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
