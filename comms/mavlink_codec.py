@@ -422,7 +422,8 @@ def encode_home_position(geo: LocalGeo, time_s: float) -> mavlink.MAVLink_home_p
 def statustext_messages(severity: int, text: str, chunk_id: int) -> list:
     """STATUSTEXT messages for ``text``: one when it fits 50 characters, otherwise
     chunks of 50 sharing ``id = chunk_id`` (1..65535) with ``chunk_seq`` 0, 1, ...
-    (MAVLink 2 extension; the last chunk is shorter than 50 or followed by none)."""
+    (MAVLink 2 extension). The last chunk is shorter than 50 characters: a text whose
+    length is a multiple of 50 gets a final empty chunk."""
     raw = text.encode("utf-8", "replace")
     if len(raw) <= 50:
         return [mavlink.MAVLink_statustext_message(severity, raw, 0, 0)]
@@ -430,6 +431,8 @@ def statustext_messages(severity: int, text: str, chunk_id: int) -> list:
     for i in range(0, len(raw), 50):
         out.append(mavlink.MAVLink_statustext_message(severity, raw[i:i + 50], chunk_id,
                                                       i // 50))
+    if len(raw) % 50 == 0:
+        out.append(mavlink.MAVLink_statustext_message(severity, b"", chunk_id, len(out)))
     return out
 
 

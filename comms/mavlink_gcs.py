@@ -12,6 +12,7 @@ the others.
 """
 from __future__ import annotations
 
+import collections
 import math
 import select
 import socket
@@ -67,6 +68,8 @@ class GroundStation:
         self._last_hb = -math.inf
         self.latest: dict[str, object] = {}
         self.statustexts: list[str] = []
+        self._chunks: dict[int, dict[int, str]] = {}
+        self._queue: collections.deque = collections.deque(maxlen=20000)
         self.received = 0
         self.sent_frames: list[bytes] = []
         self.keep_sent = False
@@ -142,15 +145,26 @@ class GroundStation:
                 t = m.get_type()
                 self.latest[t] = m
                 if t == "STATUSTEXT":
-                    txt = m.text if isinstance(m.text, str) else m.text.decode("utf-8", "replace")
-                    self.statustexts.append(txt)
+                    self._statustext(m)
                 out.append(m)
         return out
 
+    def _statustext(self, m) -> None:
+        txt = m.text if isinstance(m.text, str) else m.text.decode("utf-8", "replace")
+        if not m.id:
+            self.statustexts.append(txt)
+            return
+        parts = self._chunks.setdefault(m.id, {})
+        parts[m.chunk_seq] = txt
+        if len(txt.encode("utf-8")) < 50:        # the last chunk
+            self.statustexts.append("".join(parts[i] for i in sorted(parts)))
+            del self._chunks[m.id]
+
     def drain(self, seconds: float = 0.0) -> list:
-        """Receive for ``seconds`` (at least one poll); returns what came."""
+        """Receive for ``seconds`` (at least one poll); returns what came (consumed)."""
         end = time.monotonic() + seconds
-        out = []
+        out = list(self._queue)
+        self._queue.clear()
         while True:
             out.extend(self._pump(max(0.0, end - time.monotonic())))
             if time.monotonic() >= end:
@@ -158,17 +172,25 @@ class GroundStation:
 
     def wait(self, types: str | Iterable[str], cond: Callable[[object], bool] | None = None,
              timeout: float = 5.0, what: str = ""):
-        """The next message of one of ``types`` satisfying ``cond`` within ``timeout`` s."""
+        """The next message of one of ``types`` satisfying ``cond`` within ``timeout`` s.
+
+        Messages are consumed in arrival order: those before the match are dropped (they
+        stay in :attr:`latest`), those after it are kept for the next wait (as pymavlink's
+        ``recv_match`` does).
+        """
         types = {types} if isinstance(types, str) else set(types)
         end = time.monotonic() + timeout
+        q = self._queue
         while True:
+            while q:
+                m = q.popleft()
+                if m.get_type() in types and (cond is None or cond(m)):
+                    return m
             left = end - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"no {what or '/'.join(sorted(types))} from system "
                                    f"{self.target_system} within {timeout:g} s")
-            for m in self._pump(left):
-                if m.get_type() in types and (cond is None or cond(m)):
-                    return m
+            q.extend(self._pump(left))
 
     def wait_statustext(self, pattern: str, timeout: float = 5.0, since: int = 0) -> str:
         """The first STATUSTEXT (index >= ``since``) containing ``pattern``."""
@@ -182,7 +204,7 @@ class GroundStation:
             if left <= 0:
                 raise TimeoutError(f"no STATUSTEXT containing {pattern!r} within {timeout:g} s; "
                                    f"seen: {self.statustexts[-5:]!r}")
-            self._pump(left)
+            self._queue.extend(self._pump(left))
 
     # --- protocols --------------------------------------------------------------------
     def command_long(self, command: int, *params: float, confirmation: int = 0,
