@@ -255,6 +255,7 @@ class VehicleEndpoint:
 
     MAX_PEERS = 32
     MAX_DATAGRAMS_PER_POLL = 256
+    MIN_DATAGRAMS_LATE = 16
 
     def __init__(self, sysid: int, handler: VehicleHandler, params: ParamTable, *,
                  listen: str = "udpin:127.0.0.1:14561", gcs: Sequence[str] = (),
@@ -422,33 +423,46 @@ class VehicleEndpoint:
         return self.sock.fileno()
 
     def service(self, deadline: float) -> float:
-        """Receive and handle input until the wall-clock ``deadline`` (s); at least one
-        non-blocking poll. Returns the seconds spent waiting (idle)."""
+        """Receive and handle input until the wall-clock ``deadline`` (s). Returns the
+        seconds spent waiting (idle).
+
+        Input never holds the loop past its deadline: datagrams are handled one at a
+        time while time remains; when the deadline has already passed (the loop is
+        behind), at most :attr:`MIN_DATAGRAMS_LATE` are handled, so that a flood cannot
+        starve the control loop (the kernel drops what does not fit its buffer).
+        """
         idle = 0.0
         clock = self._clock
+        if clock() >= deadline:
+            self.poll_input(self.MIN_DATAGRAMS_LATE)
+            self.mission.poll()
+            return 0.0
         while True:
             now = clock()
             timeout = deadline - now
-            if timeout > 0:
-                try:
-                    r, _, _ = select.select([self.sock], [], [], timeout)
-                except (InterruptedError, ValueError, OSError):
-                    r = []
-                after = clock()
-                idle += after - now
-                if not r:
-                    self.mission.poll()
-                    return idle
-            self.poll_input()
-            self.mission.poll()
-            if clock() >= deadline:
+            if timeout <= 0:
+                self.mission.poll()
+                return idle
+            try:
+                r, _, _ = select.select([self.sock], [], [], timeout)
+            except (InterruptedError, ValueError, OSError):
+                r = []
+            idle += clock() - now
+            if r:
+                self.poll_input(deadline=deadline)
+            else:
+                self.mission.poll()
                 return idle
 
-    def poll_input(self, max_datagrams: int | None = None) -> int:
-        """Handle the datagrams waiting now (at most ``max_datagrams``)."""
+    def poll_input(self, max_datagrams: int | None = None, deadline: float | None = None) -> int:
+        """Handle the datagrams waiting now: at most ``max_datagrams``, and none after the
+        wall-clock ``deadline``."""
         n = 0
         limit = self.MAX_DATAGRAMS_PER_POLL if max_datagrams is None else max_datagrams
+        clock = self._clock
         while n < limit:
+            if deadline is not None and n and clock() >= deadline:
+                break
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
