@@ -27,9 +27,13 @@ What is checked here, before anything runs:
   imported lazily; while one is not installed, its gains are kept unchecked and the
   mission records a warning (``Mission.warnings``).
 
-Reserved tables: ``[formation]``, ``[graph]`` and ``[channel]`` belong to the coordination
-issue. They are refused for now (a mission that relies on coordination must not run as if
-it were uncoordinated).
+Coordination: ``[formation]`` (the coordination law, the pattern of offsets from the
+baseline, scheduled changes, scaling and rotation), ``[graph]`` (the communication graph)
+and ``[channel]`` (the acoustic channel and the messaging schedule) make a coordinated
+mission (:attr:`Mission.coordination`, a :class:`fleet.coordinated.CoordinationSpec`);
+``[graph]`` and ``[channel]`` without ``[formation]`` are refused (they would have no
+effect), and the law must fit every vehicle's controller (PF laws on PF controllers, PT
+laws on PT controllers).
 """
 from __future__ import annotations
 
@@ -77,8 +81,9 @@ __all__ = [
 
 #: Vehicle ids are MAVLink system ids: 1..250 (251-255 are ground stations by convention).
 MAX_VEHICLE_ID = 250
-#: Top-level tables reserved for the coordination issue (refused for now).
+#: Top-level tables of a coordinated mission (``[formation]`` makes it coordinated).
 RESERVED_TABLES = ("formation", "graph", "channel")
+COORDINATION_TABLES = RESERVED_TABLES
 
 _REQUIRED = object()
 _NOVALUE = object()
@@ -471,6 +476,9 @@ class Mission:
         In file order.
     warnings : tuple of str
         What could not be checked (a control-law module not installed yet).
+    coordination : fleet.coordinated.CoordinationSpec or None
+        The coordination of a mission with ``[formation]`` (None: every vehicle runs on
+        its own, the single-vehicle behaviour).
     """
 
     file: str
@@ -482,6 +490,7 @@ class Mission:
     report: ReportSettings
     vehicles: tuple[VehicleSpec, ...]
     warnings: tuple[str, ...] = ()
+    coordination: Any = None
 
     @property
     def name(self) -> str:
@@ -1255,6 +1264,7 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table,
         raise st.error("v", "a unicycle has no sway velocity", value=start.v, expected="0")
     tau0 = veh.number("tau0", None, unit="path parameter")
 
+    veh.has("formation_offset")     # read by _read_coordination
     veh.finish(known_elsewhere=_DEFAULT_KEYS)
     return VehicleSpec(id=vid, index=index, name=name, start=start, tau0=tau0,
                        model_name=model_name, model=model, plant_model=plant, controller=kind,
@@ -1292,15 +1302,322 @@ def _check_defaults(dflt: _Table, warnings: list[str]) -> None:
 
 
 # --------------------------------------------------------------------------------------
+# Coordination: [formation], [graph], [channel]
+# --------------------------------------------------------------------------------------
+#: Controllers each family of coordination law can drive.
+_PF_CONTROLLERS = (ControllerKind.UNICYCLE_PF, ControllerKind.AUV_PF)
+_PT_CONTROLLERS = (ControllerKind.UNICYCLE_PT, ControllerKind.AUV_PT)
+_PATTERNS = ("baseline", "in-line", "triangle", "circle")
+
+
+def _read_pattern(tab: _Table, ids: list[int], default: str | None = None) -> tuple[str, dict]:
+    """A named pattern and its offsets per id (fleet.formation)."""
+    from . import formation as F
+
+    pattern = tab.string("pattern", default, choices=list(_PATTERNS))
+    if pattern is None:
+        return "", {}
+    if pattern == "baseline":
+        for k in ("spacing_m", "l0_m", "radius_m"):
+            tab.has(k)
+        return pattern, {v: F.Offset() for v in ids}
+    if pattern in ("in-line", "triangle"):
+        d = tab.number("spacing_m", unit="m, lateral spacing")
+        tab.has("radius_m")
+        if pattern == "in-line":
+            tab.has("l0_m")
+            return pattern, F.in_line(ids, d)
+        l0 = tab.number("l0_m", unit="m, along-track distance of each rank behind the front")
+        return pattern, F.triangle(ids, d, l0)
+    r = tab.number("radius_m", lo=0.0, lo_open=True, unit="m")
+    tab.has("spacing_m"), tab.has("l0_m")
+    return pattern, F.circle(ids, r)
+
+
+def _read_offset(tab: _Table):
+    from . import formation as F
+
+    waves = {}
+    for name in ("along_waves", "lateral_waves"):
+        raw = tab.raw(name, [], "an array of [amplitude_m, omega, phase_rad] triples")
+        if not isinstance(raw, list):
+            raise tab.error(name, f"wrong type ({_typename(raw)})", value=raw,
+                            expected="an array of [amplitude_m, omega, phase_rad] triples")
+        out = []
+        for i, w in enumerate(raw):
+            if (not isinstance(w, list) or len(w) not in (2, 3)
+                    or any(isinstance(c, bool) or not isinstance(c, (int, float))
+                           or not math.isfinite(c) for c in w)):
+                raise tab.error(f"{name}[{i}]", "not a wave", value=w,
+                                expected="[amplitude_m, omega (rad per unit tau), phase_rad]")
+            out.append(F.Wave(float(w[0]), float(w[1]), float(w[2]) if len(w) > 2 else 0.0))
+        waves[name] = tuple(out)
+    off = F.Offset(tab.number("along_m", 0.0, unit="m"), tab.number("lateral_m", 0.0, unit="m"),
+                   waves["along_waves"], waves["lateral_waves"])
+    tab.finish()
+    return off
+
+
+def _read_schedule(tab: _Table, name: str, width: int, unit: str):
+    """``[[t_s, v...], ...]`` with strictly increasing times."""
+    raw = tab.raw(name, None)
+    if raw is None:
+        return None
+    what = f"an array of [t_s, {unit}] points" if width == 2 else \
+        f"an array of [t_s, value] or [t_s, along, lateral] points ({unit})"
+    if not isinstance(raw, list) or not raw:
+        raise tab.error(name, "wrong type" if not isinstance(raw, list) else "empty",
+                        value=raw, expected=what)
+    pts = []
+    for i, p in enumerate(raw):
+        ok_len = (len(p) == 2) if width == 2 else (len(p) in (2, 3)) if isinstance(p, list) else False
+        if (not isinstance(p, list) or not ok_len
+                or any(isinstance(c, bool) or not isinstance(c, (int, float))
+                       or not math.isfinite(c) for c in p)):
+            raise tab.error(f"{name}[{i}]", "not a point", value=p, expected=what)
+        if i and not p[0] > pts[-1][0]:
+            raise tab.error(f"{name}[{i}]", "times do not increase", value=p,
+                            expected=f"t > {pts[-1][0]:g} s (strictly increasing)")
+        pts.append(tuple(float(c) for c in p))
+    return pts
+
+
+def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleSpec],
+                       path: _paths.Path, sim: SimSettings, info: MissionInfo):
+    from autopilot.coordination import CoordinationLaw
+    from comms.channel import Bernoulli, GilbertElliott, LinkConfig, OverBudget
+
+    from . import formation as F
+    from .coordinated import LAW_GAINS, ChannelSpec, CoordinationSpec, PredictMode
+    from .graph import Graph, GraphError, Topology
+
+    file = root.file
+    ids = [v.id for v in vehicles]
+    ft = root.table("formation")
+    law = CoordinationLaw(ft.string("law", choices=[c.value for c in CoordinationLaw]))
+
+    # --- the law fits the controllers ---------------------------------------------------
+    family = _PF_CONTROLLERS if law.is_pf else _PT_CONTROLLERS
+    for v in vehicles:
+        if v.controller not in family:
+            raise ft.error("law", f"coordination law '{law.value}' drives "
+                           f"{'path-following' if law.is_pf else 'path-tracking'} laws, but "
+                           f"vehicle id {v.id} runs '{v.controller.value}'", value=law.value,
+                           expected="vehicles with controller " + " or ".join(
+                               f'"{c.value}"' for c in family))
+        tl = v.gains.get("tau_law")
+        if (law in (CoordinationLaw.FRP_PT, CoordinationLaw.INDIVIDUAL_PT)
+                and tl is not None and getattr(tl, "value", tl) != "static"):
+            raise ft.error("law", f"coordination law '{law.value}' (6.34/6.39) drives the "
+                           f"static target update, but vehicle id {v.id} has tau_law = "
+                           f"{getattr(tl, 'value', tl)!r}", value=law.value,
+                           expected='tau_law = "static" (or no key)')
+
+    # --- gains -------------------------------------------------------------------------
+    gcls = LAW_GAINS[law]
+    gt = ft.table("gains")
+    fields = _init_fields(gcls)
+    gains: dict[str, Any] = {}
+    for k, v in gt.data.items():
+        gt.has(k)
+        if k not in fields:
+            close = difflib.get_close_matches(k, list(fields), n=1, cutoff=0.6)
+            raise gt.error(k, f"unknown gain for coordination law '{law.value}'",
+                           expected="one of " + ", ".join(fields),
+                           hint=f"did you mean '{close[0]}'?" if close else "")
+        gains[k] = _convert_gain(gt, k, v, _gain_types(gcls).get(k), fields[k].default)
+    try:
+        gcls(**gains)
+    except (ValueError, TypeError) as exc:
+        key = _key_in_message(str(exc), list(gains))
+        if key:
+            raise gt.error(key, str(exc), value=_plain(gains[key])) from None
+        raise gt.error(None, f"gains refused by {gcls.__name__}: {exc}") from None
+
+    # --- leader -----------------------------------------------------------------------
+    leader = None
+    if law is CoordinationLaw.LEADER_FOLLOWER_PF:
+        leader = ft.integer("leader", ids[0], lo=1, hi=MAX_VEHICLE_ID)
+        if leader not in ids:
+            raise ft.error("leader", "no such vehicle", value=leader,
+                           expected="one of the vehicle ids " + ", ".join(map(str, ids)))
+    else:
+        if ft.has("leader"):
+            raise ft.error("leader", f"only leader-follower coordination has a leader",
+                           value=ft.data["leader"], expected="no leader key for "
+                           f"'{law.value}'")
+    tau0 = ft.number("tau0", 0.0, unit="path parameter of the formation reference point")
+    transient = ft.number("transient_s", 0.0, lo=0.0, unit="s")
+
+    # --- offsets ----------------------------------------------------------------------
+    _, offsets = _read_pattern(ft, ids, default="baseline")
+    for i, raw in enumerate(raw_vehicles):
+        if "formation_offset" in raw:
+            vt = _Table(file, raw, f"vehicle[{i}]", note=f"vehicle id {vehicles[i].id}")
+            offsets[vehicles[i].id] = _read_offset(vt.table("formation_offset"))
+    changes = []
+    raw_changes = ft.raw("change", [], "an array of [[formation.change]] tables")
+    if not isinstance(raw_changes, list):
+        raise ft.error("change", f"wrong type ({_typename(raw_changes)})", value=raw_changes,
+                       expected="[[formation.change]] tables")
+    for i, rc in enumerate(raw_changes):
+        ct = _Table(file, rc if isinstance(rc, dict) else {}, f"formation.change[{i}]")
+        if not isinstance(rc, dict):
+            raise ft.error(f"change[{i}]", "not a table", value=rc,
+                           expected="a [[formation.change]] table")
+        t0 = ct.number("t_s", lo=0.0, unit="s")
+        dur = ct.number("duration_s", 0.0, lo=0.0, unit="s")
+        name, offs = _read_pattern(ct, ids, default=None)
+        if not offs:
+            raise ct.error("pattern", "missing required key",
+                           expected="one of " + ", ".join(f'"{p}"' for p in _PATTERNS))
+        ct.finish()
+        if changes and t0 < changes[-1].t_end_s:
+            raise ct.error("t_s", f"starts before formation.change[{i - 1}] ends at "
+                           f"{changes[-1].t_end_s:g} s", value=t0,
+                           expected=f"t_s >= {changes[-1].t_end_s:g} s")
+        changes.append(F.PatternChange(t0, dur, offs, name))
+    scale = _read_schedule(ft, "scale", 3, "scale factors > 0")
+    rot = _read_schedule(ft, "rotation_rad", 2, "rad")
+    sa = sl = F.Piecewise.constant(1.0)
+    if scale is not None:
+        for i, p in enumerate(scale):
+            if any(c <= 0.0 for c in p[1:]):
+                raise ft.error(f"scale[{i}]", "not a positive factor", value=list(p),
+                               expected="scale factors > 0")
+        sa = F.Piecewise(tuple((p[0], p[1]) for p in scale))
+        sl = F.Piecewise(tuple((p[0], p[-1]) for p in scale))
+    rotation = F.Piecewise(tuple(rot)) if rot is not None else F.Piecewise.constant(0.0)
+    ft.finish(known_elsewhere=("change",))
+    formation = F.Formation(path, offsets, tuple(changes), sa, sl, rotation)
+    lo, hi = path.tau_min, path.tau_max
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        lo, hi = (lo if math.isfinite(lo) else tau0 - 50.0), (hi if math.isfinite(hi) else tau0 + 500.0)
+    times = [0.0] + [p[0] for p in (scale or [])] + [p[0] for p in (rot or [])]
+    try:
+        formation.check_regular(lo, hi, times)
+    except ValueError as exc:
+        raise ft.error(None, f"a vehicle's formation path is not regular: {exc}; reduce the "
+                       "offsets below the baseline's radius of curvature") from None
+
+    # --- graph --------------------------------------------------------------------------
+    gtab = root.table("graph")
+    given = [k for k in ("topology", "edges", "laplacian") if gtab.has(k)]
+    if len(given) > 1:
+        raise gtab.error(given[1], f"give one of topology, edges or laplacian, not {given}",
+                         value=gtab.data[given[1]])
+    gtab.has("hub")
+    try:
+        if not given:
+            if law is CoordinationLaw.LEADER_FOLLOWER_PF:
+                graph = Graph.from_topology(Topology.STAR, ids, hub=leader)
+            elif law.needs_complete_graph:
+                graph = Graph.from_topology(Topology.ALL, ids)
+            else:
+                raise root.error("graph", "missing required table for decentralized "
+                                 f"coordination '{law.value}'",
+                                 expected='[graph] with topology = "line"|"ring"|"star"|"all", '
+                                          "edges = [[i, j], ...] or laplacian = [[...], ...]")
+        elif given[0] == "topology":
+            topo = Topology(gtab.string("topology", choices=[t.value for t in Topology]))
+            hub = gtab.integer("hub", None, lo=1, hi=MAX_VEHICLE_ID) if gtab.has("hub") else None
+            if hub is not None and topo is not Topology.STAR:
+                raise gtab.error("hub", "only a star has a hub", value=hub,
+                                 expected='topology = "star", or no hub')
+            if hub is not None and hub not in ids:
+                raise gtab.error("hub", "no such vehicle", value=hub,
+                                 expected="one of the vehicle ids " + ", ".join(map(str, ids)))
+            graph = Graph.from_topology(topo, ids, hub=hub)
+        elif given[0] == "edges":
+            raw = gtab.raw("edges")
+            if not isinstance(raw, list):
+                raise gtab.error("edges", f"wrong type ({_typename(raw)})", value=raw,
+                                 expected="an array of [i, j] vehicle id pairs")
+            graph = Graph(ids, [tuple(e) if isinstance(e, list) else e for e in raw])
+        else:
+            raw = gtab.raw("laplacian")
+            graph = Graph.from_laplacian(ids, raw)
+    except MissionError:
+        raise
+    except GraphError as exc:
+        raise gtab.error(given[0] if given else None, str(exc).replace("graph: ", "")) from None
+    except (TypeError, ValueError) as exc:
+        raise gtab.error(given[0] if given else None, f"not a graph: {exc}") from None
+    gtab.finish()
+    if law.needs_complete_graph and not graph.is_complete():
+        raise gtab.error(given[0] if given else None,
+                         f"coordination law '{law.value}' needs every vehicle to hear every "
+                         "other (global formation feedback, Assumption 6.2.2)",
+                         value=[list(e) for e in graph.edges], expected='topology = "all"')
+    if leader is not None:
+        missing = [v for v in ids if v != leader and v not in graph.neighbours(leader)]
+        if missing:
+            raise gtab.error(given[0] if given else None,
+                             f"followers {missing} have no link to the leader {leader}",
+                             value=[list(e) for e in graph.edges],
+                             expected=f"an edge [{leader}, i] for every follower i")
+
+    # --- channel ------------------------------------------------------------------------
+    ct = root.table("channel")
+    dt = sim.control_dt_s
+    period = ct.number("message_period_s", None, lo=0.0, lo_open=True, unit="s") \
+        if ct.has("message_period_s") else None
+    if period is not None:
+        n = round(period / dt)
+        if n < 1 or abs(period - n * dt) > 1e-9 * max(period, dt):
+            raise ct.error("message_period_s", f"not a whole number of control periods of "
+                           f"{dt:g} s", value=period, expected="n * (1/control_rate_hz), n >= 1")
+    model = ct.string("loss_model", "bernoulli", choices=["bernoulli", "gilbert-elliott"])
+    loss_p = ct.number("loss", 0.0, lo=0.0, hi=1.0, unit="probability")
+    if model == "bernoulli":
+        ct.has("mean_burst")
+        loss = Bernoulli(loss_p) if loss_p > 0.0 else None
+    else:
+        burst = ct.number("mean_burst", lo=1.0, unit="messages")
+        try:
+            loss = GilbertElliott.from_mean(loss_p, burst)
+        except ValueError as exc:
+            raise ct.error("mean_burst", str(exc), value=burst) from None
+    try:
+        link = LinkConfig(
+            loss=loss,
+            delay_s=ct.number("delay_s", 0.0, lo=0.0, unit="s"),
+            jitter_s=ct.number("jitter_s", 0.0, lo=0.0, unit="s"),
+            range_m=ct.number("range_m", math.inf, lo=0.0, lo_open=True, unit="m"),
+            rate_bps=ct.number("rate_bps", math.inf, lo=0.0, lo_open=True, unit="bit/s"),
+            over_budget=OverBudget(ct.string("over_budget", "drop", choices=["drop", "queue"])),
+            max_queue=ct.integer("max_queue", 4, lo=1),
+        )
+    except ValueError as exc:
+        raise ct.error(None, str(exc)) from None
+    predict = PredictMode(ct.string("predict", "reference", choices=[p.value for p in PredictMode]))
+    if predict is PredictMode.SENDER and law in (CoordinationLaw.FRP_PT,
+                                                 CoordinationLaw.INDIVIDUAL_PT):
+        raise ct.error("predict", f"coordination law '{law.value}' sends a formation error, "
+                       "not a rate, in the record's aux", value=predict.value,
+                       expected='"reference" or "hold"')
+    channel = ChannelSpec(link=link, message_period_s=period,
+                          stagger=ct.boolean("stagger", True),
+                          silence_s=ct.number("silence_s", 10.0, lo=0.0, lo_open=True, unit="s"),
+                          predict=predict)
+    ct.finish()
+    return CoordinationSpec(law=law, gains=gains, graph=graph, formation=formation,
+                            channel=channel, leader=leader, tau0=tau0, transient_s=transient)
+
+
+# --------------------------------------------------------------------------------------
 # Entry points
 # --------------------------------------------------------------------------------------
 def parse_mission(data: Mapping[str, Any], file: str = "<string>") -> Mission:
     """Validate an already-parsed TOML document (a dict) into a :class:`Mission`."""
     root = _Table(file, data, "")
-    for name in RESERVED_TABLES:
-        if root.has(name):
-            raise MissionError(file, name, "reserved for the coordination issue and not "
-                               "supported yet", expected="no such table in this version")
+    if not root.has("formation"):
+        for name in ("graph", "channel"):
+            if root.has(name):
+                raise MissionError(file, name, "a communication table without [formation] "
+                                   "would have no effect",
+                                   expected="a [formation] table (coordination law and "
+                                            "pattern), or no such table")
     info = _read_mission(root)
     sim = _read_sim(root)
     path_spec, path = _read_path(root)
@@ -1331,11 +1648,22 @@ def parse_mission(data: Mapping[str, Any], file: str = "<string>") -> Mission:
         seen[v.id] = i
         vehicles.append(v)
     dflt.finish()
+    coordination = None
+    if root.has("formation"):
+        coordination = _read_coordination(root, raw_vehicles, vehicles, path, sim, info)
+    else:
+        for i, raw in enumerate(raw_vehicles):
+            if "formation_offset" in raw:
+                raise MissionError(file, f"vehicle[{i}].formation_offset",
+                                   "a formation offset without [formation]",
+                                   value=raw["formation_offset"],
+                                   expected="a [formation] table, or no formation_offset")
     root.finish(known_elsewhere=RESERVED_TABLES)
     # warn once per law, not per vehicle
     uniq = list(dict.fromkeys(w.split(": ", 1)[1] for w in warnings))
     return Mission(file=file, info=info, sim=sim, path_spec=path_spec, path=path, world=world,
-                   report=report, vehicles=tuple(vehicles), warnings=tuple(uniq))
+                   report=report, vehicles=tuple(vehicles), warnings=tuple(uniq),
+                   coordination=coordination)
 
 
 def load_mission(path: str | FsPath) -> Mission:

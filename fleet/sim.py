@@ -99,18 +99,23 @@ class VehicleRun:
         """Run the onboard loop once at mission time ``t`` and latch the command."""
         meas = self.world.measure()
         out, self.loop_state = loop_step(self.task, meas, t, self.loop_state, dt)
-        self.mode_name = out.mode.name
-        self.last = out.control
-        tau_u, tau_v, tau_r = out.tau
+        self.actuate(meas, out.mode.name, out.control, out.tau)
+
+    def actuate(self, meas, mode_name: str, control: ControlOutput | None,
+                tau: tuple[float, float, float]) -> None:
+        """Latch one period's command for the world (kinematic, allocated or ideal force)."""
+        self.mode_name = mode_name
+        self.last = control
+        tau_u, tau_v, tau_r = tau
         if self.kinematic:
-            self.command = out.control if out.control is not None else ControlOutput(0, 0, 0)
+            self.command = control if control is not None else ControlOutput(0, 0, 0)
         elif self.table is not None:
             self.allocation = allocate(self.table, tau_u, tau_v, tau_r, meas.u)
             self.command = self.allocation
         else:
             self.command = ForceCommand(tau_u, tau_v, tau_r)
         self.meas = meas
-        self.tau = out.tau
+        self.tau = tau
 
     def log_row(self, t: float) -> dict[str, float]:
         m, c = self.meas, self.last
@@ -155,6 +160,10 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
     """
     import time
 
+    if getattr(mission, "coordination", None) is not None:
+        from .coordinated import run_coordinated
+
+        return run_coordinated(mission, progress)
     runs = [VehicleRun(mission, spec) for spec in mission.vehicles]
     dt = mission.sim.control_dt_s
     n_steps = int(round(mission.duration_s / dt))

@@ -300,10 +300,103 @@ def test_path_key_of_another_shape_is_unknown(tmp_path):
     assert err.key == "path.radius_m" and "for path type 'line'" in str(err)
 
 
-def test_reserved_coordination_tables_are_refused(tmp_path):
-    for table in M.RESERVED_TABLES:
+def test_communication_tables_without_formation_are_refused(tmp_path):
+    for table in ("graph", "channel"):
         err = error_of(tmp_path, BASE + f"\n[{table}]\nx = 1\n")
-        assert err.key == table and "reserved for the coordination issue" in str(err)
+        assert err.key == table and "without [formation]" in str(err)
+    err = error_of(tmp_path, BASE.replace("[[vehicle]]\nid = 1",
+                                          "[[vehicle]]\nid = 1\nformation_offset = { lateral_m = 1.0 }", 1))
+    assert err.key == "vehicle[0].formation_offset" and "without [formation]" in str(err)
+
+
+COORD = BASE + """
+[[vehicle]]
+id = 2
+start = { x = 0.0, y = 5.0 }
+
+[[vehicle]]
+id = 3
+start = { x = 0.0, y = -5.0 }
+"""
+
+
+@pytest.mark.parametrize("tables,key,words", [
+    ('[formation]\nlaw = "decentralized-pf"', "graph", "missing required table"),
+    ('[formation]\nlaw = "swarm"', "formation.law", "unknown value"),
+    ('[formation]\nlaw = "decentralized-pt"\n[graph]\ntopology = "line"', "formation.law",
+     "drives path-tracking laws"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\nedges = [[1, 2], [2, 9]]', "graph.edges",
+     "names vehicle 9, which is not in the fleet"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\nedges = [[1, 2]]', "graph.edges",
+     "not connected"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\ntopology = "mesh"', "graph.topology",
+     "unknown value"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\ntopology = "ring"\nedges = [[1, 2]]',
+     "graph.edges", "give one of"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\ntopology = "star"\nhub = 7', "graph.hub",
+     "no such vehicle"),
+    ('[formation]\nlaw = "leader-follower-pf"\nleader = 1\n[graph]\ntopology = "line"',
+     "graph.topology", "followers [3] have no link to the leader 1"),
+    ('[formation]\nlaw = "decentralized-pf"\n[formation.gains]\nspeed_m_s = 1.0\n'
+     'u_min_m_s = 0.5\nu_max_m_s = 2.0\n[graph]\ntopology = "line"', "formation.gains.u_max_m_s",
+     "must equal the nominal speed 1 m/s (6.14)"),
+    ('[formation]\nlaw = "decentralized-pf"\n[formation.gains]\nk_cc = 1.0\n[graph]\n'
+     'topology = "line"', "formation.gains.k_cc", "did you mean 'k_c'"),
+    ('[formation]\nlaw = "decentralized-pf"\npattern = "triangle"\nspacing_m = 7.0\n[graph]\n'
+     'topology = "line"', "formation.l0_m", "missing required key"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\ntopology = "line"\n[channel]\n'
+     'loss = 1.5', "channel.loss", "out of range"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\ntopology = "line"\n[channel]\n'
+     'message_period_s = 0.03', "channel.message_period_s", "whole number of control periods"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\ntopology = "line"\n[channel]\n'
+     'loss_model = "gilbert-elliott"\nloss = 0.3', "channel.mean_burst", "missing required key"),
+    ('[formation]\nlaw = "decentralized-pf"\n[graph]\ntopology = "line"\n[channel]\n'
+     'delay = 1.0', "channel.delay", "did you mean 'delay_s'"),
+    ('[formation]\nlaw = "decentralized-pf"\n[[formation.change]]\nt_s = 10.0\n[graph]\n'
+     'topology = "line"', "formation.change[0].pattern", "missing required key"),
+])
+def test_coordination_tables_are_validated(tmp_path, tables, key, words):
+    if not laws_available(M.ControllerKind.AUV_PF):
+        pytest.skip("AUV PF law not installed")
+    err = error_of(tmp_path, COORD + "\n" + tables + "\n")
+    assert err.key == key, str(err)
+    assert words in str(err), str(err)
+
+
+def test_coordination_tables_make_a_coordinated_mission(tmp_path):
+    if not laws_available(M.ControllerKind.AUV_PF):
+        pytest.skip("AUV PF law not installed")
+    text = COORD + """
+[formation]
+law = "decentralized-pf"
+pattern = "triangle"
+spacing_m = 7.0
+l0_m = 5.0
+[[formation.change]]
+t_s = 100.0
+duration_s = 20.0
+pattern = "in-line"
+spacing_m = 7.0
+[graph]
+topology = "line"
+[channel]
+message_period_s = 2.0
+loss = 0.3
+delay_s = 1.0
+"""
+    m = load_mission(write(tmp_path, text))
+    c = m.coordination
+    assert c is not None and c.law.value == "decentralized-pf"
+    assert c.graph.edges == ((1, 2), (2, 3))
+    assert c.channel.message_period_s == 2.0 and c.channel.link.delay_s == 1.0
+    assert c.channel.link.mean_loss == pytest.approx(0.3)
+    off = c.formation.offsets
+    assert (off[1].along_m, off[1].lateral_m) == (0.0, 0.0)
+    assert (off[2].along_m, off[2].lateral_m) == (-5.0, 7.0)
+    assert (off[3].along_m, off[3].lateral_m) == (-5.0, -7.0)
+    assert c.formation.offset(2, 200.0).along_m == 0.0
+    # a plain mission has none
+    assert load_mission(write(tmp_path, BASE)).coordination is None
 
 
 def test_speed_profile_times_must_increase(tmp_path):

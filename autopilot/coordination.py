@@ -1,0 +1,706 @@
+"""Coordination laws that run on board (thesis ch. 6): from the vehicle's own virtual
+target and its neighbours' received values to the reference of the vehicle's own law.
+
+Every vehicle runs its own path-following (PF) or path-tracking (PT) law on its own path
+(the baseline plus its formation offset, 6.1/6.16). Coordination only changes the
+*reference* that law receives, so path convergence (in space) and coordination (in
+time) stay decoupled, as in the thesis ("divide to conquer", sec. 6.2.1):
+
+- for PF laws the desired speed ``u_d`` (and ``u_d_dot``), (6.5)-(6.15);
+- for PT laws the target parameter ``tau_d`` and the feed-forward rate ``tau_d_dot``
+  (the common rate ``v_tau`` of the thesis), (6.27)-(6.48).
+
+The coordination variable is the baseline parameter ``tau`` of each vehicle's virtual
+target (what crosses the link, 16 bytes with ``comms.coordination``). Vehicles are in
+formation when their targets have the same ``tau``: every vehicle's path is parameterized
+by the baseline's ``tau`` (6.16), so the curvature correction of (6.2)-(6.4)
+(``s_d2 = s_1 + dy int c_c1 s_dot_1 dt``) is built into the parameterization.
+
+The laws
+--------
+:class:`LeaderFollowerPF` (6.6-6.10). The leader runs its PF law at ``u_dL``; a follower
+at::
+
+    u_dF = kappa_F (u_dL + (2/pi) k_u atan(k_s Delta_s)),
+    Delta_s = ubar_0(tau_F) (tau_L - tau_F)                     (6.8)
+
+``Delta_s`` is the baseline arc length between the two targets (to first order in the
+difference; exact at the equilibrium). The triangle's along-track offset ``l_i`` of the
+thesis's remark is part of the follower's path here (an ``along`` offset), so
+``Delta_s = 0`` is the formation. ``u_dF_dot`` is (6.9) with ``Delta_s_dot`` from the
+leader's rate (carried in the record's ``aux``) and the follower's own.
+
+:class:`DecentralizedPF` (6.11-6.15), with the path-scale normalization::
+
+    u_d_i = kappa_i(tau_i) [u_d0 - ((u_max - u_min)/(2 pi)) atan(k_c sum_{j in N_i} (tau_i - tau_j))]
+
+``(u_max + u_min)/2 = u_d0`` (6.14) is enforced. ``u_d0``, ``u_min``, ``u_max`` are speeds
+*on the baseline*; ``kappa_i = ubar_i(tau)/ubar_0(tau)`` is the ratio of metres of the
+vehicle's path to metres of the baseline per unit tau (``1 + dy c_c`` of (6.3) for a lateral
+offset; ``R_i/R_0`` for concentric circles, which is the thesis's normalization
+``s_hat = s/R``, ``u_hat = u/R`` of sec. 6.3.1.1). At consensus ``tau_i = tau_j`` every vehicle
+moves at ``kappa_i u_d0`` and the targets stay abreast. ``k_c`` (per unit tau) scales
+the atan's argument; the thesis's (6.15) is ``k_c = 1`` with tau in metres (pipeline) or
+radians (circles).
+
+:class:`FRPFormationPT` (6.33-6.34): the formation reference point's parameter ``tau_0``
+is integrated on board with the global formation feedback::
+
+    tau0_dot = omega_0 (1 - k_f tanh(sum_i Pe_i^T W Pe_i))      (6.33)
+
+and the vehicle's PT law gets ``tau_d = tau_0``, ``tau_d_dot = tau0_dot``; its static
+update ``tau_i_dot = tau0_dot - k_v tanh(Phi_Ei)`` with ``Phi_Ei = ... + k_tau (tau_i -
+tau_0)`` is then (6.34) exactly. Each vehicle broadcasts ``e_i = Pe_i^T W Pe_i`` in
+``aux``; the sum is over itself and every vehicle it hears (Assumption 6.2.2: the graph
+must be complete). Each vehicle integrates its own copy of ``tau_0``; with the same data
+the copies are equal, and they drift apart only by what loss and delay hide.
+
+:class:`IndividualFormationPT` (6.37-6.39): the formation feedback acts on every
+vehicle's target instead of on the FRP::
+
+    tau_i_dot = tau0_dot - k_v tanh(sum_j Phi_Ej)   (all vehicles, including i)
+
+**Deviation:** (6.39) is linear, ``- k_v sum_j Phi_Ej``; the PT laws of this project update
+their target with ``tanh`` (4.28, 5.50, 6.34), and the saturated form keeps (6.38)'s sign
+argument: ``sum_i tau~_dot_i Phi_Ei = -k_v tanh(Sigma) Sigma <= 0`` with
+``Sigma = sum_j Phi_Ej``, since every vehicle applies the same ``tau~_dot``. It also keeps
+the target moving forward when ``k_v < omega_0`` (the remark after 6.34). ``tau0_dot =
+omega_0`` here (the formation feedback is in ``tau_i`` itself). Each vehicle broadcasts
+its own ``Phi_Ei`` in ``aux``; the sum is injected through ``tau_d`` (below).
+
+:class:`DecentralizedPT` (6.40-6.48): with the Laplacian term in the target's gradient::
+
+    Phi_i = phi_i + k_c sum_{j in N_i} (tau_i - tau_j),   tau_d_dot = v_tau0 = omega_0
+
+With a vehicle law whose target update is **filtered** (``UnicyclePT`` with
+``TauLaw.FILTERED``: ``tau_dot = tau_d_dot + w``, ``w_dot = -lambda_f (w + mu Phi_e)``),
+this is the second-order law (6.48) exactly, ``k1_i = lambda_f``, ``k2_i = mu``:
+``tau_i_dot = tau~_i_dot + v_tau0``, ``tau~_i_ddot = -k1 [tau~_i_dot + k2 (sum_j (tau_i -
+tau_j) + phi_i)]``. With a **static** update (``UnicyclePT`` ``TauLaw.STATIC`` or
+``AUVPathTracking``, which has only the static law) it is the first-order law
+``tau_i_dot = v_tau0 - k_v tanh(phi_i + k_c sum_j (tau_i - tau_j))``, for which
+``V = sum_i V_i + (k_c/2) T^T L T`` has ``V_dot <= 0`` by the argument of (6.29)-(6.32) with
+``k_tau (tau_i - tau_0)`` replaced by ``k_c (L T)_i`` (``T^T L 1 = 0``, as in 6.46).
+That is how the AUV case "casts into the same strategy" (sec. 6.2): the AUV's PT law
+(5.50) has the same ``Phi_e`` structure with ``lambda k_tau`` in place of ``k_tau``.
+
+How the PT laws are driven without changing them. The vehicle's law computes
+``Phi_e = phi + k_tau_eff (tau - tau_d)`` (``k_tau_eff = k_tau`` for the unicycle,
+``lambda k_tau`` for the AUV, :func:`tau_weight`). To make its last term equal a wanted
+coordination term ``C``, the coordination law hands it ``tau_d = tau - C / k_tau_eff``
+(``tau`` the vehicle's own current target parameter). The kinematic laws use ``tau_d``
+nowhere else (their feed-forward is ``tau_d_dot``), so the update is exactly the one
+above. What is not exact: the backstepping stages differentiate ``Phi_e`` assuming
+``d tau_d/dt = tau_d_dot``; with the injected ``tau_d`` that derivative is off by the rate
+of the coordination term, which only enters the dynamic stage's feed-forward
+(``alphadot``); the kinematic-plant cases of the thesis do not see it.
+
+Loss, delay and silence. The laws take the neighbours' values *as the receiver knows
+them now* (the fleet layer predicts them forward from their sample time, see
+``comms.coordination.NeighbourTable.predict``) and only those still fresh: a neighbour
+not heard within the silence timeout is simply absent (a missing edge). With no
+neighbour left, every law reduces to the vehicle's nominal motion (``u_d = kappa u_d0``;
+``tau_d = tau`` so ``Phi_e = phi``; the FRP copy integrates with the vehicle's own error
+only), and it rejoins when records return. :attr:`CoordOutput.nominal` says so.
+
+All laws are pure: scalar ``math``, no clock, no I/O; memory is explicit
+(:class:`CoordMemory`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Mapping
+
+from .paths import Path
+from .types import ControlOutput, Reference
+
+__all__ = [
+    "SpeedReference",
+    "CoordinationLaw",
+    "Neighbour",
+    "OwnState",
+    "CoordOutput",
+    "CoordMemory",
+    "LeaderFollowerPFGains",
+    "LeaderFollowerPF",
+    "DecentralizedPFGains",
+    "DecentralizedPF",
+    "FRPGains",
+    "FRPFormationPT",
+    "IndividualPTGains",
+    "IndividualFormationPT",
+    "DecentralizedPTGains",
+    "DecentralizedPT",
+    "tau_weight",
+    "path_scale",
+    "formation_error_weight",
+]
+
+_TWO_OVER_PI = 2.0 / math.pi
+
+
+class SpeedReference(Enum):
+    """What the PF coordination laws' desired speed means (module doc, "Side-slip")."""
+
+    #: The speed along the path, ``vt``; the law hands ``u_d = vt_d cos(beta)`` to the
+    #: vehicle's surge loop (beta measured). The virtual target moves at ``vt cos psi_e``
+    #: (5.16), so this is what keeps the targets abreast when side-slip differs between
+    #: vehicles (different curvatures).
+    TOTAL = "total"
+    #: The surge speed ``u`` itself, as (6.5)-(6.15) write it: exact for a unicycle and
+    #: for AUVs with equal side-slip ("homogeneous AUVs", sec. 6.1.2.2).
+    SURGE = "surge"
+
+
+class CoordinationLaw(Enum):
+    """The coordination laws of chapter 6 (``[formation] law`` in a mission file)."""
+
+    LEADER_FOLLOWER_PF = "leader-follower-pf"  #: (6.6-6.10)
+    DECENTRALIZED_PF = "decentralized-pf"      #: (6.11-6.15)
+    FRP_PT = "frp-pt"                          #: (6.33-6.34)
+    INDIVIDUAL_PT = "individual-pt"            #: (6.37-6.39), saturated
+    DECENTRALIZED_PT = "decentralized-pt"      #: (6.40-6.48)
+
+    @property
+    def is_pf(self) -> bool:
+        return self in (CoordinationLaw.LEADER_FOLLOWER_PF, CoordinationLaw.DECENTRALIZED_PF)
+
+    @property
+    def needs_complete_graph(self) -> bool:
+        """Centralized laws with global formation feedback (Assumption 6.2.2)."""
+        return self in (CoordinationLaw.FRP_PT, CoordinationLaw.INDIVIDUAL_PT)
+
+
+# --------------------------------------------------------------------------------------
+# Inputs and outputs
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class Neighbour:
+    """What the vehicle knows of one neighbour now.
+
+    Attributes
+    ----------
+    tau : float
+        The neighbour's coordination value (its target's baseline parameter), predicted
+        to the current time.
+    aux : float
+        Its auxiliary value as received (rate, formation error or Phi: law-specific,
+        see each law's :meth:`aux`).
+    age_s : float
+        Age of the sample it comes from, s.
+    """
+
+    tau: float
+    aux: float = 0.0
+    age_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class OwnState:
+    """The vehicle's own coordination state at the start of a control period.
+
+    Attributes
+    ----------
+    tau : float
+        Its virtual target's parameter now (the law's memory before this period).
+    tau_dot : float
+        The target's rate over the previous period (per s; 0 before the first).
+    last : ControlOutput or None
+        The previous period's control output (errors, Phi), None before the first.
+    beta, beta_dot : float
+        Measured side-slip (rad) and the law's side-slip rate of the previous period
+        (rad/s); 0 for a unicycle. Used to turn a desired speed along the path into a
+        surge speed (:class:`SpeedReference`).
+    """
+
+    tau: float
+    tau_dot: float = 0.0
+    last: ControlOutput | None = None
+    beta: float = 0.0
+    beta_dot: float = 0.0
+
+
+@dataclass(frozen=True)
+class CoordOutput:
+    """One period's coordination result.
+
+    Attributes
+    ----------
+    ref : Reference
+        What the vehicle's own law gets this period.
+    term : float
+        The law's coordination term (``Delta_s``, ``k_c (L T)_i``, the formation error sum,
+        ...), for logs.
+    nominal : bool
+        True when no neighbour contributed (silence: the vehicle runs nominally).
+    injected : float
+        The term injected through ``tau_d`` (PT laws), ``k_tau_eff (tau - tau_d)``.
+    extras : dict
+        Law-specific figures.
+    """
+
+    ref: Reference
+    term: float = 0.0
+    nominal: bool = False
+    injected: float = 0.0
+    extras: dict = field(default_factory=dict, compare=False)
+
+
+@dataclass(frozen=True, slots=True)
+class CoordMemory:
+    """Coordination memory: the on-board copy of the FRP's parameter ``tau_0`` (PT laws
+    with a formation reference point; unused otherwise)."""
+
+    tau0: float = 0.0
+
+
+# --------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------
+def _num(name: str, v, *, lo: float | None = None, lo_open: bool = False,
+         hi: float | None = None, allow_inf: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
+        raise ValueError(f"{name}: expected a number, got {v!r}")
+    v = float(v)
+    if math.isinf(v) and not allow_inf:
+        raise ValueError(f"{name}: expected a finite number, got {v!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ValueError(f"{name}: expected a value {'>' if lo_open else '>='} {lo:g}, got {v!r}")
+    if hi is not None and v > hi:
+        raise ValueError(f"{name}: expected a value <= {hi:g}, got {v!r}")
+    return v
+
+
+def tau_weight(controller) -> float:
+    """``k_tau_eff``: the weight of ``(tau - tau_d)`` in a PT law's ``Phi_e`` (``k_tau`` for
+    ``UnicyclePT``, ``lambda k_tau`` for ``AUVPathTracking``, 5.50)."""
+    g = controller.gains
+    if not hasattr(g, "k_tau"):
+        raise ValueError(f"{type(controller).__name__}: not a path-tracking law (no k_tau gain)")
+    k = float(g.k_tau) * (float(g.lam) if hasattr(g, "lam") else 1.0)
+    if not k > 0.0:
+        raise ValueError(f"{type(controller).__name__}: k_tau_eff = {k!r}, expected > 0")
+    return k
+
+
+def path_scale(own_path: Path, baseline: Path, tau: float) -> tuple[float, float, float]:
+    """``(kappa, dkappa/dtau, ubar_0)``: the path-scale normalization at ``tau``.
+
+    ``kappa = ubar_i(tau) / ubar_0(tau)``, metres of the vehicle's path per metre of the
+    baseline (``1 + dy c_c`` of 6.3 for a lateral offset ``dy``).
+    """
+    pi = own_path.point(tau)
+    p0 = baseline.point(tau) if baseline is not own_path else pi
+    ub0 = float(p0.ubar)
+    k = float(pi.ubar) / ub0
+    kp = (float(pi.ubar_p) * ub0 - float(pi.ubar) * float(p0.ubar_p)) / (ub0 * ub0)
+    return k, kp, ub0
+
+
+def formation_error_weight(out: ControlOutput | None, w: tuple[float, float, float]) -> float:
+    """``Pe^T W Pe`` of (6.33) for the errors ``(xe, ye, psie)`` of ``out`` (0 if None)."""
+    if out is None:
+        return 0.0
+    return w[0] * out.xe * out.xe + w[1] * out.ye * out.ye + w[2] * out.psie * out.psie
+
+
+def _phi_of(out: ControlOutput) -> float:
+    ex = out.extras
+    if "phi_e" in ex:
+        return float(ex["phi_e"])
+    if "Phi_e" in ex:
+        return float(ex["Phi_e"])
+    raise ValueError("control output carries no Phi_e (not a path-tracking law)")
+
+
+# --------------------------------------------------------------------------------------
+# Leader-follower path following (6.6-6.10)
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LeaderFollowerPFGains:
+    """Gains of leader-follower speed adaptation (6.8-6.9).
+
+    Attributes
+    ----------
+    speed_m_s : float
+        The leader's desired speed u_dL on the baseline, m/s (> 0; sec. 6.3.1.2: 1).
+    k_u : float
+        The follower's speed authority ("slack variable" of 6.9), m/s (> 0): the follower
+        runs within ``kappa (u_dL +- k_u)``. The thesis gives no value.
+    k_s : float
+        Scale of ``Delta_s`` inside the atan, 1/m (> 0; the thesis's 6.8 is 1).
+    u_min_m_s, u_max_m_s : float
+        Clamp of every desired speed, m/s (thesis sec. 6.3.1.1: 0.1 and 5).
+    speed_reference : SpeedReference
+        Whether the adapted speed is the speed along the path (default) or the surge.
+    """
+
+    speed_m_s: float = 1.0
+    k_u: float = 0.5
+    k_s: float = 1.0
+    u_min_m_s: float = 0.1
+    u_max_m_s: float = 5.0
+    speed_reference: SpeedReference = SpeedReference.TOTAL
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.speed_reference, SpeedReference):
+            raise ValueError(f"speed_reference: expected a SpeedReference, got "
+                             f"{self.speed_reference!r}")
+        _num("speed_m_s", self.speed_m_s, lo=0.0, lo_open=True)
+        _num("k_u", self.k_u, lo=0.0, lo_open=True)
+        _num("k_s", self.k_s, lo=0.0, lo_open=True)
+        lo = _num("u_min_m_s", self.u_min_m_s, lo=0.0)
+        hi = _num("u_max_m_s", self.u_max_m_s, allow_inf=True)
+        if not hi > lo:
+            raise ValueError(f"u_max_m_s: expected a value > u_min_m_s = {lo!r}, got {hi!r}")
+
+
+@dataclass(frozen=True)
+class LeaderFollowerPF:
+    """Leader-follower coordinated path following (6.6-6.10); see the module doc.
+
+    Parameters
+    ----------
+    leader : int
+        The leader's vehicle id.
+    vehicle : int
+        The id of the vehicle this law runs on.
+    baseline : Path
+        The formation's baseline (for ``ubar_0`` and ``kappa``).
+    gains : LeaderFollowerPFGains
+    """
+
+    leader: int
+    vehicle: int
+    baseline: Path
+    gains: LeaderFollowerPFGains = field(default_factory=LeaderFollowerPFGains)
+
+    def init_memory(self, t: float, tau0: float = 0.0) -> CoordMemory:
+        return CoordMemory(tau0=float(tau0))
+
+    def reference_rate(self, tau: float) -> float:
+        """The common rate of the coordination value, per s: ``u_dL / ubar_0(tau)``."""
+        return self.gains.speed_m_s / float(self.baseline.point(float(tau)).ubar)
+
+    def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
+             own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
+        """The desired speed (``ref.u_d``, ``ref.u_d_dot``) for this period."""
+        g = self.gains
+        kap, kap_p, ub0 = path_scale(own_path, self.baseline, own.tau)
+        kap_dot = kap_p * own.tau_dot
+        u_l = g.speed_m_s
+        if self.vehicle == self.leader or self.leader not in neighbours:
+            u = kap * u_l
+            ud = kap_dot * u_l
+            out = CoordOutput(_speed_ref(t, u, ud, own, g.speed_reference, g.u_min_m_s,
+                                         g.u_max_m_s), term=0.0,
+                              nominal=self.vehicle != self.leader)
+            return out, memory
+        nb = neighbours[self.leader]
+        dtau = nb.tau - own.tau
+        ds = ub0 * dtau                                   # Delta_s (6.8), first order
+        p0p = float(self.baseline.point(own.tau).ubar_p)
+        ds_dot = p0p * own.tau_dot * dtau + ub0 * (nb.aux - own.tau_dot)
+        x = g.k_s * ds
+        a = u_l + _TWO_OVER_PI * g.k_u * math.atan(x)
+        a_dot = _TWO_OVER_PI * g.k_u * g.k_s * ds_dot / (1.0 + x * x)   # (6.9)
+        u = kap * a
+        ud = kap_dot * a + kap * a_dot
+        return CoordOutput(_speed_ref(t, u, ud, own, g.speed_reference, g.u_min_m_s,
+                                      g.u_max_m_s), term=ds,
+                           extras={"kappa": kap, "delta_s": ds}), memory
+
+    def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
+        """Broadcast the target's rate (the leader's ``u_L`` in 6.9)."""
+        return own_tau_dot
+
+
+def _speed_ref(t: float, v: float, vd: float, own: OwnState, kind: SpeedReference,
+               lo: float = -math.inf, hi: float = math.inf) -> Reference:
+    """The surge reference for a desired speed ``v`` (rate ``vd``): ``u_d = v cos(beta)``
+    for a speed along the path (TOTAL), ``v`` itself for SURGE; clamped to [lo, hi]."""
+    if kind is SpeedReference.TOTAL and own.beta:
+        cb = math.cos(own.beta)
+        u, ud = v * cb, vd * cb
+    else:
+        u, ud = v, vd
+    if u < lo:
+        return Reference(t=t, u_d=lo)
+    if u > hi:
+        return Reference(t=t, u_d=hi)
+    return Reference(t=t, u_d=u, u_d_dot=ud)
+
+
+# --------------------------------------------------------------------------------------
+# Decentralized path following (6.11-6.15)
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DecentralizedPFGains:
+    """Gains of decentralized speed adaptation (6.15).
+
+    Attributes
+    ----------
+    speed_m_s : float
+        u_d0 on the baseline, m/s (> 0).
+    u_min_m_s, u_max_m_s : float
+        The speed band on the baseline, m/s; ``(u_min + u_max)/2 = u_d0`` (6.14) is
+        required. The adaptation stays within ``kappa (u_d0 +- (u_max - u_min)/4)``.
+    k_c : float
+        Scale of the Laplacian term inside the atan, per unit tau (> 0; 6.15: 1).
+    speed_reference : SpeedReference
+        Whether the adapted speed is the speed along the path (default) or the surge.
+    """
+
+    speed_m_s: float = 1.0
+    u_min_m_s: float = 0.1
+    u_max_m_s: float = 1.9
+    k_c: float = 1.0
+    speed_reference: SpeedReference = SpeedReference.TOTAL
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.speed_reference, SpeedReference):
+            raise ValueError(f"speed_reference: expected a SpeedReference, got "
+                             f"{self.speed_reference!r}")
+        u0 = _num("speed_m_s", self.speed_m_s, lo=0.0, lo_open=True)
+        lo = _num("u_min_m_s", self.u_min_m_s, lo=0.0)
+        hi = _num("u_max_m_s", self.u_max_m_s)
+        _num("k_c", self.k_c, lo=0.0, lo_open=True)
+        if not hi > lo:
+            raise ValueError(f"u_max_m_s: expected a value > u_min_m_s = {lo!r}, got {hi!r}")
+        if abs(0.5 * (lo + hi) - u0) > 1e-9 * max(1.0, u0):
+            raise ValueError(
+                f"u_max_m_s: the band's centre (u_min + u_max)/2 = {0.5 * (lo + hi):g} m/s must "
+                f"equal the nominal speed {u0:g} m/s (6.14), e.g. u_min = "
+                f"{u0 - 0.5 * (hi - lo):g}, u_max = {u0 + 0.5 * (hi - lo):g}")
+
+
+@dataclass(frozen=True)
+class DecentralizedPF:
+    """Decentralized coordinated path following (6.11-6.15); see the module doc.
+
+    Parameters
+    ----------
+    baseline : Path
+    gains : DecentralizedPFGains
+    """
+
+    baseline: Path
+    gains: DecentralizedPFGains = field(default_factory=DecentralizedPFGains)
+
+    def init_memory(self, t: float, tau0: float = 0.0) -> CoordMemory:
+        return CoordMemory(tau0=float(tau0))
+
+    def reference_rate(self, tau: float) -> float:
+        """``u_d0 / ubar_0(tau)``, per s."""
+        return self.gains.speed_m_s / float(self.baseline.point(float(tau)).ubar)
+
+    def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
+             own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
+        g = self.gains
+        kap, kap_p, _ = path_scale(own_path, self.baseline, own.tau)
+        kap_dot = kap_p * own.tau_dot
+        s = 0.0
+        s_dot = 0.0
+        for nb in neighbours.values():
+            s += own.tau - nb.tau
+            s_dot += own.tau_dot - nb.aux
+        x = g.k_c * s
+        half = (g.u_max_m_s - g.u_min_m_s) / (2.0 * math.pi)
+        a = g.speed_m_s - half * math.atan(x)
+        a_dot = -half * g.k_c * s_dot / (1.0 + x * x)
+        ref = _speed_ref(t, kap * a, kap_dot * a + kap * a_dot, own, g.speed_reference)
+        return CoordOutput(ref, term=x, nominal=not neighbours,
+                           extras={"kappa": kap}), memory
+
+    def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
+        """Broadcast the target's rate (for ``u_d_dot`` and sender-rate prediction)."""
+        return own_tau_dot
+
+
+# --------------------------------------------------------------------------------------
+# Path tracking: FRP with global formation feedback (6.33-6.34)
+# --------------------------------------------------------------------------------------
+def _weights(w) -> tuple[float, float, float]:
+    if len(w) != 3:
+        raise ValueError(f"W: expected 3 weights (xe, ye, psie), got {w!r}")
+    return tuple(_num(f"W[{i}]", v, lo=0.0) for i, v in enumerate(w))  # type: ignore
+
+
+@dataclass(frozen=True)
+class FRPGains:
+    """Gains of the FRP's timing law (6.33).
+
+    Attributes
+    ----------
+    omega0 : float
+        Desired rate of the FRP's parameter omega_0, per s (> 0; sec. 6.3.2: 1.0, 0.1).
+    k_f : float
+        Formation feedback gain (>= 0; the thesis suggests 0 < k_f < 1 and runs 1).
+    W : (float, float, float)
+        Diagonal of the weighting matrix on ``(xe, ye, psie)`` (>= 0; sec. 6.3.2: 1, 1, 1).
+    """
+
+    omega0: float = 1.0
+    k_f: float = 0.5
+    W: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        _num("omega0", self.omega0, lo=0.0, lo_open=True)
+        _num("k_f", self.k_f, lo=0.0)
+        object.__setattr__(self, "W", _weights(self.W))
+
+
+@dataclass(frozen=True)
+class FRPFormationPT:
+    """Coordinated path tracking around a formation reference point with global formation
+    feedback (6.33-6.34); see the module doc. Drives a static-update PT law.
+    """
+
+    gains: FRPGains = field(default_factory=FRPGains)
+
+    def init_memory(self, t: float, tau0: float = 0.0) -> CoordMemory:
+        return CoordMemory(tau0=float(tau0))
+
+    def reference_rate(self, tau: float) -> float:
+        return self.gains.omega0
+
+    def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
+             own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
+        g = self.gains
+        e = formation_error_weight(own.last, g.W)
+        for nb in neighbours.values():
+            e += nb.aux
+        tau0_dot = g.omega0 * (1.0 - g.k_f * math.tanh(e))
+        ref = Reference(t=t, tau_d=memory.tau0, tau_d_dot=tau0_dot)
+        out = CoordOutput(ref, term=e, nominal=not neighbours, extras={"tau0": memory.tau0})
+        return out, CoordMemory(tau0=memory.tau0 + tau0_dot * dt)
+
+    def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
+        """Broadcast the own formation error ``Pe^T W Pe`` (6.33)."""
+        return formation_error_weight(out, self.gains.W)
+
+
+# --------------------------------------------------------------------------------------
+# Path tracking: individual formation feedback (6.37-6.39), saturated
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class IndividualPTGains:
+    """Gains of individual formation feedback.
+
+    Attributes
+    ----------
+    omega0 : float
+        The FRP's rate, per s (> 0). The feedback gain is the vehicle law's ``k_v``.
+    """
+
+    omega0: float = 1.0
+
+    def __post_init__(self) -> None:
+        _num("omega0", self.omega0, lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class IndividualFormationPT:
+    """Individual formation feedback (6.37-6.39, saturated; module doc).
+
+    Parameters
+    ----------
+    k_tau_eff : float
+        The vehicle law's ``k_tau_eff`` (:func:`tau_weight`).
+    gains : IndividualPTGains
+    """
+
+    k_tau_eff: float
+    gains: IndividualPTGains = field(default_factory=IndividualPTGains)
+
+    def __post_init__(self) -> None:
+        _num("k_tau_eff", self.k_tau_eff, lo=0.0, lo_open=True)
+
+    def init_memory(self, t: float, tau0: float = 0.0) -> CoordMemory:
+        return CoordMemory(tau0=float(tau0))
+
+    def reference_rate(self, tau: float) -> float:
+        return self.gains.omega0
+
+    def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
+             own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
+        w0 = self.gains.omega0
+        c = 0.0
+        for nb in neighbours.values():
+            c += nb.aux
+        # the law's own k_tau_eff (tau - tau_d) = k_tau_eff (tau - tau_0) + c
+        tau_d = memory.tau0 - c / self.k_tau_eff
+        ref = Reference(t=t, tau_d=tau_d, tau_d_dot=w0)
+        out = CoordOutput(ref, term=c, nominal=not neighbours, injected=c,
+                          extras={"tau0": memory.tau0})
+        return out, CoordMemory(tau0=memory.tau0 + w0 * dt)
+
+    def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
+        """Broadcast the own ``Phi_Ei`` (the law's Phi minus what was injected)."""
+        return _phi_of(out) - injected
+
+
+# --------------------------------------------------------------------------------------
+# Path tracking: decentralized (6.40-6.48)
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DecentralizedPTGains:
+    """Gains of decentralized coordinated path tracking.
+
+    Attributes
+    ----------
+    omega0 : float
+        The common rate v_tau0 of (6.47), per s (> 0; sec. 6.3.2: 1.0 and 0.1).
+    k_c : float
+        Weight of the Laplacian term ``sum_j (tau_i - tau_j)`` in ``Phi_i``, in units of
+        ``Phi`` per unit tau (> 0; 6.48: 1).
+    """
+
+    omega0: float = 1.0
+    k_c: float = 1.0
+
+    def __post_init__(self) -> None:
+        _num("omega0", self.omega0, lo=0.0, lo_open=True)
+        _num("k_c", self.k_c, lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class DecentralizedPT:
+    """Decentralized coordinated path tracking (6.40-6.48); second order with a filtered
+    PT law (6.48), first order with a static one (module doc).
+
+    Parameters
+    ----------
+    k_tau_eff : float
+        The vehicle law's ``k_tau_eff`` (:func:`tau_weight`).
+    gains : DecentralizedPTGains
+    """
+
+    k_tau_eff: float
+    gains: DecentralizedPTGains = field(default_factory=DecentralizedPTGains)
+
+    def __post_init__(self) -> None:
+        _num("k_tau_eff", self.k_tau_eff, lo=0.0, lo_open=True)
+
+    def init_memory(self, t: float, tau0: float = 0.0) -> CoordMemory:
+        return CoordMemory(tau0=float(tau0))
+
+    def reference_rate(self, tau: float) -> float:
+        return self.gains.omega0
+
+    def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
+             own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
+        g = self.gains
+        s = 0.0
+        for nb in neighbours.values():
+            s += own.tau - nb.tau
+        c = g.k_c * s
+        ref = Reference(t=t, tau_d=own.tau - c / self.k_tau_eff, tau_d_dot=g.omega0)
+        out = CoordOutput(ref, term=c, nominal=not neighbours, injected=c)
+        return out, CoordMemory(tau0=memory.tau0 + g.omega0 * dt)
+
+    def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
+        """Broadcast the target's rate."""
+        return own_tau_dot
