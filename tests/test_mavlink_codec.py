@@ -1,0 +1,118 @@
+"""Message encoding (comms.mavlink_codec): units on the wire, geography, PROTOCOL_VERSION."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from comms.mavlink_codec import (STREAMS, LocalGeo, ProtocolVersionMessage, VehicleSnapshot,
+                                 NavOutput, encode_heartbeat, mavlink, statustext_messages,
+                                 thrust_to_pwm, time_boot_ms)
+
+M = mavlink
+
+
+def _snap(**kw):
+    base = dict(time_s=12.345, unix_time_us=1_700_000_000_000_000, custom_mode=3,
+                mode_flags=M.MAV_MODE_FLAG_AUTO_ENABLED, armed=True,
+                system_state=M.MAV_STATE_ACTIVE, x_m=10.0, y_m=-5.0, psi_rad=-0.5 * math.pi,
+                u_m_s=1.0, v_m_s=0.1, r_rad_s=0.05, vn_m_s=0.5, ve_m_s=-0.8,
+                nav=NavOutput(-0.25, 0.1, math.pi, 42.4, 0.02), servo_pwm=(1500, 1900))
+    base.update(kw)
+    return VehicleSnapshot(**base)
+
+
+def _roundtrip(msg):
+    tx = M.MAVLink(None, 3, 1)
+    rx = M.MAVLink(None, 255, 190)
+    out = rx.parse_buffer(msg.pack(tx))
+    assert len(out) == 1 and out[0].get_type() == msg.get_type()
+    return out[0]
+
+
+def test_protocol_version_matches_the_generator():
+    from pymavlink.generator import mavparse
+    import tempfile, os
+    xml = """<?xml version="1.0"?><mavlink><version>3</version><messages>
+    <message id="300" name="PROTOCOL_VERSION"><description>d</description>
+    <field type="uint16_t" name="version">v</field>
+    <field type="uint16_t" name="min_version">v</field>
+    <field type="uint16_t" name="max_version">v</field>
+    <field type="uint8_t[8]" name="spec_version_hash">h</field>
+    <field type="uint8_t[8]" name="library_version_hash">h</field>
+    </message></messages></mavlink>"""
+    with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False) as fh:
+        fh.write(xml)
+    try:
+        m = mavparse.MAVXML(fh.name, "2.0").message[0]
+    finally:
+        os.unlink(fh.name)
+    assert m.crc_extra == ProtocolVersionMessage.crc_extra == 217
+    assert m.wire_length == ProtocolVersionMessage.unpacker.size == 22
+    back = _roundtrip(ProtocolVersionMessage(200, 100, 200, range(8), [9] * 8))
+    assert (back.version, back.min_version, back.max_version) == (200, 100, 200)
+    assert list(back.spec_version_hash) == list(range(8))
+
+
+def test_units_on_the_wire():
+    s = _snap()
+    enc = {spec.name: spec.encode(s, LocalGeo(43.0, 5.0)) for spec in STREAMS}
+    att = _roundtrip(enc["ATTITUDE"][0])
+    assert att.time_boot_ms == 12345 and att.yaw == pytest.approx(-0.5 * math.pi, abs=1e-6)
+    gpi = _roundtrip(enc["GLOBAL_POSITION_INT"][0])
+    assert gpi.hdg == 27000 and gpi.vx == 50 and gpi.vy == -80
+    lat, lon = gpi.lat * 1e-7, gpi.lon * 1e-7
+    n, e = LocalGeo(43.0, 5.0).to_local(lat, lon)
+    assert abs(n - 10.0) < 0.02 and abs(e + 5.0) < 0.02
+    nav = _roundtrip(enc["NAV_CONTROLLER_OUTPUT"][0])
+    assert nav.xtrack_error == pytest.approx(-0.25) and nav.target_bearing == -180   # [-180, 180)
+    assert nav.nav_bearing == 6 and nav.wp_dist == 42
+    servo = _roundtrip(enc["SERVO_OUTPUT_RAW"][0])
+    assert (servo.servo1_raw, servo.servo2_raw, servo.servo3_raw) == (1500, 1900, 0)
+    st = _roundtrip(enc["SYSTEM_TIME"][0])
+    assert st.time_unix_usec == 1_700_000_000_000_000 and st.time_boot_ms == 12345
+    names = [m.name for m in enc["NAMED_VALUE_FLOAT"]]
+    assert names == ["PATH_TAU", "BETA", "COORD_ERR"]
+
+
+def test_heartbeat_flags():
+    hb = encode_heartbeat(_snap())[0]
+    assert hb.type == M.MAV_TYPE_SUBMARINE and hb.autopilot == M.MAV_AUTOPILOT_GENERIC
+    assert hb.base_mode == (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
+                            | M.MAV_MODE_FLAG_AUTO_ENABLED)
+    hb = encode_heartbeat(_snap(armed=False, mode_flags=0, custom_mode=6))[0]
+    assert hb.base_mode == M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.custom_mode == 6
+
+
+def test_non_finite_values_never_reach_the_wire_as_garbage():
+    s = _snap(x_m=math.nan, psi_rad=math.inf, vn_m_s=math.nan,
+              nav=NavOutput(math.nan, math.nan, math.nan, math.inf, math.nan))
+    for spec in STREAMS:
+        for m in spec.encode(s, LocalGeo()):
+            _roundtrip(m)
+
+
+def test_geo_round_trip_and_scale():
+    g = LocalGeo(60.0, -170.0)
+    for n, e in [(0.0, 0.0), (1000.0, -2000.0), (-5000.0, 300.0)]:
+        lat, lon = g.to_global(n, e)
+        n2, e2 = g.to_local(lat, lon)
+        assert abs(n2 - n) < 1e-6 and abs(e2 - e) < 1e-6
+    lat, _ = LocalGeo(0.0, 0.0).to_global(1.0, 0.0)      # 1 m north at the equator
+    assert lat * 1e7 == pytest.approx(90.4, rel=0.01)   # about 1.1 cm per 1e-7 degree
+    with pytest.raises(ValueError, match="lat0_deg"):
+        LocalGeo(95.0, 0.0)
+
+
+def test_pwm_and_time_and_statustext_chunks():
+    assert thrust_to_pwm(0.0, -10.0, 20.0) == 1500
+    assert thrust_to_pwm(20.0, -10.0, 20.0) == 1900
+    assert thrust_to_pwm(-5.0, -10.0, 20.0) == 1300
+    assert thrust_to_pwm(99.0, -10.0, 20.0) == 1900
+    assert time_boot_ms(2 ** 32 / 1000.0 + 1.0) == 1000
+    one = statustext_messages(4, "short", 7)
+    assert len(one) == 1 and one[0].id == 0
+    long = statustext_messages(4, "x" * 120, 7)
+    assert [m.chunk_seq for m in long] == [0, 1, 2] and {m.id for m in long} == {7}
+    exact = statustext_messages(4, "y" * 100, 8)
+    assert len(exact) == 3 and _roundtrip(exact[-1]).text in ("", b"")
