@@ -1034,17 +1034,28 @@ class GroundStation:
         return self.command(sysid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), us))
 
     def request_message(self, sysid: int, msg_id: int, timeout_s: float | None = None):
-        """MAV_CMD_REQUEST_MESSAGE; returns the requested message (GcsError if it did not
-        come)."""
+        """MAV_CMD_REQUEST_MESSAGE; returns the requested message: the first of that id
+        after the command's ACCEPTED acknowledgement (the vehicle sends it right behind
+        the acknowledgement; an instance of a stream sent before is not the answer).
+        GcsError if it did not come."""
         name = mavlink.mavlink_map[msg_id].msgname if msg_id in mavlink.mavlink_map else None
-        match = (lambda m: m.get_msgId() == msg_id)  # noqa: E731
+        match = (lambda m: m.get_msgId() == msg_id or (  # noqa: E731
+            m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_REQUEST_MESSAGE))
         with self.expect(sysid, match) as w:
             self.command(sysid, mavlink.MAV_CMD_REQUEST_MESSAGE, (float(msg_id),))
-            m = w.get(self.timing.command_timeout_s if timeout_s is None else timeout_s)
-        if m is None:
-            raise GcsError(sysid, f"REQUEST_MESSAGE {name or msg_id}: accepted but the "
-                                  "message did not arrive")
-        return m
+            acked = False
+            deadline = time.monotonic() + (self.timing.command_timeout_s if timeout_s is None
+                                           else timeout_s)
+            while True:
+                m = w.get(deadline - time.monotonic())
+                if m is None:
+                    break
+                if m.get_type() == "COMMAND_ACK":
+                    acked = acked or m.result == mavlink.MAV_RESULT_ACCEPTED
+                elif acked:
+                    return m
+        raise GcsError(sysid, f"REQUEST_MESSAGE {name or msg_id}: accepted but the "
+                              "message did not arrive")
 
     def for_each(self, ids: Iterable[int], fn: Callable[[int], Any], *,
                  max_workers: int = 16) -> dict[int, Any]:

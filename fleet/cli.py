@@ -73,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Validate a mission file; print what would run.")
     val.add_argument("mission", metavar="MISSION.toml", help="mission file (docs/mission.md)")
     val.add_argument("--json", action="store_true", help="describe the mission as JSON")
+    from .gcs_cli import add_subcommands  # ground station: run, launch, status, arm, ...
+
+    add_subcommands(sub)
     return parser
 
 
@@ -185,6 +188,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_sim(args)
     if args.command == "validate":
         return _cmd_validate(args)
+    if getattr(args, "gcs_handler", None) is not None:
+        return args.gcs_handler(args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
     return EXIT_INVALID  # pragma: no cover
 

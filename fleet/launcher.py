@@ -251,13 +251,16 @@ class FleetLauncher:
         SIGTERM to SIGKILL delay.
     python : str
         Interpreter for the children.
+    module : str
+        The vehicle program, run as ``python -m MODULE`` (``vehicle_sim``, or
+        ``fleet.vehicle_proc`` for a coordinated fleet).
     """
 
     def __init__(self, mission_file: str | os.PathLike, vehicle_ids: Iterable[int], *,
                  speedup: float = 1.0, base_port: int | None = 14560, host: str = "127.0.0.1",
                  extra_args: Callable[[int], Sequence[str]] | None = None,
                  log_dir: str | os.PathLike | None = None, grace_s: float = 3.0,
-                 python: str = sys.executable) -> None:
+                 python: str = sys.executable, module: str = "vehicle_sim") -> None:
         self.mission_file = str(Path(mission_file).resolve())
         self.ids = list(vehicle_ids)
         if len(set(self.ids)) != len(self.ids):
@@ -273,6 +276,7 @@ class FleetLauncher:
         self.extra_args = extra_args
         self.grace_s = grace_s
         self.python = python
+        self.module = module
         self._own_log_dir = log_dir is None
         self.log_dir = Path(log_dir) if log_dir is not None else Path(
             tempfile.mkdtemp(prefix="auv-fleet-logs-"))
@@ -310,7 +314,7 @@ class FleetLauncher:
         return self.base_port + vid
 
     def argv(self, vid: int, port: int) -> list[str]:
-        args = [self.python, "-m", "vehicle_sim", "--id", str(vid), "--mission",
+        args = [self.python, "-m", self.module, "--id", str(vid), "--mission",
                 self.mission_file, "--mavlink", f"udpin:{self.host}:{port}",
                 "--speedup", repr(self.speedup)]
         if self.extra_args is not None:

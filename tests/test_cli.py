@@ -179,11 +179,13 @@ def test_validate_bad_mission(tmp_path):
     assert code == 2 and "no such file" in stderr
 
 
-def test_only_sim_and_validate_are_offered():
-    code, _, stderr = run_cli("run", "x.toml")
+def test_only_sim_validate_and_ground_station_commands_are_offered():
+    code, _, stderr = run_cli("fly", "x.toml")
     assert code == 2 and "invalid choice" in stderr
     choices = cli.build_parser()._subparsers._group_actions[0].choices
-    assert sorted(choices) == ["sim", "validate"]
+    assert sorted(choices) == sorted(["sim", "validate", "run", "launch", "status", "arm",
+                                      "disarm", "mode", "start", "stop", "upload", "param",
+                                      "watch"])
 
 
 # --- a full (stand-in) run: outputs and their contract -----------------------------

@@ -1,0 +1,952 @@
+"""The ground-station subcommands of ``fleet``: launch, status, arm, disarm, mode, start,
+stop, upload, param, watch, run.
+
+::
+
+    fleet launch MISSION.toml [--speedup K] [--base-port P|auto] [--restart]
+    fleet status  [TARGETS] [--json]
+    fleet arm     [TARGETS] [--force]          fleet disarm [TARGETS] [--force]
+    fleet mode MODE [TARGETS]                  (idle, hold, tt, pf, pt, coordinated, abort or 0..6)
+    fleet start   [TARGETS]                    (MAV_CMD_MISSION_START)
+    fleet stop    [TARGETS] [--disarm]         (mode HOLD: stop and keep heading)
+    fleet upload  [TARGETS] (--waypoints X,Y X,Y ... | --loiter X,Y,R[,TURNS] | --file F) [--speed V]
+    fleet param get NAME... [TARGETS]          fleet param set NAME VALUE [TARGETS]
+    fleet param diff [TARGETS] [--file F.parm]
+    fleet watch   [TARGETS] [--interval S] [--count N]
+    fleet run MISSION.toml --out DIR [--speedup K] [--restart] [--base-port P|auto] ...
+
+TARGETS says which vehicles and where they are:
+
+- ``--fleet NAME``: a fleet started by ``fleet launch`` (which writes its registry,
+  ``<runtime dir>/<NAME>.json``: ids, endpoints, pids; the runtime dir is
+  ``$AUV_FLEET_RUNTIME_DIR``, else ``$XDG_RUNTIME_DIR/auv-fleet``, else
+  ``/tmp/auv-fleet-<uid>``). Without any target option the one running fleet is used;
+- ``--mission FILE``: the vehicle ids of a mission on the default ports
+  (``--base-port``, 14560 + id);
+- ``--vehicles 1,2,5`` or ``--vehicles 1=127.0.0.1:14561,2=127.0.0.1:15000``;
+- ``--id N`` (repeatable): only these vehicles of the fleet.
+
+Every command that changes something tracks each vehicle's acknowledgement with the
+protocol's retries (:mod:`comms.gcs`), prints one line per vehicle (``vehicle 2: OK`` or
+``vehicle 2: FAILED: MAV_CMD_COMPONENT_ARM_DISARM DENIED: Arming denied: ...``) and exits
+1 when any vehicle failed; 2 for bad options or an invalid mission; 0 otherwise. A
+vehicle that does not answer within ``--timeout`` is named as unreachable.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+__all__ = [
+    "add_subcommands",
+    "status_rows",
+    "format_status",
+    "runtime_dir",
+    "parse_mode",
+    "read_waypoint_file",
+    "EXIT_OK",
+    "EXIT_FAILED",
+    "EXIT_INVALID",
+]
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_INVALID = 2
+
+_MODE_ALIASES = {"idle": 0, "hold": 1, "tt": 2, "trajectory-tracking": 2,
+                 "trajectory_tracking": 2, "pf": 3, "path-following": 3, "path_following": 3,
+                 "pt": 4, "path-tracking": 4, "path_tracking": 4, "coordinated": 5, "co": 5,
+                 "abort": 6, "surface": 6}
+
+
+class _UsageError(ValueError):
+    """A bad option (exit 2)."""
+
+
+def _err(cmd: str, msg: str) -> None:
+    print(f"fleet {cmd}: error: {msg}", file=sys.stderr)
+
+
+# --------------------------------------------------------------------------------------
+# Registry of launched fleets
+# --------------------------------------------------------------------------------------
+def runtime_dir() -> Path:
+    """Where ``fleet launch`` writes its registry files."""
+    env = os.environ.get("AUV_FLEET_RUNTIME_DIR")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_RUNTIME_DIR")
+    if xdg:
+        return Path(xdg) / "auv-fleet"
+    return Path(tempfile_dir()) / f"auv-fleet-{os.getuid()}"
+
+
+def tempfile_dir() -> str:
+    import tempfile
+
+    return tempfile.gettempdir()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def _registries() -> list[dict]:
+    d = runtime_dir()
+    out = []
+    if not d.is_dir():
+        return out
+    for p in sorted(d.glob("*.json")):
+        try:
+            data = json.loads(p.read_text())
+        except (OSError, ValueError):
+            continue
+        if _pid_alive(int(data.get("pid", -1))):
+            data["_file"] = str(p)
+            out.append(data)
+    return out
+
+
+def _write_registry(name: str, data: dict) -> Path:
+    d = runtime_dir()
+    d.mkdir(parents=True, exist_ok=True, mode=0o700)
+    p = d / f"{name}.json"
+    tmp = p.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, p)
+    return p
+
+
+# --------------------------------------------------------------------------------------
+# Targets
+# --------------------------------------------------------------------------------------
+def _add_targets(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("targets")
+    g.add_argument("--fleet", metavar="NAME", help="a fleet started with 'fleet launch'")
+    g.add_argument("--mission", metavar="FILE", help="the vehicles of this mission, on the "
+                                                     "default ports")
+    g.add_argument("--vehicles", metavar="LIST",
+                   help="ids (1,2,3) or id=host:port pairs (1=127.0.0.1:14561,...)")
+    g.add_argument("--base-port", type=int, default=14560, metavar="P",
+                   help="vehicle N listens on P + N (default 14560)")
+    g.add_argument("--id", type=int, action="append", dest="ids", metavar="N",
+                   help="only vehicle N (repeatable; default: every vehicle)")
+    g.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                   help="seconds to wait for each vehicle's heartbeat (default 5)")
+
+
+def _targets(args) -> dict[int, tuple[str, int]]:
+    """``{id: (host, port)}`` from the target options (raises _UsageError)."""
+    chosen: dict[int, tuple[str, int]] = {}
+    given = [x for x in (args.fleet, args.mission, args.vehicles) if x]
+    if len(given) > 1:
+        raise _UsageError("give one of --fleet, --mission, --vehicles")
+    if args.vehicles:
+        for part in args.vehicles.split(","):
+            part = part.strip()
+            if not part:
+                continue
+            vid_s, sep, addr = part.partition("=")
+            try:
+                vid = int(vid_s)
+            except ValueError:
+                raise _UsageError(f"--vehicles: {part!r}: expected ID or ID=HOST:PORT") from None
+            if sep:
+                host, _, port = addr.rpartition(":")
+                if not host or not port.isdigit():
+                    raise _UsageError(f"--vehicles: {part!r}: expected ID=HOST:PORT")
+                chosen[vid] = (host, int(port))
+            else:
+                chosen[vid] = ("127.0.0.1", args.base_port + vid)
+    elif args.mission:
+        from .mission import MissionError, load_mission
+
+        try:
+            mission = load_mission(args.mission)
+        except MissionError as exc:
+            raise _UsageError(str(exc)) from None
+        chosen = {v.id: ("127.0.0.1", args.base_port + v.id) for v in mission.vehicles}
+    else:
+        regs = _registries()
+        if args.fleet:
+            regs = [r for r in regs if r.get("name") == args.fleet]
+            if not regs:
+                names = ", ".join(r.get("name", "?") for r in _registries()) or "none"
+                raise _UsageError(f"--fleet {args.fleet!r}: no such running fleet "
+                                  f"(running: {names})")
+        if not regs:
+            raise _UsageError("no running fleet found: start one with 'fleet launch "
+                              "MISSION.toml', or name the vehicles with --mission or "
+                              "--vehicles")
+        if len(regs) > 1:
+            raise _UsageError("several fleets are running (" + ", ".join(
+                r.get("name", "?") for r in regs) + "): choose one with --fleet NAME")
+        for vid, v in regs[0]["vehicles"].items():
+            chosen[int(vid)] = (v["host"], int(v["port"]))
+    if args.ids:
+        unknown = [i for i in args.ids if i not in chosen]
+        if unknown:
+            raise _UsageError(f"--id {unknown}: not in the fleet (vehicles "
+                              f"{sorted(chosen)})")
+        chosen = {i: chosen[i] for i in args.ids}
+    if not chosen:
+        raise _UsageError("no vehicles selected")
+    return chosen
+
+
+def _open(args, cmd: str, extra_wait: bool = False):
+    """A started GroundStation on the targets and the ids that answered; prints the
+    unreachable ones."""
+    from comms.gcs import GroundStation, UnreachableError
+
+    targets = _targets(args)
+    gcs = GroundStation(targets, heartbeat_hz=5.0)
+    gcs.start()
+    try:
+        gcs.wait_heartbeats(timeout=args.timeout)
+        missing: list[int] = []
+    except UnreachableError as exc:
+        missing = list(getattr(exc, "missing", []))
+        for vid in missing:
+            host, port = targets[vid]
+            print(f"vehicle {vid}: UNREACHABLE: no heartbeat within {args.timeout:g} s "
+                  f"from {host}:{port}", file=sys.stderr)
+    ok = [vid for vid in sorted(targets) if vid not in missing]
+    return gcs, ok, missing
+
+
+# --------------------------------------------------------------------------------------
+# Status table
+# --------------------------------------------------------------------------------------
+def _mode_name(custom_mode: int | None) -> str:
+    from autopilot.loop import Mode
+
+    if custom_mode is None:
+        return "?"
+    try:
+        return Mode(int(custom_mode)).name
+    except ValueError:
+        return str(custom_mode)
+
+
+def status_rows(gcs, ids: Sequence[int], log=None) -> list[dict]:
+    """One row per vehicle from what the ground station last heard (JSON-ready)."""
+    rows = []
+    now = time.monotonic()
+    for vid in ids:
+        v = gcs.vehicle(vid)
+        pos = v.get("LOCAL_POSITION_NED")
+        nav = v.get("NAV_CONTROLLER_OUTPUT")
+        tau = v.named.get("PATH_TAU")
+        cerr = v.named.get("COORD_ERR")
+        q = v.link_quality()
+        ago = v.last_heard_ago_s(now)
+        t_mission = log.mission_time(vid) if log is not None else None
+        rows.append({
+            "id": vid,
+            "link": v.state.value,
+            "mode": _mode_name(v.custom_mode),
+            "armed": v.armed,
+            "x_m": pos.x if pos is not None else None,
+            "y_m": pos.y if pos is not None else None,
+            "xtrack_m": nav.xtrack_error if nav is not None else None,
+            "path_param": tau if tau is not None and math.isfinite(tau) else None,
+            "coord_error": cerr if cerr is not None and math.isfinite(cerr) else None,
+            "link_quality": q,
+            "last_heard_s": ago,
+            "sim_time_s": v.sim_time_s,
+            "t_mission_s": t_mission,
+        })
+    return rows
+
+
+def _c(v, fmt: str, width: int) -> str:
+    if v is None:
+        return "-".rjust(width)
+    if isinstance(v, bool):
+        return ("yes" if v else "no").rjust(width)
+    if isinstance(v, str):
+        return v.rjust(width)
+    return format(v, fmt).rjust(width)
+
+
+def format_status(rows: list[dict]) -> str:
+    """The table ``fleet status`` and ``fleet watch`` print."""
+    head = (f"{'id':>3} {'link':>7} {'mode':>19} {'armed':>5} {'x m':>9} {'y m':>9} "
+            f"{'xtrack m':>9} {'tau':>9} {'coord err':>9} {'quality':>7} {'heard':>7}")
+    lines = [head]
+    for r in rows:
+        q = r["link_quality"]
+        ago = r["last_heard_s"]
+        lines.append(
+            f"{r['id']:>3} {r['link']:>7} {r['mode']:>19} {_c(r['armed'], '', 5)} "
+            f"{_c(r['x_m'], '.2f', 9)} {_c(r['y_m'], '.2f', 9)} {_c(r['xtrack_m'], '.3f', 9)} "
+            f"{_c(r['path_param'], '.3f', 9)} {_c(r['coord_error'], '.3f', 9)} "
+            f"{_c(None if q is None else 100 * q, '.0f', 6)}{'%' if q is not None else ' '} "
+            f"{_c(None if ago is None else ago, '.1f', 6)}{'s' if ago is not None else ' '}")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+# Commands
+# --------------------------------------------------------------------------------------
+def parse_mode(text: str) -> int:
+    """A mode name (``pf``, ``path-following``, ``HOLD``...) or number -> custom mode."""
+    from autopilot.loop import Mode
+
+    t = text.strip().lower()
+    if t.isdigit():
+        v = int(t)
+        try:
+            Mode(v)
+        except ValueError:
+            raise _UsageError(f"mode {text!r}: expected 0..{max(m.value for m in Mode)}") from None
+        return v
+    if t in _MODE_ALIASES:
+        return _MODE_ALIASES[t]
+    for m in Mode:
+        if m.name.lower() == t:
+            return m.value
+    raise _UsageError(f"mode {text!r}: expected one of "
+                      + ", ".join(sorted(set(_MODE_ALIASES))) + " or a number")
+
+
+def _report(results: dict, missing: list[int], what: str) -> int:
+    failed = bool(missing)
+    for vid in sorted(results):
+        r = results[vid]
+        if isinstance(r, Exception):
+            failed = True
+            text = str(r)
+            if text.startswith(f"vehicle {vid}: "):
+                text = text[len(f"vehicle {vid}: "):]
+            print(f"vehicle {vid}: FAILED: {text}")
+        else:
+            extra = ""
+            if hasattr(r, "attempts") and getattr(r, "attempts", 1) > 1:
+                extra = f" (after {r.attempts} attempts)"
+            print(f"vehicle {vid}: OK: {what}{extra}")
+    return EXIT_FAILED if failed else EXIT_OK
+
+
+def _simple(args, cmd: str, fn, what: str) -> int:
+    try:
+        gcs, ok, missing = _open(args, cmd)
+    except _UsageError as exc:
+        _err(cmd, str(exc))
+        return EXIT_INVALID
+    try:
+        results = gcs.for_each(ok, lambda vid: fn(gcs, vid))
+    finally:
+        gcs.close()
+    return _report(results, missing, what)
+
+
+def _cmd_arm(args) -> int:
+    return _simple(args, "arm", lambda g, vid: g.arm(vid, force=args.force), "armed")
+
+
+def _cmd_disarm(args) -> int:
+    return _simple(args, "disarm", lambda g, vid: g.disarm(vid, force=args.force), "disarmed")
+
+
+def _cmd_mode(args) -> int:
+    try:
+        mode = parse_mode(args.mode)
+    except _UsageError as exc:
+        _err("mode", str(exc))
+        return EXIT_INVALID
+    return _simple(args, "mode", lambda g, vid: g.set_mode(vid, mode),
+                   f"mode {_mode_name(mode)}")
+
+
+def _cmd_start(args) -> int:
+    return _simple(args, "start", lambda g, vid: g.mission_start(vid), "mission started")
+
+
+def _cmd_stop(args) -> int:
+    from autopilot.loop import Mode
+
+    def fn(g, vid):
+        r = g.set_mode(vid, Mode.HOLD)
+        if args.disarm:
+            r = g.disarm(vid)
+        return r
+
+    return _simple(args, "stop", fn, "holding" + (" and disarmed" if args.disarm else ""))
+
+
+def _cmd_status(args) -> int:
+    try:
+        gcs, ok, missing = _open(args, "status")
+    except _UsageError as exc:
+        _err("status", str(exc))
+        return EXIT_INVALID
+    try:
+        deadline = time.monotonic() + min(3.0, args.timeout)
+        for vid in ok:
+            for t in ("LOCAL_POSITION_NED", "NAV_CONTROLLER_OUTPUT", "NAMED_VALUE_FLOAT"):
+                if gcs.vehicle(vid).get(t) is None:
+                    gcs.wait_message(vid, t, max(0.0, deadline - time.monotonic()))
+        rows = status_rows(gcs, sorted(ok) + sorted(missing))
+    finally:
+        gcs.close()
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print(format_status(rows))
+    return EXIT_FAILED if missing else EXIT_OK
+
+
+def _cmd_watch(args) -> int:
+    try:
+        gcs, ok, missing = _open(args, "watch")
+    except _UsageError as exc:
+        _err("watch", str(exc))
+        return EXIT_INVALID
+    ids = sorted(ok) + sorted(missing)
+    tty = sys.stdout.isatty()
+    lines = 0
+    n = 0
+    stop = threading.Event()
+    try:
+        while not stop.is_set():
+            table = format_status(status_rows(gcs, ids))
+            if tty and lines:
+                sys.stdout.write(f"\x1b[{lines}F")
+            sys.stdout.write(("\x1b[2K" if tty else "") + table.replace(
+                "\n", "\n" + ("\x1b[2K" if tty else "")) + "\n")
+            if not tty:
+                sys.stdout.write("\n")
+            sys.stdout.flush()
+            lines = table.count("\n") + 1
+            n += 1
+            if args.count and n >= args.count:
+                break
+            stop.wait(args.interval)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        gcs.close()
+    return EXIT_OK
+
+
+def read_waypoint_file(path: str) -> tuple[list, float | None]:
+    """Mission items from a file: a QGroundControl ``QGC WPL 110`` plain-text mission, or a
+    mission TOML whose ``[path]`` is waypoints or a circle (with its speed)."""
+    from comms.gcs import waypoint_items
+
+    p = Path(path)
+    text = p.read_text()
+    if text.startswith("QGC WPL"):
+        from comms.mavlink_mission import MissionItem
+
+        items = []
+        for ln, line in enumerate(text.splitlines()[1:], start=2):
+            if not line.strip():
+                continue
+            f = line.split("\t") if "\t" in line else line.split()
+            if len(f) < 12:
+                raise _UsageError(f"{path}:{ln}: expected 12 fields (QGC WPL 110), got {len(f)}")
+            seq, cur, frame, cmd = int(f[0]), int(f[1]), int(f[2]), int(f[3])
+            p1, p2, p3, p4, x, y, z = (float(v) for v in f[4:11])
+            auto = int(float(f[11]))
+            from comms.mavlink_mission import GLOBAL_FRAMES, LOCAL_FRAMES
+
+            scale = 1e7 if frame in GLOBAL_FRAMES else (1e4 if frame in LOCAL_FRAMES else 1.0)
+            items.append(MissionItem(len(items), frame, cmd, 0, auto, p1, p2, p3, p4,
+                                     int(round(x * scale)), int(round(y * scale)), z))
+        return items, None
+    from .mission import MissionError, PathType, load_mission
+
+    try:
+        mission = load_mission(p)
+    except MissionError as exc:
+        raise _UsageError(str(exc)) from None
+    spec = mission.path_spec
+    speed = float(mission.vehicles[0].reference.speed.value(0.0)[0]) if mission.vehicles else None
+    if spec.type is PathType.WAYPOINTS:
+        return waypoint_items([tuple(pt) for pt in spec.params["points_m"]],
+                              speed_m_s=speed), speed
+    if spec.type is PathType.CIRCLE:
+        return _loiter_items(spec.params["center_m"][0], spec.params["center_m"][1],
+                             spec.params["radius_m"] * spec.params["direction"], 0.0,
+                             speed), speed
+    raise _UsageError(f"{path}: a [path] of type {spec.type.value!r} has no MAVLink mission "
+                      "form (waypoints and circle do); the vehicle loads it from the mission "
+                      "file instead")
+
+
+def _loiter_items(x: float, y: float, radius: float, turns: float, speed: float | None):
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from comms.mavlink_mission import MissionItem
+
+    items = []
+    if speed is not None:
+        items.append(MissionItem(0, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                                 0, 1, 1.0, float(speed), -1.0, 0.0, 0, 0, 0.0))
+    items.append(MissionItem(len(items), mavlink.MAV_FRAME_LOCAL_NED,
+                             mavlink.MAV_CMD_NAV_LOITER_TURNS, 0, 1, float(turns), 0.0,
+                             float(radius), 0.0, int(round(x * 1e4)), int(round(y * 1e4)), 0.0))
+    return items
+
+
+def _cmd_upload(args) -> int:
+    from comms.gcs import waypoint_items
+
+    try:
+        sources = [s for s in (args.waypoints, args.loiter, args.file) if s]
+        if len(sources) != 1:
+            raise _UsageError("give exactly one of --waypoints, --loiter, --file")
+        if args.waypoints:
+            pts = []
+            for w in args.waypoints:
+                try:
+                    x, y = (float(v) for v in w.split(","))
+                except ValueError:
+                    raise _UsageError(f"--waypoints: {w!r}: expected X,Y in metres") from None
+                pts.append((x, y))
+            items = waypoint_items(pts, speed_m_s=args.speed)
+        elif args.loiter:
+            try:
+                vals = [float(v) for v in args.loiter.split(",")]
+            except ValueError:
+                raise _UsageError(f"--loiter {args.loiter!r}: expected X,Y,R[,TURNS]") from None
+            if len(vals) not in (3, 4):
+                raise _UsageError(f"--loiter {args.loiter!r}: expected X,Y,R[,TURNS]")
+            items = _loiter_items(vals[0], vals[1], vals[2], vals[3] if len(vals) == 4 else 0.0,
+                                  args.speed)
+        else:
+            items, _ = read_waypoint_file(args.file)
+            if args.speed is not None:
+                items = waypoint_items([], speed_m_s=args.speed) + items
+        gcs, ok, missing = _open(args, "upload")
+    except (_UsageError, OSError, ValueError) as exc:
+        _err("upload", str(exc))
+        return EXIT_INVALID
+
+    def one(vid):
+        gcs.mission_upload(vid, items)
+        back = gcs.mission_download(vid)
+        from comms.gcs import GcsError, _astuple
+
+        if [_astuple(a)[1:] for a in back] != [_astuple(a)[1:] for a in
+                                              [type(b)(i, *_astuple(b)[1:]) for i, b in
+                                               enumerate(items)]]:
+            raise GcsError(vid, "the mission read back differs from the one uploaded")
+        return len(items)
+
+    try:
+        results = gcs.for_each(ok, one)
+    finally:
+        gcs.close()
+    return _report(results, missing, f"{len(items)} mission item(s) uploaded and read back")
+
+
+def _read_parm(path: str) -> dict[str, float]:
+    out = {}
+    for ln, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.replace(",", " ").split()
+        if len(parts) < 2:
+            raise _UsageError(f"{path}:{ln}: expected NAME VALUE")
+        try:
+            out[parts[0]] = float(parts[1])
+        except ValueError:
+            raise _UsageError(f"{path}:{ln}: {parts[1]!r} is not a number") from None
+    return out
+
+
+def _cmd_param(args) -> int:
+    from comms.gcs import ParamError
+
+    cmd = f"param {args.param_cmd}"
+    try:
+        ref = _read_parm(args.file) if getattr(args, "file", None) else None
+        if args.param_cmd == "set":
+            try:
+                value = float(args.value)
+            except ValueError:
+                raise _UsageError(f"value {args.value!r}: expected a number") from None
+        gcs, ok, missing = _open(args, cmd)
+    except (_UsageError, OSError) as exc:
+        _err(cmd, str(exc))
+        return EXIT_INVALID
+    try:
+        if args.param_cmd == "get":
+            def one(vid):
+                return {n: gcs.param_get(vid, n).value for n in args.names}
+
+            results = gcs.for_each(ok, one)
+            failed = bool(missing)
+            for vid in sorted(results):
+                r = results[vid]
+                if isinstance(r, Exception):
+                    failed = True
+                    print(f"vehicle {vid}: FAILED: {str(r).removeprefix(f'vehicle {vid}: ')}")
+                else:
+                    print(f"vehicle {vid}: " + "  ".join(f"{n} = {v:g}" for n, v in r.items()))
+            return EXIT_FAILED if failed else EXIT_OK
+        if args.param_cmd == "set":
+            def one(vid):
+                return gcs.param_set(vid, args.name, value)
+
+            results = gcs.for_each(ok, one)
+            return _report(results, missing, f"{args.name} = {value:g}")
+        # diff
+        lists = gcs.for_each(ok, gcs.param_list)
+        failed = bool(missing)
+        good = {}
+        for vid, r in sorted(lists.items()):
+            if isinstance(r, Exception):
+                failed = True
+                print(f"vehicle {vid}: FAILED: {str(r).removeprefix(f'vehicle {vid}: ')}")
+            else:
+                good[vid] = {n: pv.value for n, pv in r.items()}
+        names = sorted(set().union(*[set(p) for p in good.values()])) if good else []
+        diffs = []
+        for n in names:
+            vals = {vid: p.get(n) for vid, p in good.items()}
+            if ref is not None:
+                if n in ref and any(v is None or not math.isclose(v, ref[n], rel_tol=1e-6,
+                                                                  abs_tol=1e-9)
+                                    for v in vals.values()):
+                    diffs.append((n, ref[n], vals))
+            elif len({None if v is None else round(v, 9) for v in vals.values()}) > 1:
+                diffs.append((n, None, vals))
+        ids = sorted(good)
+        if not diffs:
+            print("no differences" + (f" from {args.file}" if ref is not None else
+                                      f" between vehicles {ids}"))
+        else:
+            head = f"{'parameter':<16} " + (f"{'file':>10} " if ref is not None else "") + \
+                " ".join(f"{'v' + str(i):>10}" for i in ids)
+            print(head)
+            for n, r, vals in diffs:
+                print(f"{n:<16} " + (f"{r:>10.6g} " if ref is not None else "") +
+                      " ".join(f"{vals[i]:>10.6g}" if vals[i] is not None else f"{'-':>10}"
+                               for i in ids))
+        return EXIT_FAILED if failed else EXIT_OK
+    except ParamError as exc:  # pragma: no cover - reported per vehicle above
+        print(str(exc))
+        return EXIT_FAILED
+    finally:
+        gcs.close()
+
+
+# --------------------------------------------------------------------------------------
+# launch
+# --------------------------------------------------------------------------------------
+def _base_port(text: str):
+    if text == "auto":
+        return None
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a port number or 'auto'") from None
+    if not 1024 <= v <= 65000:
+        raise argparse.ArgumentTypeError(f"{v}: expected a port in 1024..65000")
+    return v
+
+
+def _speedup(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number > 0")
+    return v
+
+
+class _Stop(Exception):
+    pass
+
+
+def _cmd_launch(args) -> int:
+    from comms.gcs import GroundStation, LinkState, UnreachableError
+
+    from .launcher import FleetLauncher, LaunchError
+    from .mission import MissionError, load_mission
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as exc:
+        _err("launch", str(exc))
+        return EXIT_INVALID
+    if getattr(mission, "coordination", None) is not None:
+        print("fleet launch: note: the coordination law runs in 'fleet run'; launched "
+              "vehicles run their own law without coordination", file=sys.stderr)
+    ids = [v.id for v in mission.vehicles]
+    stop = threading.Event()
+    why = {"sig": None}
+
+    def on_signal(signum, frame):
+        why["sig"] = signal.Signals(signum).name
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    reg_path = None
+    status = EXIT_OK
+    try:
+        with FleetLauncher(mission.file, ids, speedup=args.speedup,
+                           base_port=args.base_port) as fl, \
+                GroundStation(fl.endpoints(), heartbeat_hz=max(1.0, args.speedup)) as gcs:
+            try:
+                gcs.wait_heartbeats(timeout=10.0 + len(ids),
+                                    wake=lambda: _launch_check(fl))
+            except UnreachableError as exc:
+                _err("launch", str(exc))
+                fl.keep_logs()
+                for vid in getattr(exc, "missing", []):
+                    tail = fl.vehicles[vid].stderr_tail(4)
+                    if tail:
+                        print(f"vehicle {vid} log ({fl.vehicles[vid].log_path}):\n{tail}",
+                              file=sys.stderr)
+                return EXIT_FAILED
+            name = mission.name
+            reg = {"name": name, "mission": mission.file, "pid": os.getpid(),
+                   "speedup": args.speedup, "started": time.time(),
+                   "vehicles": {str(vid): {"host": h, "port": p, "pid": fl.vehicles[vid].pid,
+                                           "endpoint": f"udpin:{h}:{p}",
+                                           "name": mission.vehicle(vid).name}
+                                for vid, (h, p) in fl.endpoints().items()}}
+            reg_path = _write_registry(name, reg)
+            print(f"fleet '{name}': {len(ids)} vehicle(s) at speed-up {args.speedup:g} "
+                  f"(registry {reg_path})")
+            print(f"{'id':>3}  {'name':<16} {'endpoint':<24} {'pid':>8}")
+            for vid, (h, p) in sorted(fl.endpoints().items()):
+                print(f"{vid:>3}  {mission.vehicle(vid).name:<16} {'udpin:' + h + ':' + str(p):<24} "
+                      f"{fl.vehicles[vid].pid:>8}")
+            print("ready: connect a ground station to these endpoints; Ctrl-C stops the fleet",
+                  flush=True)
+            states = {vid: LinkState.OK for vid in ids}
+            t_end = time.monotonic() + args.duration if args.duration else None
+            while not stop.is_set():
+                for vid, rc in fl.exited():
+                    print(f"fleet launch: vehicle {vid} process exited with status {rc}",
+                          file=sys.stderr, flush=True)
+                    if args.restart:
+                        fl.restart(vid)
+                        reg["vehicles"][str(vid)]["pid"] = fl.vehicles[vid].pid
+                        _write_registry(name, reg)
+                        print(f"fleet launch: vehicle {vid} restarted (pid "
+                              f"{fl.vehicles[vid].pid})", file=sys.stderr, flush=True)
+                for vid, st in gcs.link_states().items():
+                    if st is not states[vid]:
+                        print(f"fleet launch: vehicle {vid} link {st.value}", file=sys.stderr,
+                              flush=True)
+                        states[vid] = st
+                if t_end is not None and time.monotonic() >= t_end:
+                    break
+                stop.wait(0.1)
+    except LaunchError as exc:
+        _err("launch", str(exc))
+        status = EXIT_FAILED
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if reg_path is not None:
+            try:
+                reg_path.unlink()
+            except OSError:
+                pass
+    if status == EXIT_OK:
+        print(f"fleet launch: stopped ({why['sig'] or 'done'}); every vehicle process ended",
+              file=sys.stderr)
+    return status
+
+
+def _launch_check(fl) -> None:
+    from .launcher import LaunchError
+
+    for vid, rc in fl.exited():
+        fl.keep_logs()
+        tail = fl.vehicles[vid].stderr_tail(4)
+        raise LaunchError(vid, f"process exited with status {rc} during start-up"
+                               + (f":\n{tail}" if tail else ""))
+
+
+# --------------------------------------------------------------------------------------
+# run
+# --------------------------------------------------------------------------------------
+def _fault(text: str):
+    try:
+        t, vid, what = text.split(":")
+        return float(t), int(vid), what
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--fault {text!r}: expected T:ID:kill or "
+                                         "T:ID:freeze") from None
+
+
+def _cmd_run(args) -> int:
+    from .mission import MissionError, load_mission
+    from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
+                         merge_extra, write_outputs)
+    from .supervisor import RunError, RunOptions, Supervisor
+
+    try:
+        mission = load_mission(args.mission).with_overrides(duration_s=args.duration)
+    except MissionError as exc:
+        _err("run", str(exc))
+        return EXIT_INVALID
+    try:
+        out_dir = check_out_dir(args.out)
+        opts = RunOptions(speedup=args.speedup, base_port=args.base_port, restart=args.restart,
+                          live=(False if args.quiet else (True if args.live else None)),
+                          tlogs=not args.no_tlogs, faults=tuple(args.fault or ()))
+    except (OutputDirError, ValueError) as exc:
+        _err("run", str(exc))
+        return EXIT_INVALID
+    for w in mission.warnings:
+        print(f"fleet run: warning: {w}", file=sys.stderr)
+    sup = Supervisor(mission, opts)
+    try:
+        try:
+            result = sup.run()
+        except KeyboardInterrupt:
+            _err("run", "interrupted (Ctrl-C): every vehicle was disarmed and its process "
+                        f"stopped; nothing was written to {args.out}")
+            return 130
+        except RunError as exc:
+            _err("run", f"{exc} (every vehicle process was stopped; nothing was written to "
+                        f"{args.out})")
+            return EXIT_FAILED
+        summary = compute_summary(result.telemetry, mission)
+        merge_extra(summary, result.summary_extra)
+        out = write_outputs(out_dir, mission, result.telemetry, summary,
+                            plots=not args.no_plots)
+        if result.tlog_dir is not None and result.tlog_dir.is_dir():
+            for p in sorted(result.tlog_dir.glob("*.tlog")):
+                os.replace(p, Path(out) / p.name)
+    except Exception as exc:  # noqa: BLE001 - a report failure: exit 1 with the reason
+        import traceback
+
+        traceback.print_exc(file=sys.stderr)
+        _err("run", f"{type(exc).__name__}: {exc}")
+        return EXIT_FAILED
+    finally:
+        sup.cleanup()
+    if args.json:
+        print(json.dumps(json.loads((Path(out) / "summary.json").read_text()), indent=2))
+    elif not args.quiet:
+        print(format_summary_table(summary))
+        tl = ", ".join(f"vehicle_{v.id}.tlog" for v in mission.vehicles) if not args.no_tlogs else ""
+        print(f"\noutputs: {out}/telemetry.csv, {out}/summary.json, {out}/plots/"
+              + (f", {tl}" if tl else ""))
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------------------
+# argparse wiring
+# --------------------------------------------------------------------------------------
+def add_subcommands(sub) -> None:
+    """Add the ground-station subcommands to ``fleet``'s subparsers; each sets
+    ``args.gcs_handler``."""
+    p = sub.add_parser("run", help="run a mission across SITL processes over MAVLink",
+                       description="Launch one SITL process per vehicle (plus zenoh for a "
+                                   "coordinated fleet), drive them over MAVLink, and write "
+                                   "the same outputs as 'fleet sim' plus one .tlog per vehicle.")
+    p.add_argument("mission", metavar="MISSION.toml")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--speedup", type=_speedup, default=1.0, metavar="K",
+                   help="simulation speed over the wall clock (default 1)")
+    p.add_argument("--base-port", type=_base_port, default=14560, metavar="P|auto",
+                   help="vehicle N listens on P + N (default 14560); 'auto': free ports")
+    p.add_argument("--restart", action="store_true",
+                   help="restart a vehicle whose process dies or hangs; it rejoins")
+    p.add_argument("--duration", type=float, metavar="S", help="override [mission] duration_s")
+    p.add_argument("--fault", type=_fault, action="append", metavar="T:ID:kill|freeze",
+                   help="inject a fault at mission time T (repeatable; demonstrations, tests)")
+    p.add_argument("--live", action="store_true", help="live table even when not a terminal")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("--json", action="store_true", help="print summary.json")
+    p.add_argument("--no-plots", action="store_true", help="skip plots/*.png")
+    p.add_argument("--no-tlogs", action="store_true", help="skip the .tlog files")
+    p.set_defaults(gcs_handler=_cmd_run)
+
+    p = sub.add_parser("launch", help="start a fleet of SITL processes and keep it running",
+                       description="Start one SITL process per vehicle, print each "
+                                   "vehicle's endpoint, and keep them running until Ctrl-C.")
+    p.add_argument("mission", metavar="MISSION.toml")
+    p.add_argument("--speedup", type=_speedup, default=1.0, metavar="K")
+    p.add_argument("--base-port", type=_base_port, default=14560, metavar="P|auto")
+    p.add_argument("--restart", action="store_true", help="restart a vehicle that exits")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="stop after S wall seconds (default: until Ctrl-C)")
+    p.set_defaults(gcs_handler=_cmd_launch)
+
+    p = sub.add_parser("status", help="one row per vehicle of a running fleet")
+    _add_targets(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(gcs_handler=_cmd_status)
+
+    for name, fn, helptext in (("arm", _cmd_arm, "arm the vehicles"),
+                               ("disarm", _cmd_disarm, "disarm the vehicles")):
+        p = sub.add_parser(name, help=helptext)
+        _add_targets(p)
+        p.add_argument("--force", action="store_true", help="force (param2 = 21196)")
+        p.set_defaults(gcs_handler=fn)
+
+    p = sub.add_parser("mode", help="set the mode (idle, hold, tt, pf, pt, coordinated, abort)")
+    p.add_argument("mode", metavar="MODE")
+    _add_targets(p)
+    p.set_defaults(gcs_handler=_cmd_mode)
+
+    p = sub.add_parser("start", help="start the mission (MAV_CMD_MISSION_START)")
+    _add_targets(p)
+    p.set_defaults(gcs_handler=_cmd_start)
+
+    p = sub.add_parser("stop", help="stop: HOLD (and --disarm)")
+    _add_targets(p)
+    p.add_argument("--disarm", action="store_true")
+    p.set_defaults(gcs_handler=_cmd_stop)
+
+    p = sub.add_parser("upload", help="upload a path (waypoints or loiter) or a mission file")
+    _add_targets(p)
+    p.add_argument("--waypoints", nargs="+", metavar="X,Y", help="local NED waypoints, m")
+    p.add_argument("--loiter", metavar="X,Y,R[,TURNS]",
+                   help="circle about (X, Y), radius R m (> 0 clockwise), TURNS (0 forever)")
+    p.add_argument("--file", metavar="FILE",
+                   help="QGC WPL 110 mission, or a mission TOML with a waypoint/circle path")
+    p.add_argument("--speed", type=float, metavar="V", help="DO_CHANGE_SPEED first, m/s")
+    p.set_defaults(gcs_handler=_cmd_upload)
+
+    p = sub.add_parser("param", help="get, set or diff parameters")
+    psub = p.add_subparsers(dest="param_cmd", metavar="get|set|diff", required=True)
+    q = psub.add_parser("get", help="read parameters")
+    q.add_argument("names", nargs="+", metavar="NAME")
+    _add_targets(q)
+    q.set_defaults(gcs_handler=_cmd_param)
+    q = psub.add_parser("set", help="set a parameter (confirmed from the echo)")
+    q.add_argument("name", metavar="NAME")
+    q.add_argument("value", metavar="VALUE")
+    _add_targets(q)
+    q.set_defaults(gcs_handler=_cmd_param)
+    q = psub.add_parser("diff", help="parameters that differ between vehicles (or from a file)")
+    _add_targets(q)
+    q.add_argument("--file", metavar="F.parm", help="NAME VALUE lines to compare against")
+    q.set_defaults(gcs_handler=_cmd_param)
+
+    p = sub.add_parser("watch", help="live view of a running fleet")
+    _add_targets(p)
+    p.add_argument("--interval", type=float, default=0.5, metavar="S")
+    p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N redraws")
+    p.set_defaults(gcs_handler=_cmd_watch)

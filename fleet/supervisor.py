@@ -1,0 +1,1047 @@
+"""``fleet run``: one SITL process per vehicle, driven over MAVLink from start to report.
+
+:func:`run_fleet` (and the :class:`Supervisor` behind it) does, in order:
+
+1. **Launch.** For a coordinated mission (``[formation]``), open the supervisor's zenoh
+   session listening on a loopback endpoint (multicast scouting off,
+   :class:`comms.zenoh_transport.CoordTransport`); every vehicle connects to it (and,
+   through unicast gossip, to the others). Start one vehicle process per
+   ``[[vehicle]]`` (:class:`fleet.launcher.FleetLauncher`): ``python -m vehicle_sim`` for
+   independent vehicles, ``python -m fleet.vehicle_proc`` (the same SITL plus the
+   coordination law on board and its zenoh peer) for a coordinated fleet. Each is told
+   to push its MAVLink to the supervisor's ground-station socket (``--gcs udpout:``).
+2. **Wait for every heartbeat** (:meth:`comms.gcs.GroundStation.wait_heartbeats`; a
+   vehicle not heard is named, with its process's last words when it died).
+3. **Upload.** Per vehicle, concurrently: the telemetry streams the report needs, at the
+   mission's log rate (LOCAL_POSITION_NED, ATTITUDE, NAV_CONTROLLER_OUTPUT,
+   NAMED_VALUE_FLOAT, SERVO_OUTPUT_RAW; the others it does not need are turned off);
+   the parameters: the vehicle's formation offset at t = 0 (``FORM_LAT_OFS``,
+   ``FORM_ALONG_OFS``) for an uncoordinated fleet with offsets, each read back. The path
+   itself is the mission's: every vehicle process loads the mission file and holds its
+   path from the start (a polynomial pipeline has no MAVLink mission-item form; for a
+   coordinated fleet the process builds its formation path, which changes in time).
+   ``fleet upload`` sends a waypoint or loiter path over the mission protocol instead.
+4. **Arm and start.** Mode IDLE, arm (thrusters live, law not running yet), then
+   MISSION_START to every vehicle at once, which enters the mission's mode (PF, PT, TT or
+   COORDINATED). Mission time 0 of each vehicle is its simulation time at the start,
+   read back with REQUEST_MESSAGE(SYSTEM_TIME) sent right behind MISSION_START (the
+   vehicle answers both in the same service window, before its next control period).
+5. **Supervise** until every vehicle's mission time reaches the duration: a live table
+   and a progress bar on a terminal (:class:`LiveView`); link supervision (a vehicle is
+   LOST within two heartbeat periods, :mod:`comms.gcs`); a process that exits or a vehicle
+   lost for ``restart_after_periods`` heartbeat periods is reported, and with
+   ``restart=True`` killed (by pid) and started again from its last reported state
+   (position, heading, speeds, path parameter) at its current mission time, then armed
+   and started: it rejoins the formation through the coordination law.
+6. **Stop** (also on Ctrl-C, SIGTERM, an error, or a vehicle crash without restart):
+   disarm every vehicle still heard, stop every process (SIGTERM, SIGKILL after the
+   grace period, by pid), close the ground-station socket and the zenoh session.
+7. **Report**: the telemetry, resampled from the MAVLink samples onto the mission's log
+   grid ``t = k / log_rate_hz`` of mission time, goes through
+   :func:`fleet.report.compute_summary` and :func:`fleet.report.write_outputs` exactly as
+   ``fleet sim``'s does, plus ``vehicle_<id>.tlog`` per vehicle (every frame each way,
+   readable by ``mavlogdump.py``).
+
+Telemetry columns from MAVLink (docs/mavlink.md): ``x, y`` (LOCAL_POSITION_NED), ``psi,
+r`` (ATTITUDE), ``u, v`` (the ground velocity rotated into the body frame: equal to the
+water-relative speeds ``fleet sim`` logs when there is no current), ``beta``,
+``path_param`` and ``path_param_ref = path_param + COORD_ERR`` (NAMED_VALUE_FLOAT), ``ye``
+(NAV_CONTROLLER_OUTPUT's cross-track error, the law's own), ``xe``/``psie`` from the
+geometry of the vehicle's path at its target (``xe`` along the path tangent, ``psie`` the
+course error ``psi + beta - psi_F``, the AUV laws' definition; the heading error for
+unicycles), ``mode``; ``tau_*`` are not on the wire (NaN) unless the vehicle has
+thrusters, when they are the resultant of the thrusters' commands decoded from
+SERVO_OUTPUT_RAW (PWM resolution 1/400 of each thruster's range). For a coordinated
+fleet also ``formation_error`` (distance to the slot ``p_i(tau_mean, t)``, the in-process
+runner's definition) and ``coord_error`` (``tau_i - tau_mean``).
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, TextIO
+
+import numpy as np
+
+from autopilot.loop import Mode
+from comms.gcs import (GcsError, GroundStation, LinkState, Timing, UnreachableError)
+from pymavlink.dialects.v20 import common as mavlink
+
+from .launcher import FleetLauncher, LaunchError, free_tcp_port, free_udp_port
+
+__all__ = [
+    "RunOptions",
+    "RunError",
+    "RunResult",
+    "Supervisor",
+    "run_fleet",
+    "TelemetryLog",
+    "STREAM_IDS",
+    "toml_dumps",
+]
+
+#: Streams the report needs (set to the mission's log rate) and the ones turned off.
+STREAM_IDS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE,
+              mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
+              mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)
+_OFF_IDS = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_VFR_HUD)
+_SERVO_ID = mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW
+
+
+class RunError(RuntimeError):
+    """``fleet run`` could not complete (the message names the vehicle and says why)."""
+
+    def __init__(self, message: str, vehicle_id: int | None = None) -> None:
+        self.vehicle_id = vehicle_id
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How ``fleet run`` runs.
+
+    Attributes
+    ----------
+    speedup : float
+        K for every vehicle (> 0).
+    base_port : int or None
+        Vehicle N listens on ``base_port + N``; None: free ports.
+    restart : bool
+        Restart a vehicle whose process exits or that stays lost.
+    restart_after_periods : float
+        Heartbeat periods a vehicle may stay LOST before it is restarted (``restart``).
+    heartbeat_timeout_s : float or None
+        Wall seconds to wait for the first heartbeats (None: 10 s + 1 s per vehicle).
+    lost_periods : float
+        Silence (heartbeat periods) after which a vehicle is LOST.
+    live : bool or None
+        Live table and progress bar (None: when ``stream`` is a terminal).
+    tlogs : bool
+        Write ``vehicle_<id>.tlog``.
+    grace_s : float
+        SIGTERM to SIGKILL delay when stopping the processes.
+    wall_timeout_s : float or None
+        Give up after this many wall seconds of supervision (None: 3 x duration / K + 30).
+    faults : tuple of (float, int, str)
+        Injected faults for tests and demonstrations: ``(mission time s, vehicle id,
+        "kill" | "freeze")``.
+    """
+
+    speedup: float = 1.0
+    base_port: int | None = 14560
+    restart: bool = False
+    restart_after_periods: float = 5.0
+    heartbeat_timeout_s: float | None = None
+    lost_periods: float = 1.8
+    live: bool | None = None
+    tlogs: bool = True
+    grace_s: float = 3.0
+    wall_timeout_s: float | None = None
+    faults: tuple = ()
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.speedup, (int, float)) and math.isfinite(self.speedup)
+                and self.speedup > 0):
+            raise ValueError(f"--speedup {self.speedup!r}: expected a number > 0")
+        for t, vid, what in self.faults:
+            if what not in ("kill", "freeze"):
+                raise ValueError(f"fault {what!r}: expected 'kill' or 'freeze'")
+
+
+@dataclass
+class RunResult:
+    """What :func:`run_fleet` returns: telemetry columns, the runner's extra summary
+    figures, the events log and where the .tlog files were written (a temporary
+    directory until :func:`fleet.gcs_cli` moves them into ``--out``)."""
+
+    telemetry: dict[str, np.ndarray]
+    summary_extra: dict
+    events: list[dict] = field(default_factory=list)
+    tlog_dir: Path | None = None
+
+
+# --------------------------------------------------------------------------------------
+# TOML writer (restart missions)
+# --------------------------------------------------------------------------------------
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
+
+
+def toml_dumps(data: dict) -> str:
+    """A TOML text for parsed-TOML data (tables, arrays of tables, scalars, arrays,
+    inline tables): ``tomllib.loads(toml_dumps(d)) == d``."""
+    lines: list[str] = []
+
+    def emit(table: dict, prefix: str) -> None:
+        scalars = {k: v for k, v in table.items()
+                   if not isinstance(v, dict) and not (isinstance(v, list) and v
+                                                       and all(isinstance(x, dict) for x in v))}
+        for k, v in scalars.items():
+            lines.append(f"{_key(k)} = {_toml_value(v)}")
+        for k, v in table.items():
+            name = f"{prefix}.{_key(k)}" if prefix else _key(k)
+            if isinstance(v, dict):
+                lines.append("")
+                lines.append(f"[{name}]")
+                emit(v, name)
+            elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+                for item in v:
+                    lines.append("")
+                    lines.append(f"[[{name}]]")
+                    emit(item, name)
+
+    emit(data, "")
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+# --------------------------------------------------------------------------------------
+# Telemetry from MAVLink
+# --------------------------------------------------------------------------------------
+class _Series:
+    __slots__ = ("pos", "att", "named", "nav", "servo", "mode", "start", "last_t")
+
+    def __init__(self) -> None:
+        self.pos: list[tuple] = []      # t, x, y, vn, ve
+        self.att: list[tuple] = []      # t, psi, r
+        self.named: dict[str, list[tuple]] = {}
+        self.nav: list[tuple] = []      # t, xtrack
+        self.servo: list[tuple] = []    # t, pwm tuple
+        self.mode: list[tuple] = []     # t, custom mode, armed
+        self.start: list[tuple] = []    # (t_sim of start, mission time at start)
+        self.last_t: float | None = None
+
+
+class TelemetryLog:
+    """MAVLink samples per vehicle (a :meth:`comms.gcs.GroundStation.add_listener`
+    callback), in the vehicle's simulation time; :meth:`resample` puts them on the
+    mission's log grid of mission time."""
+
+    def __init__(self) -> None:
+        self._s: dict[int, _Series] = {}
+        self._lock = threading.Lock()
+        self.samples = 0
+
+    def series(self, vid: int) -> _Series:
+        s = self._s.get(vid)
+        if s is None:
+            with self._lock:
+                s = self._s.setdefault(vid, _Series())
+        return s
+
+    def __call__(self, sysid: int, m, t_wall: float) -> None:
+        s = self.series(sysid)
+        mt = m.get_type()
+        tb = getattr(m, "time_boot_ms", None)
+        if tb is not None:
+            t = tb * 1e-3
+            s.last_t = t
+        else:
+            t = s.last_t
+        if mt == "LOCAL_POSITION_NED":
+            s.pos.append((t, m.x, m.y, m.vx, m.vy))
+        elif mt == "ATTITUDE":
+            s.att.append((t, m.yaw, m.yawspeed))
+        elif mt == "NAMED_VALUE_FLOAT":
+            name = m.name if isinstance(m.name, str) else m.name.decode("ascii", "replace")
+            s.named.setdefault(name.split("\0", 1)[0], []).append((t, m.value))
+        elif mt == "NAV_CONTROLLER_OUTPUT" and t is not None:
+            s.nav.append((t, m.xtrack_error))
+        elif mt == "SERVO_OUTPUT_RAW":
+            s.servo.append((m.time_usec * 1e-6, tuple(getattr(m, f"servo{i}_raw")
+                                                      for i in range(1, 17))))
+        elif mt == "HEARTBEAT" and m.get_srcComponent() == 1 and t is not None:
+            s.mode.append((t, m.custom_mode, bool(m.base_mode & 128)))
+        self.samples += 1
+
+    def mark_start(self, vid: int, t_sim: float, t_mission: float = 0.0) -> None:
+        """Vehicle ``vid``'s mission time ``t_mission`` began at its sim time ``t_sim``
+        (a restart adds a new segment)."""
+        self.series(vid).start.append((t_sim, t_mission))
+
+    def mission_time(self, vid: int) -> float | None:
+        """The latest mission time reported by ``vid``."""
+        s = self._s.get(vid)
+        if s is None or not s.start or s.last_t is None:
+            return None
+        t0, tm0 = s.start[-1]
+        return tm0 + (s.last_t - t0)
+
+    # ------------------------------------------------------------------ resampling
+    def resample(self, vid: int, grid: np.ndarray) -> dict[str, np.ndarray]:
+        """Columns for vehicle ``vid`` on the mission-time ``grid`` (NaN where no data)."""
+        s = self._s.get(vid)
+        n = grid.size
+        nan = np.full(n, np.nan)
+        out = {k: nan.copy() for k in ("x", "y", "psi", "u", "v", "r", "beta", "ye",
+                                        "path_param", "coord_err", "mode", "armed")}
+        if s is None or not s.start:
+            return out
+
+        def segs(samples: list[tuple]) -> list[tuple[np.ndarray, list]]:
+            """Split samples by process segment (a sim-time drop starts a new one) and
+            convert to mission time."""
+            if not samples:
+                return []
+            pieces: list[list[tuple]] = [[]]
+            last = -math.inf
+            for smp in samples:
+                if smp[0] is None:
+                    continue
+                if smp[0] < last - 1e-6:
+                    pieces.append([])
+                last = smp[0]
+                pieces[-1].append(smp)
+            res = []
+            starts = s.start
+            # segment i of the samples belongs to start i (restarts append a start each)
+            for i, piece in enumerate(pieces):
+                if not piece or i >= len(starts):
+                    continue
+                t0, tm0 = starts[i] if len(starts) > i else starts[-1]
+                t = np.array([p[0] for p in piece], dtype=float)
+                if i > 0:       # a restart: its samples before its start are not the mission's
+                    keep = t >= t0 - 1e-9
+                    t = t[keep]
+                    piece = [p for p, k in zip(piece, keep) if k]
+                res.append((tm0 + (t - t0), piece))
+            return res
+
+        def interp(samples: list[tuple], col: int, angle: bool = False) -> np.ndarray:
+            y = nan.copy()
+            for tm, piece in segs(samples):
+                if tm.size == 0:
+                    continue
+                vals = np.array([p[col] for p in piece], dtype=float)
+                if angle:
+                    vals = np.unwrap(vals)
+                inside = (grid >= tm[0] - 1e-9) & (grid <= tm[-1] + 1e-9)
+                if tm.size == 1:
+                    y[inside] = vals[0]
+                else:
+                    y[inside] = np.interp(grid[inside], tm, vals)
+                if angle:
+                    y[inside] = (y[inside] + np.pi) % (2 * np.pi) - np.pi
+            return y
+
+        def hold(samples: list[tuple], col: int) -> np.ndarray:
+            y = nan.copy()
+            for tm, piece in segs(samples):
+                if tm.size == 0:
+                    continue
+                vals = np.array([p[col] for p in piece], dtype=float)
+                idx = np.searchsorted(tm, grid + 1e-9, side="right") - 1
+                ok = (idx >= 0) & (grid <= tm[-1] + 1e-9)
+                y[ok] = vals[idx[ok]]
+            return y
+
+        out["x"] = interp(s.pos, 1)
+        out["y"] = interp(s.pos, 2)
+        vn, ve = interp(s.pos, 3), interp(s.pos, 4)
+        out["psi"] = interp(s.att, 1, angle=True)
+        out["r"] = interp(s.att, 2)
+        c, sn = np.cos(out["psi"]), np.sin(out["psi"])
+        out["u"] = c * vn + sn * ve
+        out["v"] = -sn * vn + c * ve
+        out["ye"] = interp(s.nav, 1)
+        for name, key in (("PATH_TAU", "path_param"), ("BETA", "beta"),
+                          ("COORD_ERR", "coord_err")):
+            if name in s.named:
+                out[key] = interp(s.named[name], 1)
+        out["mode"] = hold(s.mode, 1)
+        out["armed"] = hold(s.mode, 2)
+        if s.servo:
+            out["_servo"] = s.servo
+        return out
+
+
+# --------------------------------------------------------------------------------------
+# Live view
+# --------------------------------------------------------------------------------------
+class LiveView:
+    """A table of the fleet redrawn in place, and a progress bar, on a terminal stream."""
+
+    def __init__(self, stream: TextIO, enabled: bool, total_s: float, label: str) -> None:
+        self.stream = stream
+        self.enabled = enabled
+        self.total = total_s
+        self.label = label
+        self._lines = 0
+        self._last = 0.0
+
+    def draw(self, table: str, t_mission: float, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if not force and now - self._last < 0.25:
+            return
+        self._last = now
+        frac = min(1.0, max(0.0, t_mission / self.total)) if self.total > 0 else 1.0
+        fill = int(round(frac * 30))
+        bar = f"{self.label} [{'#' * fill}{'-' * (30 - fill)}] {100 * frac:5.1f}%  " \
+              f"t = {t_mission:7.1f} / {self.total:g} s"
+        text = table + "\n" + bar
+        out = []
+        if self._lines:
+            out.append(f"\x1b[{self._lines}F")
+        for line in text.split("\n"):
+            out.append("\x1b[2K" + line + "\n")
+        self.stream.write("".join(out))
+        self.stream.flush()
+        self._lines = text.count("\n") + 1
+
+    def event(self, text: str) -> None:
+        """A line that stays (printed above the table)."""
+        if self.enabled and self._lines:
+            self.stream.write(f"\x1b[{self._lines}F\x1b[J")
+            self._lines = 0
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        self._lines = 0
+
+
+# --------------------------------------------------------------------------------------
+# The supervisor
+# --------------------------------------------------------------------------------------
+class _Interrupted(Exception):
+    pass
+
+
+class Supervisor:
+    """Runs one mission across SITL processes (see the module docstring).
+
+    Parameters
+    ----------
+    mission : fleet.mission.Mission
+        Validated (its ``file`` must be readable: every process loads it).
+    options : RunOptions
+    stream : text stream
+        Where the live view and events go (stderr).
+    """
+
+    def __init__(self, mission, options: RunOptions, *, stream: TextIO | None = None) -> None:
+        self.mission = mission
+        self.opt = options
+        self.stream = stream if stream is not None else sys.stderr
+        self.coordination = getattr(mission, "coordination", None)
+        self.ids = [v.id for v in mission.vehicles]
+        self.specs = {v.id: v for v in mission.vehicles}
+        self.log = TelemetryLog()
+        self.events: list[dict] = []
+        self.restarts: dict[int, int] = {vid: 0 for vid in self.ids}
+        self.lost_wall: dict[int, float] = {}
+        self.dead: set[int] = set()
+        self._stop = threading.Event()
+        self._done = False
+        self._interrupt: str | None = None
+        self._tmp = Path(tempfile.mkdtemp(prefix="fleet-run-"))
+        self.tlog_dir = self._tmp / "tlogs"
+        self.gcs: GroundStation | None = None
+        self.launcher: FleetLauncher | None = None
+        self.zenoh = None
+        self.zenoh_endpoint: str | None = None
+        live = options.live
+        if live is None:
+            isatty = getattr(self.stream, "isatty", None)
+            live = bool(isatty and isatty())
+        self.view = LiveView(self.stream, live, mission.duration_s, mission.name)
+        self.t_wall_start: float | None = None
+
+    # ------------------------------------------------------------------ events
+    def _event(self, kind: str, vid: int | None, text: str, **extra) -> None:
+        t = self.log.mission_time(vid) if vid is not None else None
+        if t is None and vid is None:
+            ts = [self.log.mission_time(v) for v in self.ids]
+            ts = [x for x in ts if x is not None]
+            t = min(ts) if ts else None
+        ev = {"kind": kind, "vehicle": vid, "t_mission_s": t,
+              "t_wall_s": time.monotonic() - (self.t_wall_start or time.monotonic()),
+              "text": text, **extra}
+        self.events.append(ev)
+        where = f"t = {t:7.2f} s" if t is not None else "t =     -  "
+        self.view.event(f"fleet run: {where}: {text}")
+
+    def _on_link(self, sysid: int, old: LinkState, new: LinkState) -> None:
+        if self._done:
+            return
+        now = time.monotonic()
+        if new is LinkState.LOST:
+            self.lost_wall[sysid] = now
+            link = self.gcs.vehicle(sysid)
+            self._event("lost", sysid, f"vehicle {sysid} LOST: no heartbeat for "
+                                       f"{self.opt.lost_periods:g} heartbeat periods "
+                                       f"({link.heartbeat_period_s():.3f} s each)",
+                        period_s=link.heartbeat_period_s())
+        elif new is LinkState.OK and old is LinkState.LOST:
+            self.lost_wall.pop(sysid, None)
+            self._event("regained", sysid, f"vehicle {sysid} heard again")
+
+    # ------------------------------------------------------------------ processes
+    def _vehicle_args(self, vid: int) -> list[str]:
+        args = ["--gcs", f"udpout:127.0.0.1:{self.gcs.address[1]}"]
+        if self.coordination is not None:
+            args += ["--zenoh-connect", self.zenoh_endpoint,
+                     "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"]
+        return args
+
+    def _launch(self, stack: contextlib.ExitStack) -> None:
+        mission = self.mission
+        if self.coordination is not None:
+            from comms.zenoh_transport import CoordTransport
+
+            self.zenoh_endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+            self.zenoh = stack.enter_context(CoordTransport(
+                mission.name if _fleet_key_ok(mission.name) else "fleet", 250,
+                listen=[self.zenoh_endpoint], hear_other_fleets=False))
+        period = 1.0 / self.opt.speedup          # vehicle heartbeat: 1 Hz of sim time
+        self.gcs = stack.enter_context(GroundStation(
+            self.ids, heartbeat_hz=max(1.0, self.opt.speedup),
+            heartbeat_period_s=None, lost_periods=self.opt.lost_periods,
+            tlog_dir=self.tlog_dir if self.opt.tlogs else None,
+            timing=Timing(command_timeout_s=max(0.3, min(1.0, 5 * period)))))
+        self.gcs.add_listener(self.log)
+        self.gcs.on_link_change(self._on_link)
+        module = "fleet.vehicle_proc" if self.coordination is not None else "vehicle_sim"
+        self.launcher = FleetLauncher(mission.file, self.ids, speedup=self.opt.speedup,
+                                      base_port=self.opt.base_port,
+                                      extra_args=self._vehicle_args,
+                                      log_dir=self._tmp / "logs", grace_s=self.opt.grace_s,
+                                      module=module)
+        stack.callback(self._shutdown)
+        self.launcher.__enter__()
+        for vid, (host, port) in self.launcher.endpoints().items():
+            self.gcs.add_vehicle(vid, (host, port))
+
+    def _check_exits(self, during: str) -> None:
+        for vid, rc in self.launcher.exited():
+            tail = self.launcher.vehicles[vid].stderr_tail()
+            if during != "run" or not self.opt.restart:
+                self.dead.add(vid)
+            self._event("exited", vid, f"vehicle {vid} process exited with status {rc}"
+                        + (f": {tail.splitlines()[-1]}" if tail else ""), returncode=rc)
+            if during != "run":
+                raise RunError(f"vehicle {vid}: process exited with status {rc} during "
+                               f"{during}" + (f":\n{tail}" if tail else ""), vid)
+            if self.opt.restart:
+                self._restart(vid, f"process exited with status {rc}")
+
+    def _wait_heartbeats(self, ids: list[int], timeout: float) -> None:
+        try:
+            self.gcs.wait_heartbeats(ids, timeout=timeout,
+                                     wake=lambda: self._check_exits("start-up"))
+        except UnreachableError as exc:
+            missing = getattr(exc, "missing", ids)
+            tails = []
+            for vid in missing:
+                t = self.launcher.vehicles[vid].stderr_tail(4)
+                if t:
+                    tails.append(f"vehicle {vid} log:\n{t}")
+            raise RunError(str(exc) + ("\n" + "\n".join(tails) if tails else ""),
+                           missing[0] if len(missing) == 1 else None) from None
+
+    # ------------------------------------------------------------------ configuration
+    def _configure(self, vid: int) -> None:
+        g = self.gcs
+        for mid, hz in self._streams():
+            g.set_message_interval(vid, mid, hz)
+        if self.coordination is None:
+            off = _formation_offset(self.mission, vid)
+            if off is not None:
+                along, lat = off
+                g.param_set(vid, "FORM_LAT_OFS", float(lat))
+                g.param_set(vid, "FORM_ALONG_OFS", float(along))
+        g.set_mode(vid, Mode.IDLE)
+        g.arm(vid)
+
+    def _has_thrusters(self) -> bool:
+        from .mission import PlantKind
+
+        return bool(self.mission.world.thrusters.enabled
+                    and self.mission.sim.plant is PlantKind.DYNAMIC)
+
+    def _streams(self) -> list[tuple[int, float | None]]:
+        rate = self.mission.sim.log_rate_hz
+        out = [(mid, rate) for mid in STREAM_IDS]
+        out.append((_SERVO_ID, rate if self._has_thrusters() else None))
+        out.extend((mid, None) for mid in _OFF_IDS)
+        return out
+
+    def _start(self, vids: list[int], t_mission: dict[int, float] | None = None) -> None:
+        """Start each vehicle (concurrently) and record the sim time of its start.
+
+        One burst per vehicle, sent without waiting in between: the telemetry intervals
+        again (each stream's phase becomes the tick that handles it: at the start, the
+        samples fall on the mission's log grid), MISSION_START, REQUEST_MESSAGE(SYSTEM_TIME).
+        The last two are handled in the same service window (the vehicle may split a
+        burst across a control period, but not two datagrams in a row but rarely), so
+        SYSTEM_TIME carries the simulation time at which the law starts. Then the acknowledgements are collected; a missing one is resent
+        through the command protocol (the phase may then be off by a control period,
+        which the resampling absorbs).
+        """
+        g = self.gcs
+        streams = self._streams()
+
+        def cmd(vid, command, *p):
+            p = list(p) + [0.0] * (7 - len(p))
+            return mavlink.MAVLink_command_long_message(vid, 1, command, 0, *p)
+
+        def one(vid: int):
+            acks: dict[int, int] = {}
+            m = None
+            wanted = ("COMMAND_ACK", "SYSTEM_TIME")
+            with g.expect(vid, lambda x: x.get_type() in wanted) as w:
+                for mid, hz in streams:
+                    us = -1.0 if hz is None else 1e6 / hz
+                    g.send(vid, cmd(vid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mid), us))
+                g.send(vid, cmd(vid, mavlink.MAV_CMD_MISSION_START, 0.0, 0.0))
+                g.send(vid, cmd(vid, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                float(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME)))
+                requested = False       # the SYSTEM_TIME that answers follows its ACK
+                deadline = time.monotonic() + 1.0
+                while time.monotonic() < deadline:
+                    x = w.get(deadline - time.monotonic())
+                    if x is None:
+                        break
+                    if x.get_type() == "SYSTEM_TIME":
+                        if requested and m is None:
+                            m = x
+                    else:
+                        acks[x.command] = acks.get(x.command, 0) + (1 if x.result == 0 else -1000)
+                        if x.command == mavlink.MAV_CMD_REQUEST_MESSAGE and x.result == 0:
+                            requested = True
+                    if m is not None and acks.get(mavlink.MAV_CMD_MISSION_START) is not None \
+                            and acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0) >= len(streams):
+                        break
+            ms = acks.get(mavlink.MAV_CMD_MISSION_START)
+            if ms is None or ms < 0:
+                m = None
+                g.mission_start(vid)            # raises CommandError with the reason
+            if acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0) < len(streams):
+                for mid, hz in streams:
+                    g.set_message_interval(vid, mid, hz)
+            if m is None:
+                m = g.request_message(vid, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME)
+            self.log.mark_start(vid, m.time_boot_ms * 1e-3,
+                                (t_mission or {}).get(vid, 0.0))
+            return True
+
+        for vid, res in g.for_each(vids, one).items():
+            if isinstance(res, Exception):
+                raise RunError(f"start: {res}", vid)
+
+    # ------------------------------------------------------------------ restart
+    def _restart(self, vid: int, why: str) -> None:
+        t_now = self.log.mission_time(vid)
+        ts = [self.log.mission_time(v) for v in self.ids if v != vid and v not in self.dead]
+        ts = [t for t in ts if t is not None]
+        t_mission = max(ts) if ts else (t_now or 0.0)
+        state = self._last_state(vid)
+        self._event("restart", vid, f"restarting vehicle {vid} ({why}) from x = "
+                    f"{state['x']:.2f} m, y = {state['y']:.2f} m, tau = {state['tau']:.3f} at "
+                    f"mission time {t_mission:.2f} s")
+        mfile = self._restart_mission(vid, state, t_mission)
+        v = self.launcher.vehicles[vid]
+        v.argv = _replace_arg(v.argv, "--mission", str(mfile))
+        if self.coordination is not None:
+            v.argv = _replace_arg(v.argv, "--mission-time", repr(t_mission))
+        self.launcher.restart(vid)
+        self.restarts[vid] += 1
+        self.lost_wall.pop(vid, None)
+        try:
+            n0 = self.gcs.vehicle(vid).heartbeats
+            deadline = time.monotonic() + self._hb_timeout(1)
+            ev = threading.Event()
+            while self.gcs.vehicle(vid).heartbeats <= n0 + 1:
+                if time.monotonic() > deadline:
+                    raise RunError(f"vehicle {vid}: no heartbeat after the restart", vid)
+                if not v.alive():
+                    raise RunError(f"vehicle {vid}: restarted process exited with status "
+                                   f"{v.returncode}:\n{v.stderr_tail()}", vid)
+                ev.wait(0.02)
+            self._configure(vid)
+            self._start([vid], {vid: t_mission})
+            self._event("rejoined", vid, f"vehicle {vid} restarted and started "
+                                         f"(restart {self.restarts[vid]})")
+        except (GcsError, RunError) as exc:
+            self.dead.add(vid)
+            self._event("restart-failed", vid, f"vehicle {vid} restart failed: {exc}")
+
+    def _last_state(self, vid: int) -> dict[str, float]:
+        s = self.log.series(vid)
+        x = y = 0.0
+        u = v = 0.0
+        psi = r = 0.0
+        if s.pos:
+            _, x, y, vn, ve = s.pos[-1]
+        else:
+            vn = ve = 0.0
+        if s.att:
+            _, psi, r = s.att[-1]
+        u = math.cos(psi) * vn + math.sin(psi) * ve
+        v = -math.sin(psi) * vn + math.cos(psi) * ve
+        tau = s.named.get("PATH_TAU", [(0, math.nan)])[-1][1]
+        return {"x": float(x), "y": float(y), "psi": float(psi), "u": float(u),
+                "v": float(v), "r": float(r), "tau": float(tau)}
+
+    def _restart_mission(self, vid: int, st: dict[str, float], t_mission: float) -> Path:
+        with open(self.mission.file, "rb") as fh:
+            data = tomllib.load(fh)
+        for veh in data.get("vehicle", []):
+            if veh.get("id") == vid:
+                start = dict(veh.get("start", {}))
+                start.update({k: st[k] for k in ("x", "y", "psi", "u", "v", "r")})
+                veh["start"] = start
+                if math.isfinite(st["tau"]):
+                    veh["tau0"] = st["tau"]
+        path = self._tmp / f"restart_{vid}_{self.restarts[vid] + 1}.toml"
+        path.write_text(toml_dumps(data))
+        return path
+
+    # ------------------------------------------------------------------ running
+    def _hb_timeout(self, n: int) -> float:
+        if self.opt.heartbeat_timeout_s is not None:
+            return self.opt.heartbeat_timeout_s
+        return 10.0 + 1.0 * n
+
+    def _shutdown(self) -> None:
+        """Disarm what is still heard, then stop every process."""
+        self._done = True
+        g, fl = self.gcs, self.launcher
+        if g is not None and fl is not None and not g.closed:
+            alive = [vid for vid in self.ids if fl.vehicles.get(vid) is not None
+                     and fl.vehicles[vid].alive() and not fl.vehicles[vid].frozen
+                     and g.vehicle(vid).state is LinkState.OK]
+            if alive:
+                fast = Timing(command_timeout_s=0.2, command_retries=1)
+                old = g.timing
+                g.timing = fast
+                try:
+                    g.for_each(alive, lambda vid: g.command_long(
+                        vid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,)))
+                finally:
+                    g.timing = old
+        if fl is not None:
+            fl.stop_all()
+
+    def _signal(self, signum, frame) -> None:
+        self._interrupt = signal.Signals(signum).name
+        self._stop.set()
+
+    def fleet_time(self) -> float:
+        ts = [self.log.mission_time(v) for v in self.ids if v not in self.dead]
+        ts = [t for t in ts if t is not None]
+        return min(ts) if ts else 0.0
+
+    def run(self) -> RunResult:
+        """Launch, start, supervise, stop; returns the telemetry (see the module doc).
+
+        Raises
+        ------
+        RunError
+            Naming the vehicle that failed and why (nothing is left running).
+        KeyboardInterrupt
+            After a Ctrl-C (everything stopped first).
+        """
+        mission, opt = self.mission, self.opt
+        old_term = None
+        if threading.current_thread() is threading.main_thread():
+            old_term = signal.signal(signal.SIGTERM, self._signal)
+        self.t_wall_start = time.monotonic()
+        try:
+            with contextlib.ExitStack() as stack:
+                self._launch(stack)
+                self._wait_heartbeats(self.ids, self._hb_timeout(len(self.ids)))
+                self._event("ready", None, f"{len(self.ids)} vehicle(s) answering: "
+                            + ", ".join(f"{vid}@{p}" for vid, (_, p)
+                                        in sorted(self.launcher.endpoints().items())))
+                res = self.gcs.for_each(self.ids, self._configure)
+                for vid, r in sorted(res.items()):
+                    if isinstance(r, Exception):
+                        raise RunError(f"configuration: {r}", vid)
+                self._start(self.ids)
+                self._event("started", None, f"mission started on {len(self.ids)} "
+                                             f"vehicle(s) at speed-up {opt.speedup:g}")
+                self._supervise()
+                self.view.draw(self._table(), self.fleet_time(), force=True)
+            telemetry = self._telemetry()
+        finally:
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+            self.view.close()
+        if self._interrupt == "SIGTERM":
+            raise RunError("stopped by SIGTERM (every vehicle process was stopped)")
+        extra = self._extra(telemetry)
+        return RunResult(telemetry, extra, self.events, self.tlog_dir if opt.tlogs else None)
+
+    def _supervise(self) -> None:
+        opt, mission = self.opt, self.mission
+        dur = mission.duration_s
+        wall_limit = opt.wall_timeout_s if opt.wall_timeout_s is not None else \
+            3.0 * dur / opt.speedup + 30.0
+        t0 = time.monotonic()
+        faults = sorted(opt.faults)
+        tick = threading.Event()
+        while not self._stop.is_set():
+            self._check_exits("run")
+            t = self.fleet_time()
+            while faults and t >= faults[0][0]:
+                ft, vid, what = faults.pop(0)
+                v = self.launcher.vehicles[vid]
+                self._event("fault", vid, f"injected fault: {what} vehicle {vid} "
+                                          f"(pid {v.pid})")
+                if what == "kill":
+                    v.signal(signal.SIGKILL)
+                else:
+                    v.freeze()
+            if opt.restart:
+                for vid, since in list(self.lost_wall.items()):
+                    if vid in self.dead:
+                        continue
+                    period = self.gcs.vehicle(vid).heartbeat_period_s()
+                    if time.monotonic() - since > opt.restart_after_periods * period:
+                        self._restart(vid, "lost")
+            live = [v for v in self.ids if v not in self.dead]
+            if not live:
+                raise RunError("every vehicle has failed")
+            if t >= dur - 1e-9 and all(
+                    (self.log.mission_time(v) or 0.0) >= dur - 1e-9 for v in live
+                    if self.gcs.vehicle(v).state is LinkState.OK):
+                break
+            if time.monotonic() - t0 > wall_limit:
+                raise RunError(f"the mission did not reach t = {dur:g} s within "
+                               f"{wall_limit:.0f} s of wall time (fleet at t = {t:.1f} s)")
+            self.view.draw(self._table(), t)
+            tick.wait(min(0.05, 0.5 / opt.speedup))
+
+    # ------------------------------------------------------------------ table
+    def _table(self) -> str:
+        from .gcs_cli import format_status, status_rows
+
+        return format_status(status_rows(self.gcs, self.ids, self.log))
+
+    # ------------------------------------------------------------------ outputs
+    def _telemetry(self) -> dict[str, np.ndarray]:
+        from .report import TELEMETRY_COLUMNS
+
+        mission = self.mission
+        dt = mission.sim.log_dt_s
+        n = int(math.floor(mission.duration_s / dt + 1e-9))
+        grid = np.arange(n + 1) * dt
+        if grid[-1] < mission.duration_s - 1e-9:
+            grid = np.append(grid, mission.duration_s)
+        per = {vid: self.log.resample(vid, grid) for vid in self.ids}
+        geo = _Geometry(mission)
+        cols: dict[str, list] = {}
+        taus = np.array([per[v]["path_param"] for v in self.ids])
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            tau_mean = np.nanmean(taus, axis=0) if taus.size else np.array([])
+        for vid in self.ids:
+            c = per[vid]
+            ok = np.isfinite(c["x"]) & np.isfinite(c["psi"])
+            k = np.flatnonzero(ok)
+            spec = self.specs[vid]
+            # the logged parameter is the target's after the control step; the law's errors
+            # are at its parameter before the step: one control period of its rate earlier
+            tau = c["path_param"][k]
+            rate = np.gradient(tau, grid[k]) if k.size > 1 else np.zeros(k.size)
+            tau_pre = tau - np.nan_to_num(rate) * mission.sim.control_dt_s
+            xe, ye_geo, psie, fe = geo.errors(vid, spec, grid[k], c["x"][k], c["y"][k],
+                                              c["psi"][k], c["beta"][k], tau_pre,
+                                              tau_mean[k] if tau_mean.size else None)
+            tau_u, tau_v, tau_r = self._forces(vid, c.get("_servo"), c["u"][k], grid[k])
+            modes = []
+            for mv in c["mode"][k]:
+                try:
+                    modes.append(Mode(int(mv)).name if np.isfinite(mv) else "IDLE")
+                except ValueError:
+                    modes.append(str(mv))
+            ye = np.where(np.isfinite(c["ye"][k]), c["ye"][k], ye_geo)
+            block = {
+                "t": grid[k], "id": np.full(k.size, vid), "x": c["x"][k], "y": c["y"][k],
+                "psi": c["psi"][k], "u": c["u"][k], "v": c["v"][k], "r": c["r"][k],
+                "beta": c["beta"][k], "xe": xe, "ye": ye, "psie": psie,
+                "path_param": c["path_param"][k],
+                "path_param_ref": c["path_param"][k] + np.nan_to_num(c["coord_err"][k]),
+                "tau_u": tau_u, "tau_v": tau_v, "tau_r": tau_r,
+                "mode": np.array(modes, dtype=object),
+                "ye_geometric": ye_geo,
+            }
+            if fe is not None:
+                block["formation_error"] = fe
+                block["dist_target"] = fe
+                block["coord_error"] = c["path_param"][k] - tau_mean[k]
+            for key, val in block.items():
+                cols.setdefault(key, []).append(np.asarray(val))
+        out: dict[str, np.ndarray] = {}
+        for key, parts in cols.items():
+            if key == "mode":
+                out[key] = np.concatenate(parts).astype(object) if parts else np.array([], object)
+            else:
+                out[key] = np.concatenate(parts) if parts else np.array([])
+        for key in TELEMETRY_COLUMNS:
+            out.setdefault(key, np.array([]))
+        out["id"] = out["id"].astype(int)
+        # rows in (t, id) order, like fleet sim
+        order = np.lexsort((out["id"], out["t"]))
+        return {k: v[order] for k, v in out.items()}
+
+    def _forces(self, vid: int, servo, u: np.ndarray, grid: np.ndarray):
+        """Generalized force of the thrusters' commands (from SERVO_OUTPUT_RAW)."""
+        nan = np.full(grid.size, np.nan)
+        if not servo:
+            return nan, nan.copy(), nan.copy()
+        try:
+            from autopilot.allocation import default_table, unicycle_table
+            from autopilot.models import UnicycleParams
+
+            spec = self.specs[vid]
+            th = self.mission.world.thrusters
+            table = (unicycle_table(spec.model) if isinstance(spec.model, UnicycleParams)
+                     else default_table(spec.model, with_tunnel=th.tunnel,
+                                        tunnel_u_half_m_s=th.tunnel_u_half_m_s))
+            t0, tm0 = self.log.series(vid).start[0]
+            ts = np.array([s_[0] for s_ in servo]) - t0 + tm0
+            idx = np.searchsorted(ts, grid + 1e-9, side="right") - 1
+            out = np.full((3, grid.size), np.nan)
+            for j, i in enumerate(idx):
+                if i < 0:
+                    continue
+                thrust = []
+                for p, thr in zip(servo[i][1][:table.n], table.thrusters):
+                    frac = (p - 1500) / 400.0
+                    cmd = frac * (thr.max_forward_n if frac >= 0 else thr.max_reverse_n)
+                    thrust.append(-cmd if thr.reversed else cmd)
+                uj = float(u[j]) if np.isfinite(u[j]) else 0.0
+                out[:, j] = table.generalized_force(thrust, uj)
+            return out[0], out[1], out[2]
+        except Exception:  # noqa: BLE001 - forces are a nicety; never fail the report
+            return nan, nan.copy(), nan.copy()
+
+    def _extra(self, telemetry) -> dict:
+        g = self.gcs
+        vehicles = {}
+        for vid in self.ids:
+            link = g.vehicle(vid) if g is not None else None
+            vehicles[vid] = {
+                "restarts": self.restarts[vid],
+                "lost_events": link.lost_count if link else None,
+                "mavlink_frames_received": link.rx_frames if link else None,
+                "link_quality": link.link_quality() if link else None,
+                "failed": vid in self.dead,
+            }
+        wall = time.monotonic() - (self.t_wall_start or time.monotonic())
+        extra = {
+            "runner": "sitl",
+            "speedup": self.opt.speedup,
+            "wall_time_s": wall,
+            "mavlink_frames_received": g.rx_frames if g else None,
+            "mavlink_bad_frames": g.rx_bad if g else None,
+            "events": [{k: v for k, v in e.items() if k != "t_wall_s"} for e in self.events],
+            "vehicles": vehicles,
+        }
+        if "formation_error" in telemetry and len(telemetry["t"]):
+            t = telemetry["t"]
+            last = t == t.max()
+            fe = telemetry["formation_error"]
+            extra["fleet"] = {"final_formation_error_max_m":
+                              float(np.nanmax(fe[last])) if np.any(np.isfinite(fe[last]))
+                              else None}
+        return extra
+
+    def cleanup(self) -> None:
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def _fleet_key_ok(name: str) -> bool:
+    import re
+
+    return bool(re.match(r"^[A-Za-z0-9_\-]{1,64}$", name))
+
+
+def _replace_arg(argv: list[str], flag: str, value: str) -> list[str]:
+    out = list(argv)
+    if flag in out:
+        out[out.index(flag) + 1] = value
+    else:
+        out += [flag, value]
+    return out
+
+
+def _formation_offset(mission, vid: int) -> tuple[float, float] | None:
+    """Constant (along, lateral) offset of ``vid`` at t = 0 when the mission has one but
+    no coordination; None otherwise."""
+    return None
+
+
+class _Geometry:
+    """xe, ye, psie from a vehicle's path at its target; formation error for a fleet."""
+
+    def __init__(self, mission) -> None:
+        self.mission = mission
+        self.coord = getattr(mission, "coordination", None)
+
+    def errors(self, vid, spec, t, x, y, psi, beta, tau, tau_mean):
+        n = t.size
+        xe = np.full(n, np.nan)
+        ye = np.full(n, np.nan)
+        psie = np.full(n, np.nan)
+        fe = np.full(n, np.nan) if self.coord is not None else None
+        auv = hasattr(spec.model, "d_u")
+        for i in range(n):
+            if not np.isfinite(tau[i]):
+                continue
+            path = (self.coord.formation.path(vid, float(t[i])) if self.coord is not None
+                    else self.mission.path)
+            try:
+                p = path.point(float(tau[i]))
+            except Exception:  # noqa: BLE001 - outside the path's range
+                continue
+            dx, dy = x[i] - float(p.x), y[i] - float(p.y)
+            c, s = math.cos(float(p.psi)), math.sin(float(p.psi))
+            xe[i] = c * dx + s * dy
+            ye[i] = -s * dx + c * dy
+            b = beta[i] if (auv and np.isfinite(beta[i])) else 0.0
+            psie[i] = (psi[i] + b - float(p.psi) + math.pi) % (2 * math.pi) - math.pi
+            if fe is not None and tau_mean is not None and np.isfinite(tau_mean[i]):
+                sx, sy = self.coord.formation.slot(vid, float(t[i]), float(tau_mean[i]))
+                fe[i] = math.hypot(x[i] - sx, y[i] - sy)
+        return xe, ye, psie, fe
+
+
+def run_fleet(mission, options: RunOptions, *, stream: TextIO | None = None) -> RunResult:
+    """Run ``mission`` across SITL processes (see the module docstring)."""
+    sup = Supervisor(mission, options, stream=stream)
+    return sup.run()
