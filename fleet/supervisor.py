@@ -460,6 +460,7 @@ class Supervisor:
         self.specs = {v.id: v for v in mission.vehicles}
         self.log = TelemetryLog()
         self.events: list[dict] = []
+        self.records: dict[int, list[int]] = {}
         self.restarts: dict[int, int] = {vid: 0 for vid in self.ids}
         self.lost_wall: dict[int, float] = {}
         self.dead: set[int] = set()
@@ -508,6 +509,12 @@ class Supervisor:
             self.lost_wall.pop(sysid, None)
             self._event("regained", sysid, f"vehicle {sysid} heard again")
 
+    def _on_record(self, item) -> None:
+        """The supervisor hears every vehicle's coordination records (counted)."""
+        c = self.records.setdefault(item.record.sender, [0, 0])
+        c[0] += 1
+        c[1] += len(item.payload)
+
     # ------------------------------------------------------------------ processes
     def _vehicle_args(self, vid: int) -> list[str]:
         args = ["--gcs", f"udpout:127.0.0.1:{self.gcs.address[1]}"]
@@ -521,10 +528,12 @@ class Supervisor:
         if self.coordination is not None:
             from comms.zenoh_transport import CoordTransport
 
+            from .vehicle_proc import fleet_key
+
             self.zenoh_endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
             self.zenoh = stack.enter_context(CoordTransport(
-                mission.name if _fleet_key_ok(mission.name) else "fleet", 250,
-                listen=[self.zenoh_endpoint], hear_other_fleets=False))
+                fleet_key(mission.name), 250, listen=[self.zenoh_endpoint],
+                on_record=self._on_record, hear_other_fleets=False))
         period = 1.0 / self.opt.speedup          # vehicle heartbeat: 1 Hz of sim time
         self.gcs = stack.enter_context(GroundStation(
             self.ids, heartbeat_hz=max(1.0, self.opt.speedup),
@@ -972,17 +981,83 @@ class Supervisor:
             "events": [{k: v for k, v in e.items() if k != "t_wall_s"} for e in self.events],
             "vehicles": vehicles,
         }
-        if "formation_error" in telemetry and len(telemetry["t"]):
-            t = telemetry["t"]
-            last = t == t.max()
-            fe = telemetry["formation_error"]
-            extra["fleet"] = {"final_formation_error_max_m":
-                              float(np.nanmax(fe[last])) if np.any(np.isfinite(fe[last]))
-                              else None}
+        if self.coordination is not None and "formation_error" in telemetry:
+            extra["fleet"] = {"coordination": self._coordination_figures(telemetry)}
+            dur = self.mission.duration_s
+            for vid in self.ids:
+                n, b = self.records.get(vid, (0, 0))
+                sel = telemetry["id"] == vid
+                fe = telemetry["formation_error"][sel]
+                tv = telemetry["t"][sel]
+                after = tv >= self.coordination.transient_s
+                vehicles[vid].update({
+                    "messages_heard_by_supervisor": n,
+                    "bytes_heard_by_supervisor": b,
+                    "bytes_per_s": b / dur if dur > 0 else None,
+                    "final_formation_error_m": _last_finite(fe),
+                    "max_formation_error_after_transient_m":
+                        float(np.nanmax(fe[after])) if np.any(np.isfinite(fe[after])) else None,
+                    "final_coord_error": _last_finite(telemetry["coord_error"][sel]),
+                })
         return extra
+
+    def _coordination_figures(self, tel) -> dict:
+        """The in-process runner's ``fleet.coordination`` figures, from the telemetry
+        (disagreement and formation error on the log grid; messages as heard by the
+        supervisor's zenoh session)."""
+        spec = self.coordination
+        t_all, ids = tel["t"], tel["id"]
+        grid = np.unique(t_all)
+        dis, fe_max = [], []
+        for t in grid:
+            sel = t_all == t
+            taus = tel["path_param"][sel]
+            taus = taus[np.isfinite(taus)]
+            fe = tel["formation_error"][sel]
+            dis.append(float(taus.max() - taus.min()) if taus.size > 1 else np.nan)
+            fe_max.append(float(np.nanmax(fe)) if np.any(np.isfinite(fe)) else np.nan)
+        dis, fe_max = np.array(dis), np.array(fe_max)
+        after = grid >= spec.transient_s
+
+        def first_below(x, tol):
+            ok = np.isfinite(x) & (x <= tol)
+            if not ok.size or not ok[-1]:
+                return None
+            bad = np.flatnonzero(~ok)
+            return float(grid[0] if bad.size == 0 else grid[bad[-1] + 1])
+
+        total_msgs = sum(v[0] for v in self.records.values())
+        total_bytes = sum(v[1] for v in self.records.values())
+        n, dur = len(self.ids), self.mission.duration_s
+        return {
+            "law": spec.law.value,
+            "graph_edges": [list(e) for e in spec.graph.edges],
+            "message_period_s": spec.channel.message_period_s,
+            "final_disagreement": _last_finite(dis),
+            "max_disagreement_after_transient":
+                float(np.nanmax(dis[after])) if np.any(np.isfinite(dis[after])) else None,
+            "final_formation_error_m": _last_finite(fe_max),
+            "max_formation_error_after_transient_m":
+                float(np.nanmax(fe_max[after])) if np.any(np.isfinite(fe_max[after])) else None,
+            "rms_formation_error_after_transient_m":
+                float(np.sqrt(np.nanmean(fe_max[after] ** 2))) if np.any(after) else None,
+            "transient_s": spec.transient_s,
+            "time_formation_error_below_0.1_m_s": first_below(fe_max, 0.1),
+            "time_formation_error_below_0.5_m_s": first_below(fe_max, 0.5),
+            "time_disagreement_below_0.01_s": first_below(dis, 0.01),
+            "bytes_per_message": 16,
+            "messages_heard_by_supervisor": total_msgs,
+            "mean_bytes_per_s_per_vehicle": total_bytes / (n * dur) if n and dur else None,
+        }
 
     def cleanup(self) -> None:
         shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def _last_finite(a) -> float | None:
+    a = np.asarray(a, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a[-1]) if a.size else None
 
 
 def _fleet_key_ok(name: str) -> bool:
