@@ -180,7 +180,7 @@ class CommandReply:
 class VehicleHandler(Protocol):
     """What the endpoint needs from the vehicle."""
 
-    def snapshot(self) -> VehicleSnapshot: ...
+    def snapshot(self, need_nav: bool = True) -> VehicleSnapshot: ...
 
     def on_command(self, request: CommandRequest) -> CommandReply: ...
 
@@ -305,6 +305,7 @@ class VehicleEndpoint:
         self.default_interval_s = {mid: (1.0 / hz if hz > 0 else None) for mid, hz in rates.items()}
         self.interval_s: dict[int, float | None] = dict(self.default_interval_s)
         self._next_due: dict[int, float] = {mid: 0.0 for mid in self.interval_s}
+        self._next_any = 0.0
         self.mission = MissionServer(handler.mission_install, handler.mission_set_current,
                                      self.send_to, self.statustext,
                                      timeout_s=mission_timeout_s, retries=mission_retries,
@@ -381,6 +382,8 @@ class VehicleEndpoint:
     # --- telemetry ----------------------------------------------------------------------
     def send_due(self, t_sim: float) -> int:
         """Send the telemetry due at simulation time ``t_sim``; returns messages sent."""
+        if t_sim + 1e-9 < self._next_any:
+            return 0
         due = []
         for mid, interval in self.interval_s.items():
             if interval is None:
@@ -390,18 +393,24 @@ class VehicleEndpoint:
                 due.append(mid)
                 nxt += interval
                 self._next_due[mid] = nxt if nxt > t_sim else t_sim + interval
+        self._update_next_any()
         if not due:
             return 0
         peers = self.peers()
         if not peers:
             return 0
-        snap = self.handler.snapshot()
+        snap = self.handler.snapshot(
+            need_nav=mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT in due)
         n = 0
         for mid in due:
             for m in STREAM_BY_ID[mid].encode(snap, self.geo):
                 self.broadcast(m, peers)
                 n += 1
         return n
+
+    def _update_next_any(self) -> None:
+        nxt = [self._next_due[m] for m, iv in self.interval_s.items() if iv is not None]
+        self._next_any = min(nxt) if nxt else math.inf
 
     def set_interval(self, msg_id: int, interval_us: float) -> str | None:
         """Change a stream's interval (us of sim time; 0 default, -1 off); reason if not."""
@@ -416,6 +425,7 @@ class VehicleEndpoint:
         else:
             return f"interval {interval_us:g} us: expected -1, 0 or > 0"
         self._next_due[msg_id] = 0.0
+        self._next_any = 0.0
         return None
 
     # --- receiving --------------------------------------------------------------------------

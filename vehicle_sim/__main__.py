@@ -5,7 +5,7 @@
     auv-sitl --id N [--mission FILE.toml] [--mavlink udpin:127.0.0.1:PORT]
              [--gcs udpout:HOST:PORT] [--speedup K] [--home LAT,LON] [--duration S]
              [--signing-key FILE] [--mission-timeout S] [--mission-retries N]
-             [--print-params]
+             [--pace-quantum S] [--print-params]
 
 The vehicle listens on ``udpin:127.0.0.1:(14560 + N)`` by default and speaks the
 contract of ``docs/mavlink.md``. Exit status: 0 after SIGINT/SIGTERM or ``--duration``,
@@ -109,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mission upload: wall-clock seconds before re-requesting an item (1.5)")
     p.add_argument("--mission-retries", type=int, default=5, metavar="N",
                    help="mission upload: re-requests before giving up (5)")
+    p.add_argument("--pace-quantum", type=_nonneg_float, default=0.1, metavar="S",
+                   help="wall-clock seconds between the paced loop's wake-ups; the simulation "
+                        "runs ahead of the wall clock by at most this (default 0.1)")
     p.add_argument("--print-params", action="store_true",
                    help="print the parameter table (Markdown) and exit")
     return p
@@ -204,7 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 speedup=args.speedup, home_deg=args.home,
                                 duration_s=args.duration, signing_key=key,
                                 mission_timeout_s=args.mission_timeout,
-                                mission_retries=args.mission_retries)
+                                mission_retries=args.mission_retries,
+                                pace_quantum_s=args.pace_quantum)
     except ValueError as exc:
         print(f"auv-sitl: {exc}", file=sys.stderr)
         return 2

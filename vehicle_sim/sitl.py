@@ -413,6 +413,9 @@ class SitlSettings:
         Mission upload request timeout (wall) and retries.
     max_lag_s : float
         Wall-clock lag after which pacing re-anchors.
+    pace_quantum_s : float
+        Wall-clock period of the paced loop's wake-ups; the simulation runs ahead of the
+        wall clock by at most this much (see :meth:`Sitl.run_loop`).
     """
 
     sysid: int
@@ -425,6 +428,7 @@ class SitlSettings:
     mission_timeout_s: float = 1.5
     mission_retries: int = 5
     max_lag_s: float = 0.25
+    pace_quantum_s: float = 0.1
 
     def __post_init__(self) -> None:
         if not (isinstance(self.speedup, (int, float)) and math.isfinite(self.speedup)
@@ -1039,40 +1043,69 @@ class Sitl:
             signal.signal(sig, _handler)
 
     def run_loop(self) -> int:
-        """Run until stopped (signal, :meth:`request_stop`, ``duration_s``); returns 0."""
+        """Run until stopped (signal, :meth:`request_stop`, ``duration_s``); returns 0.
+
+        Pacing (``K > 0``): the loop wakes every ``Q = max(pace_quantum_s, dt / K)`` of
+        wall time and runs the control periods due before the next wake, so the
+        simulation runs ahead of the wall clock by at most ``Q`` (100 ms by default). In
+        between it sleeps in :meth:`comms.mavlink.VehicleEndpoint.service`, which answers
+        every message as soon as it arrives. Batching periods keeps the processor's caches
+        warm, which is most of the cost of a period at real time. Input is also polled
+        every 8 periods within a batch (high speed-ups). When the loop is more than
+        ``max_lag_s`` late it re-anchors the schedule (``overruns``).
+        """
         K = self.settings.speedup
         clock = self._clock
         dur = self.settings.duration_s
         max_lag = self.settings.max_lag_s
+        ep = self.endpoint
         wall0 = clock()
+        wake = wall0
         win_start, win_idle = wall0, 0.0
-        with self.endpoint:
-            while not self._stop.is_set():
-                self.step()
-                if dur is not None and self.t >= dur - 1e-9:
+        done = False
+        with ep:
+            while not done and not self._stop.is_set():
+                if K > 0:
+                    quantum = max(self.settings.pace_quantum_s, self.dt / K)
+                    horizon = (wake + quantum - wall0) * K
+                else:
+                    quantum, horizon = 0.0, self.t + 10 * self.dt
+                n = 0
+                while True:
+                    self.step()
+                    n += 1
+                    if dur is not None and self.t >= dur - 1e-9:
+                        done = True
+                        break
+                    if self.t >= horizon - 1e-9 or self._stop.is_set():
+                        break
+                    if n % 8 == 0:
+                        ep.poll_input(ep.MIN_DATAGRAMS_LATE)
+                if done:
                     break
                 if K > 0:
-                    target = wall0 + self.t / K
+                    wake += quantum
                     now = clock()
-                    if now - target > max_lag:
+                    if now - wake > max_lag:
                         self.overruns += 1
-                        wall0 = now - self.t / K
-                        target = now
-                    win_idle += self.endpoint.service(target)
+                        wall0 += now - wake
+                        wake = now
+                    win_idle += ep.service(wake)
                 else:
-                    self.endpoint.service(clock())
+                    ep.service(clock())
                 now = clock()
                 if now - win_start >= 1.0:
                     busy = max(0.0, (now - win_start) - win_idle)
                     self.load_permille = int(min(1000.0, 1000.0 * busy / (now - win_start)))
                     win_start, win_idle = now, 0.0
-            self.endpoint.statustext(_F.MAV_SEVERITY_NOTICE,
-                                     f"Vehicle {self.settings.sysid} shutting down at "
-                                     f"t={self.t:.3f} s")
+            ep.statustext(_F.MAV_SEVERITY_NOTICE,
+                          f"Vehicle {self.settings.sysid} shutting down at t={self.t:.3f} s")
         return 0
 
     # -------------------------------------------------------------- telemetry -----------
-    def snapshot(self) -> VehicleSnapshot:
+    def snapshot(self, need_nav: bool = True) -> VehicleSnapshot:
+        """The vehicle now (``need_nav = False`` skips the path geometry of
+        NAV_CONTROLLER_OUTPUT)."""
         run = self.run
         m = self._measure()
         try:
@@ -1087,6 +1120,7 @@ class Sitl:
         if c is not None and run.task.path is not None:
             path_param = c.path_param
             coord = c.path_param_ref - c.path_param
+        if need_nav and c is not None and run.task.path is not None:
             try:
                 pt = run.task.path.point(c.path_param)
                 xf, yf, psf = float(pt.x), float(pt.y), float(pt.psi)
