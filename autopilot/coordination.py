@@ -56,17 +56,23 @@ must be complete). Each vehicle integrates its own copy of ``tau_0``; with the s
 the copies are equal, and they drift apart only by what loss and delay hide.
 
 :class:`IndividualFormationPT` (6.37-6.39): the formation feedback acts on every
-vehicle's target instead of on the FRP::
+vehicle's target instead of on the FRP. (6.39) as printed, ``tau_i_dot = tau0_dot - k_v
+sum_j Phi_Ej``, gives *every* vehicle the same correction, so ``d/dt (tau_i - tau_j) = 0``:
+initial differences between the targets' parameters never decay, and (6.38) only drives
+the *sum* of the ``Phi_Ej`` to zero (measured: the 3-unicycle case of sec. 6.3.2.1 with
+``tau(0) = (0, 2, 0)`` keeps a disagreement of 1.99 for ever; tests/test_coordination_pt.py).
+The law here adds each vehicle's own gradient (6.31) to the global sum, saturated as the
+other PT updates (4.28, 5.50, 6.34)::
 
-    tau_i_dot = tau0_dot - k_v tanh(sum_j Phi_Ej)   (all vehicles, including i)
+    tau_i_dot = omega_0 - k_v tanh(Phi_Ei + S),   S = sum_j Phi_Ej (all vehicles, i included)
 
-**Deviation:** (6.39) is linear, ``- k_v sum_j Phi_Ej``; the PT laws of this project update
-their target with ``tanh`` (4.28, 5.50, 6.34), and the saturated form keeps (6.38)'s sign
-argument: ``sum_i tau~_dot_i Phi_Ei = -k_v tanh(Sigma) Sigma <= 0`` with
-``Sigma = sum_j Phi_Ej``, since every vehicle applies the same ``tau~_dot``. It also keeps
-the target moving forward when ``k_v < omega_0`` (the remark after 6.34). ``tau0_dot =
-omega_0`` here (the formation feedback is in ``tau_i`` itself). Each vehicle broadcasts
-its own ``Phi_Ei`` in ``aux``; the sum is injected through ``tau_d`` (below).
+``V`` of (6.28) then decreases: ``sum_i Phi_Ei tanh(Phi_Ei + S) = sum_i Phi_Ei (tanh(Phi_Ei
++ S) - tanh S) + S tanh S >= 0`` (each term, tanh being increasing), with equality only
+at ``Phi_Ei = 0`` for all i, so every target converges, and the global term still slows
+the whole formation when one vehicle lags. ``own_feedback = false`` gives (6.39) alone
+(saturated). ``tau0_dot = omega_0`` (the feedback is in ``tau_i`` itself). Each vehicle
+broadcasts its own ``Phi_Ei`` in ``aux``; ``S`` is its own last ``Phi_Ei`` plus the
+received ones, injected through ``tau_d`` (below).
 
 :class:`DecentralizedPT` (6.40-6.48): with the Laplacian term in the target's gradient::
 
@@ -213,6 +219,9 @@ class OwnState:
         Measured side-slip (rad) and the law's side-slip rate of the previous period
         (rad/s); 0 for a unicycle. Used to turn a desired speed along the path into a
         surge speed (:class:`SpeedReference`).
+    aux : float
+        The law's own auxiliary value of the previous period (what the vehicle
+        broadcasts; 0 before the first).
     """
 
     tau: float
@@ -220,9 +229,10 @@ class OwnState:
     last: ControlOutput | None = None
     beta: float = 0.0
     beta_dot: float = 0.0
+    aux: float = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class CoordOutput:
     """One period's coordination result.
 
@@ -237,15 +247,15 @@ class CoordOutput:
         True when no neighbour contributed (silence: the vehicle runs nominally).
     injected : float
         The term injected through ``tau_d`` (PT laws), ``k_tau_eff (tau - tau_d)``.
-    extras : dict
-        Law-specific figures.
+    extras : dict or None
+        Law-specific figures (None: none).
     """
 
     ref: Reference
     term: float = 0.0
     nominal: bool = False
     injected: float = 0.0
-    extras: dict = field(default_factory=dict, compare=False)
+    extras: Mapping | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -593,12 +603,20 @@ class IndividualPTGains:
     ----------
     omega0 : float
         The FRP's rate, per s (> 0). The feedback gain is the vehicle law's ``k_v``.
+    own_feedback : bool
+        True (default): ``tau_i_dot = omega_0 - k_v tanh(Phi_Ei + sum_j Phi_Ej)``, the
+        vehicle's own gradient (6.31) plus the global sum (6.39). False: (6.39) alone,
+        ``- k_v tanh(sum_j Phi_Ej)``, which gives every vehicle the same correction, so
+        the differences ``tau_i - tau_j`` never change (module doc).
     """
 
     omega0: float = 1.0
+    own_feedback: bool = True
 
     def __post_init__(self) -> None:
         _num("omega0", self.omega0, lo=0.0, lo_open=True)
+        if not isinstance(self.own_feedback, bool):
+            raise ValueError(f"own_feedback: expected true or false, got {self.own_feedback!r}")
 
 
 @dataclass(frozen=True)
@@ -627,7 +645,7 @@ class IndividualFormationPT:
     def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
              own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
         w0 = self.gains.omega0
-        c = 0.0
+        c = own.aux if self.gains.own_feedback else 0.0   # own Phi_Ei (last period)
         for nb in neighbours.values():
             c += nb.aux
         # the law's own k_tau_eff (tau - tau_d) = k_tau_eff (tau - tau_0) + c

@@ -250,6 +250,9 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
     law_kind = spec.law
     formation = spec.formation
     pf = law_kind.is_pf
+    mode_name = Mode.COORDINATED.name
+    static_paths = ({v.vid: formation.path(v.vid, 0.0) for v in vehicles}
+                    if getattr(formation, "_static", False) else None)
     rows: list[dict[str, float]] = []
     series: dict[str, list[float]] = {"t": [], "disagreement": [], "disagreement_norm": [],
                                       "formation_error_max": [], "nominal_vehicles": []}
@@ -258,7 +261,7 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
         t = k * dt
         # 1. sends
         for v in vehicles:
-            if (k - phase[v.vid]) % k_per == 0 and k >= phase[v.vid]:
+            if k < n_steps and (k - phase[v.vid]) % k_per == 0 and k >= phase[v.vid]:
                 rec = CoordRecord.at(v.vid, v.seq, t, v.tau, _aux_clip(v.aux))
                 payload = encode(rec)
                 v.seq = next_seq(v.seq)
@@ -278,40 +281,45 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
             recv.table.update(rec, t_recv=d.t_delivered)
         # 3-4. coordinate and control
         for v in vehicles:
-            meas = v.run.world.measure()
-            path = formation.path(v.vid, t)
+            run = v.run
+            law = v.law
+            meas = run.world.measure()
+            tau_before = float(v.memory.tau)
+            path = (static_paths[v.vid] if static_paths is not None
+                    else formation.path(v.vid, t, tau_before, law.reference_rate(tau_before)))
             nbs: dict[int, Neighbour] = {}
+            entry = v.table.entry
             for j in v.neighbour_ids:
-                e = v.table.entry(j)
+                e = entry(j)
                 if e is None:
                     continue
                 age = t - e.t_s
                 if age > silence:
                     continue
                 if predict is PredictMode.REFERENCE:
-                    val = e.value + v.law.reference_rate(e.value) * age
+                    val = e.value + law.reference_rate(e.value) * age
                 elif predict is PredictMode.SENDER:
                     val = e.value + e.aux * age
                 else:
                     val = e.value
-                nbs[j] = Neighbour(tau=val, aux=e.aux, age_s=age)
+                nbs[j] = Neighbour(val, e.aux, age)
             v.n_fresh = len(nbs)
-            tau_before = v.tau
             v.tau_t = tau_before
-            own = OwnState(tau=tau_before, tau_dot=v.tau_dot, last=v.last, beta=meas.beta,
-                           beta_dot=v.last.beta_dot if v.last is not None else 0.0)
+            last = v.last
+            own = OwnState(tau_before, v.tau_dot, last, meas.beta,
+                           last.beta_dot if last is not None else 0.0, v.aux)
             frp_before = v.cmem.tau0
-            cout, v.cmem = v.law.step(t, dt, own, nbs, path, v.cmem)
+            cout, v.cmem = law.step(t, dt, own, nbs, path, v.cmem)
             out, v.memory = v.ctrl.step(meas, path, cout.ref, v.memory, dt)
-            v.tau_dot = (float(out.path_param) - tau_before) / dt if dt > 0 else 0.0
+            v.tau_dot = (out.path_param - tau_before) / dt if dt > 0 else 0.0
             v.last = out
             v.cout = cout
-            v.aux = v.law.aux(out, v.tau_dot, cout.injected)
+            v.aux = law.aux(out, v.tau_dot, cout.injected)
             if cout.nominal:
                 v.nominal_time += dt
             v.u_d = cout.ref.u_d if pf else math.nan
             v.ref_param = tau_before if pf else frp_before
-            v.run.actuate(meas, Mode.COORDINATED.name, out, (out.tau_u, out.tau_v, out.tau_r))
+            run.actuate(meas, mode_name, out, (out.tau_u, out.tau_v, out.tau_r))
         # 5. log
         if k % per_log == 0 or k == n_steps:
             taus = np.array([v.tau_t for v in vehicles])

@@ -55,12 +55,13 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from autopilot.paths import Path, PathPoint, _point_from
+from autopilot.paths import Path, PathPoint, StraightLine, _point_from
 
 __all__ = [
     "Wave",
     "Offset",
     "FormationPath",
+    "MovingFormationPath",
     "Piecewise",
     "PatternChange",
     "Formation",
@@ -68,6 +69,7 @@ __all__ = [
     "triangle",
     "circle",
     "smoothstep",
+    "smoothstep_jet",
 ]
 
 
@@ -173,9 +175,16 @@ def _transform(theta: float, s_along: float, s_lateral: float) -> tuple[complex,
 # --------------------------------------------------------------------------------------
 def _upto3(d, l, alpha: complex, beta: complex):
     """Offset-path derivatives up to order 3 from the baseline's ``d`` (x, y, x1, y1, ...,
-    x4, y4: floats or arrays) and the offset's complex derivatives ``l`` (l0..l3).
+    x4, y4: floats or arrays) and the offset's complex derivatives ``l`` (l0..l3), for a
+    constant transform ``m = M l = alpha l + beta conj(l)``."""
+    return _upto3_m(d, tuple(alpha * z + beta * z.conjugate() for z in l))
 
-    ``o = E m`` with ``E = exp(i psi_0) = (x1 + i y1)/ubar_0`` and ``m = M l``; Leibniz with
+
+def _upto3_m(d, m):
+    """Offset-path derivatives up to order 3 from the baseline's ``d`` and the complex
+    tau-derivatives ``m = (m0, m1, m2, m3)`` of the transformed offset ``M l``.
+
+    ``o = E m`` with ``E = exp(i psi_0) = (x1 + i y1)/ubar_0``; Leibniz with
     ``E' = i p1 E``, ``E'' = (i p2 - p1^2) E``, ``E''' = (i p3 - 3 p1 p2 - i p1^3) E``.
     """
     x, y, x1, y1, x2, y2, x3, y3, x4, y4 = d
@@ -189,7 +198,7 @@ def _upto3(d, l, alpha: complex, beta: complex):
     p2 = (n1 * q - n * q1) / (q * q)
     p3 = (n2 * q - n * q2) / (q * q) - 2.0 * q1 * (n1 * q - n * q1) / (q * q * q)
     E = (x1 + 1j * y1) / q ** 0.5
-    m0, m1, m2, m3 = (alpha * z + beta * z.conjugate() for z in l)
+    m0, m1, m2, m3 = m
     j = 1j
     o0 = E * m0
     o1 = E * (j * p1 * m0 + m1)
@@ -231,17 +240,34 @@ class FormationPath(Path):
         self._ab = _transform(self.theta, s1, s2)
         self.tau_min, self.tau_max = baseline.tau_min, baseline.tau_max
         self._zero = offset == Offset()
+        self._m_const = None
+        self._line = None
+        if offset.is_constant:     # m = M l is a constant: precompute it
+            a, b = self._ab
+            z = complex(offset.along_m, offset.lateral_m)
+            self._m_const = (a * z + b * z.conjugate(), 0j, 0j, 0j)
+            if isinstance(baseline, StraightLine):
+                # a straight baseline shifted by a constant offset is a straight line
+                m = self._m_const[0] * cmath.exp(1j * baseline.heading)
+                self._line = StraightLine((baseline.x0 + m.real, baseline.y0 + m.imag),
+                                          baseline.heading, baseline.ubar_m)
 
     def _scalar3(self, tau: float) -> tuple[float, ...]:
+        if self._line is not None:
+            return self._line.scalar_derivatives(tau)[:8]
         d = self.base.scalar_derivatives(tau)
         if self._zero:
             return d[:8]
+        if self._m_const is not None:
+            return _upto3_m(d, self._m_const)
         return _upto3(d, self.offset._derivs(tau, math), *self._ab)
 
     def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
         tau = float(tau)
         if self._zero:
             return self.base.scalar_derivatives(tau)
+        if self._line is not None:
+            return self._line.scalar_derivatives(tau)
         a = self._scalar3(tau)
         h = self._H4
         hi = self._scalar3(tau + h)
@@ -250,6 +276,8 @@ class FormationPath(Path):
 
     def _point_scalar(self, tau: float) -> PathPoint:
         # point() needs orders up to 3 only
+        if self._line is not None:
+            return self._line._point_scalar(tau)
         return _point_from(tau, *self._scalar3(tau))
 
     def _array3(self, tau: np.ndarray) -> np.ndarray:
@@ -283,8 +311,105 @@ class FormationPath(Path):
 
 
 # --------------------------------------------------------------------------------------
+# Paths that move in time
+# --------------------------------------------------------------------------------------
+def _jmul(a, b):
+    """Product of two jets (value and first three derivatives)."""
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    return (a0 * b0, a1 * b0 + a0 * b1, a2 * b0 + 2.0 * a1 * b1 + a0 * b2,
+            a3 * b0 + 3.0 * (a2 * b1 + a1 * b2) + a0 * b3)
+
+
+def _jexp_mi(th):
+    """Jet of ``exp(-i theta)`` from the jet of theta."""
+    g1, g2, g3 = -1j * th[1], -1j * th[2], -1j * th[3]
+    e0 = cmath.exp(-1j * th[0])
+    return (e0, g1 * e0, (g2 + g1 * g1) * e0, (g3 + 3.0 * g1 * g2 + g1 * g1 * g1) * e0)
+
+
+class MovingFormationPath(FormationPath):
+    """A vehicle's path while its formation changes (module doc, "Time-varying offsets").
+
+    At the control period's time ``t`` the law gets ``p_i(tau) = p_0(tau) + R(psi_0(tau))
+    M(t_tau) l_i(tau, t_tau)`` with ``t_tau = t + (tau - tau_ref)/rate``: the offset each
+    point of the path will have when the vehicle's target gets there at the reference
+    rate. At ``tau = tau_ref`` (the target now) the point is where the time-frozen path
+    puts it; its tau-derivatives carry the offset's time rate divided by ``rate``, so the
+    law's own feed-forward (``ubar tau_dot``) moves the target with the formation. The
+    time functions (quintic blends of pattern changes, piecewise-linear scale and
+    rotation) enter through their derivatives up to order 3 (jets).
+    """
+
+    def __init__(self, formation: "Formation", vid: int, t: float, tau_ref: float,
+                 rate: float) -> None:
+        th, s1, s2 = formation.transform(t)
+        super().__init__(formation.baseline, formation.offset(vid, t), th, (s1, s2))
+        self.formation = formation
+        self.vid = vid
+        self.t = float(t)
+        self.tau_ref = float(tau_ref)
+        self.rate = float(rate)
+        self._zero = False
+        self._line = None
+        self._m_const = None
+
+    def _scalar3(self, tau: float) -> tuple[float, ...]:
+        f = self.formation
+        k = 1.0 / self.rate
+        tt = self.t + (tau - self.tau_ref) * k
+        old, new, b = f._blend_jet(self.vid, tt)
+        lo = old._derivs(tau, math)
+        if new is not old:
+            b = (b[0], b[1] * k, b[2] * k * k, b[3] * k * k * k)
+            ln = new._derivs(tau, math)
+            L = tuple(a + c for a, c in zip(lo, _jmul(b, tuple(y - x for x, y in zip(lo, ln)))))
+        else:
+            L = lo
+        E = _jexp_mi(f.rotation.jet(tt, k))
+        sa = f.scale_along.jet(tt, k)
+        sl = f.scale_lateral.jet(tt, k)
+        alpha = _jmul(tuple(0.5 * (a + c) for a, c in zip(sa, sl)), E)
+        beta = _jmul(tuple(0.5 * (a - c) for a, c in zip(sa, sl)), E)
+        m = tuple(a + c for a, c in zip(_jmul(alpha, L),
+                                        _jmul(beta, tuple(z.conjugate() for z in L))))
+        return _upto3_m(self.base.scalar_derivatives(tau), m)
+
+    def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        tau = float(tau)
+        a = self._scalar3(tau)
+        h = self._H4
+        hi = self._scalar3(tau + h)
+        lo = self._scalar3(tau - h)
+        return a + ((hi[6] - lo[6]) / (2 * h), (hi[7] - lo[7]) / (2 * h))
+
+    def derivatives(self, tau):
+        tau = np.asarray(tau, dtype=float)
+        out = np.empty((5, 2) + tau.shape)
+        for idx in np.ndindex(tau.shape):
+            vals = self.scalar_derivatives(float(tau[idx]))
+            for kk in range(5):
+                out[(kk, 0) + idx] = vals[2 * kk]
+                out[(kk, 1) + idx] = vals[2 * kk + 1]
+        return out
+
+
+# --------------------------------------------------------------------------------------
 # Schedules
 # --------------------------------------------------------------------------------------
+def smoothstep_jet(s: float, T: float) -> tuple[float, float, float, float]:
+    """:func:`smoothstep` of ``s = (t - t0)/T`` and its derivatives in t (to order 3)."""
+    if s <= 0.0:
+        return (0.0, 0.0, 0.0, 0.0)
+    if s >= 1.0:
+        return (1.0, 0.0, 0.0, 0.0)
+    b = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+    b1 = 30.0 * s * s * (1.0 - s) * (1.0 - s)
+    b2 = 60.0 * s - 180.0 * s * s + 120.0 * s * s * s
+    b3 = 60.0 - 360.0 * s + 360.0 * s * s
+    return (b, b1 / T, b2 / (T * T), b3 / (T * T * T))
+
+
 def smoothstep(s: float) -> float:
     """Quintic smoothstep on [0, 1] (0 and 1 outside): C2 at both ends."""
     if s <= 0.0:
@@ -325,6 +450,17 @@ class Piecewise:
             if t < t1:
                 return v0 + (v1 - v0) * (t - t0) / (t1 - t0)
         return pts[-1][1]
+
+    def jet(self, t: float, k: float = 1.0) -> tuple[float, float, float, float]:
+        """Value and derivatives (to order 3) at ``t``, the derivatives multiplied by
+        ``k, k^2, k^3`` (chain rule for ``t = t0 + k tau``); the slope is the segment's
+        (right-sided at a breakpoint)."""
+        pts = self.points
+        v = self(t)
+        for (t0, v0), (t1, v1) in zip(pts, pts[1:]):
+            if t0 <= t < t1:
+                return (v, (v1 - v0) / (t1 - t0) * k, 0.0, 0.0)
+        return (v, 0.0, 0.0, 0.0)
 
     @property
     def is_constant(self) -> bool:
@@ -429,6 +565,7 @@ class Formation:
     scale_lateral: Piecewise = field(default_factory=lambda: Piecewise.constant(1.0))
     rotation: Piecewise = field(default_factory=lambda: Piecewise.constant(0.0))
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    _static: bool = field(default=False, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.offsets:
@@ -445,6 +582,8 @@ class Formation:
                     f"Formation.changes[{k}] ({c.name or 'change'}) starts at "
                     f"{c.t_start_s:g} s, before changes[{k - 1}] ends at {ch[k - 1].t_end_s:g} s")
         object.__setattr__(self, "changes", ch)
+        object.__setattr__(self, "_static", not ch and self.scale_along.is_constant
+                           and self.scale_lateral.is_constant and self.rotation.is_constant)
         for name in ("scale_along", "scale_lateral"):
             lo, _ = getattr(self, name).range()
             if not lo > 0.0:
@@ -456,17 +595,22 @@ class Formation:
 
     def offset(self, vid: int, t: float) -> Offset:
         """Vehicle ``vid``'s offset pattern at time ``t`` (before scale and rotation)."""
+        old, new, b = self._blend_jet(vid, t)
+        return old.blend(new, b[0]) if new is not old else old
+
+    def _blend_jet(self, vid: int, t: float):
+        """``(old, new, b)``: the offsets a change blends between at ``t`` and the jet of
+        its weight (``new is old`` outside changes)."""
         cur = self.offsets[vid]
         for c in self.changes:
             if t < c.t_start_s:
                 break
             nxt = c.offsets.get(vid, cur)
-            s = 1.0 if c.duration_s == 0.0 else smoothstep((t - c.t_start_s) / c.duration_s)
-            if s >= 1.0:
+            if c.duration_s == 0.0 or t >= c.t_end_s:
                 cur = nxt
-            else:
-                return cur.blend(nxt, s)
-        return cur
+                continue
+            return cur, nxt, smoothstep_jet((t - c.t_start_s) / c.duration_s, c.duration_s)
+        return cur, cur, (1.0, 0.0, 0.0, 0.0)
 
     def transform(self, t: float) -> tuple[float, float, float]:
         """``(theta, s_along, s_lateral)`` at ``t``."""
@@ -479,8 +623,25 @@ class Formation:
         return (self.scale_along.varies_at(t) or self.scale_lateral.varies_at(t)
                 or self.rotation.varies_at(t))
 
-    def path(self, vid: int, t: float) -> FormationPath:
-        """Vehicle ``vid``'s path frozen at time ``t`` (cached while nothing changes)."""
+    def path(self, vid: int, t: float, tau_ref: float | None = None,
+             rate: float | None = None) -> FormationPath:
+        """Vehicle ``vid``'s path at time ``t``.
+
+        While the formation changes and ``tau_ref`` (the vehicle's target parameter now)
+        and ``rate`` (the reference rate of tau, per s, > 0) are given, a
+        :class:`MovingFormationPath` (the offset's time rate enters through tau);
+        otherwise the path frozen at ``t`` (cached while nothing changes).
+        """
+        if self._static:
+            p = self._cache.get(vid)
+            if p is None:
+                th, s1, s2 = self.transform(0.0)
+                p = self._cache[vid] = FormationPath(self.baseline, self.offsets[vid], th,
+                                                     (s1, s2))
+            return p
+        if (tau_ref is not None and rate is not None and rate > 0.0
+                and self.changing(t)):
+            return MovingFormationPath(self, vid, t, tau_ref, rate)
         off = self.offset(vid, t)
         th, s1, s2 = self.transform(t)
         key = (vid, off, th, s1, s2)
