@@ -54,6 +54,7 @@ time, 0 = default, -1 = off).
 from __future__ import annotations
 
 import errno
+import inspect
 import math
 import select
 import socket
@@ -180,7 +181,10 @@ class CommandReply:
 class VehicleHandler(Protocol):
     """What the endpoint needs from the vehicle."""
 
-    def snapshot(self, need_nav: bool = True) -> VehicleSnapshot: ...
+    def snapshot(self, need_nav: bool = True) -> VehicleSnapshot:
+        """The vehicle now; ``need_nav`` (optional parameter) says whether the
+        NAV_CONTROLLER_OUTPUT figures are needed."""
+        ...
 
     def on_command(self, request: CommandRequest) -> CommandReply: ...
 
@@ -268,6 +272,10 @@ class VehicleEndpoint:
             raise ValueError(f"sysid: expected an integer in 1..250, got {sysid!r}")
         self.sysid = sysid
         self.handler = handler
+        try:     # ``snapshot(need_nav=...)`` is optional for a handler
+            self._snapshot_nav = "need_nav" in inspect.signature(handler.snapshot).parameters
+        except (TypeError, ValueError):
+            self._snapshot_nav = False
         self.params = params
         self.signing = signing
         self.geo = geo or LocalGeo()
@@ -399,8 +407,11 @@ class VehicleEndpoint:
         peers = self.peers()
         if not peers:
             return 0
-        snap = self.handler.snapshot(
-            need_nav=mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT in due)
+        if self._snapshot_nav:
+            snap = self.handler.snapshot(
+                need_nav=mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT in due)
+        else:
+            snap = self.handler.snapshot()
         n = 0
         for mid in due:
             for m in STREAM_BY_ID[mid].encode(snap, self.geo):

@@ -157,7 +157,7 @@ def build_setup(mission: Any, spec: Any, *, has_path: bool = True):
         tau_end = math.inf if closed else float(path.tau_max)
         plan = PathPlan(PlanKind.FILE, path, tau_end=tau_end,
                         tau_per_speed=(sched.tau_dot / speed) if speed > 0 else 1.0,
-                        schedule_tau0=sched.tau0)
+                        schedule_tau0=sched.tau0, target_tau0=run.task.tau0)
     return VehicleSetup(run=run, control_dt_s=mission.sim.control_dt_s,
                         controllers=controllers, auto_mode=spec.mode,
                         cruise_speed_m_s=speed if speed > 0 else 1.0, file_plan=plan,

@@ -189,6 +189,9 @@ class PathPlan:
         ``tau_dot / speed``.
     schedule_tau0 : float
         Where the TT schedule starts.
+    target_tau0 : float or None
+        Where the law's virtual target starts (``autopilot.loop.Task.tau0``; None: the
+        law places it, e.g. at the point of the path nearest to the vehicle).
     item_seq : int
         The current item for MISSION_CURRENT when there are no waypoints (a loiter).
     total_items : int
@@ -205,6 +208,7 @@ class PathPlan:
     speeds: tuple[tuple[int, float], ...] = ()
     tau_per_speed: float = 1.0
     schedule_tau0: float = 0.0
+    target_tau0: float | None = None
     item_seq: int = 0
     total_items: int = 0
     length_m: float = math.inf
@@ -312,8 +316,8 @@ def build_plan(items: Sequence[MissionItem], geo: LocalGeo, *,
                       direction=1 if radius > 0 else -1)
         tau_end = 2.0 * math.pi * turns if turns > 0 else math.inf
         return PathPlan(PlanKind.LOITER, path, (), (), tau_end,
-                        tuple((-1, v) for _, v in speeds), 1.0 / R, 0.0, seq, len(items),
-                        R * tau_end), _F.MAV_MISSION_ACCEPTED, "", False
+                        tuple((-1, v) for _, v in speeds), 1.0 / R, 0.0, None, seq,
+                        len(items), R * tau_end), _F.MAV_MISSION_ACCEPTED, "", False
     if len(points) < 2:
         return None, _F.MAV_MISSION_INVALID, \
             f"a waypoint path needs at least 2 NAV_WAYPOINT items, got {len(points)}", False
@@ -328,7 +332,8 @@ def build_plan(items: Sequence[MissionItem], geo: LocalGeo, *,
         return None, _F.MAV_MISSION_INVALID, str(exc), False
     knots = tuple(float(k) for k in path.knots)
     return PathPlan(PlanKind.WAYPOINTS, path, knots, tuple(seqs), knots[-1], tuple(speeds),
-                    1.0, 0.0, seqs[0], len(items), knots[-1]), _F.MAV_MISSION_ACCEPTED, "", False
+                    1.0, 0.0, None, seqs[0], len(items), knots[-1]), \
+        _F.MAV_MISSION_ACCEPTED, "", False
 
 
 # --------------------------------------------------------------------------------------
@@ -523,6 +528,8 @@ class Sitl:
         self.model = self.run.task.model
         self.hold = self.run.task.hold
         self.plan: PathPlan = setup.file_plan
+        self._plan0: PathPlan = self.plan
+        self._task_tau0: float | None = self.plan.target_tau0
         self.speed = float(setup.cruise_speed_m_s)
         self.schedule = Schedule(self.plan.schedule_tau0, self.speed * self.plan.tau_per_speed)
         self.cur_wp = 0
@@ -646,7 +653,7 @@ class Sitl:
     def _refresh_task(self, hold_only: bool = False) -> None:
         self.run.task = Task(controllers=dict(self.controllers), path=self._active_path(),
                              model=self.model, speed=SpeedProfile.constant(self.speed),
-                             schedule=self.schedule, hold=self.hold)
+                             schedule=self.schedule, hold=self.hold, tau0=self._task_tau0)
 
     def _set_speed(self, speed: float) -> None:
         """Change the desired speed; the TT schedule stays continuous."""
@@ -670,23 +677,19 @@ class Sitl:
             return self._last_meas or VehicleState(0.0, 0.0, 0.0, 0.0)
 
     def _enter(self, mode: Mode, tau_start: float | None = None) -> None:
-        """Start ``mode`` on the loop (armed); raises ValueError with the reason."""
+        """Start ``mode`` on the loop (armed); raises ValueError with the reason.
+
+        A path mode starts its law afresh: the schedule at the plan's ``schedule_tau0``
+        and the virtual target at ``tau_start`` (default: the plan's ``target_tau0``,
+        which may leave the choice to the law), through :attr:`autopilot.loop.Task.tau0`.
+        """
         meas = self._measure()
         if mode in PATH_MODES:
-            self.schedule = Schedule(self.plan.schedule_tau0 if tau_start is None else tau_start,
-                                     self.speed * self.plan.tau_per_speed)
+            tau_s = self.plan.schedule_tau0 if tau_start is None else tau_start
+            self.schedule = Schedule(tau_s, self.speed * self.plan.tau_per_speed)
+            self._task_tau0 = self.plan.target_tau0 if tau_start is None else float(tau_start)
             self._refresh_task()
-        ls = set_mode(self.run.task, LoopState(), mode, meas, self.t)
-        if mode in PATH_MODES and tau_start is not None:
-            task = self.run.task
-            ctrl = task.controllers[mode]
-            ref = task.schedule.reference(0.0, task.speed.value(0.0), self.t)
-            mem = ctrl.init_memory(meas, task.path, ref)
-            if dataclasses.is_dataclass(mem) and any(f.name == "tau" for f in
-                                                     dataclasses.fields(mem)):
-                mem = replace(mem, tau=float(tau_start))
-            ls = replace(ls, memory=mem, started=True)
-        self.run.loop_state = ls
+        self.run.loop_state = set_mode(self.run.task, LoopState(), mode, meas, self.t)
         if mode in PATH_MODES:
             self.mission_started = True
             self.mission_complete = False
@@ -785,6 +788,7 @@ class Sitl:
             return CommandReply(_F.MAV_RESULT_DENIED, "MISSION_START: no path loaded")
         mode = self.mode if self.mode in PATH_MODES else self.setup.auto_mode
         tau_start = None
+        self.plan = self._plan0          # from the beginning, as installed...
         if math.isfinite(first) and first > 0:
             tau_start, why = self._tau_of_item(int(first))
             if why:
@@ -833,6 +837,8 @@ class Sitl:
             return result, reason
         running = self.armed and self.run.loop_state.mode in PATH_MODES
         self.plan = plan if plan is not None else PathPlan()
+        self._plan0 = self.plan
+        self._task_tau0 = self.plan.target_tau0
         self.cur_wp = 0
         self.mission_started = False
         self.mission_complete = False
@@ -869,8 +875,9 @@ class Sitl:
             except ValueError as exc:
                 return str(exc)
         else:
+            self.plan = replace(self.plan, schedule_tau0=tau, target_tau0=tau)
             self.schedule = Schedule(tau, self.schedule.tau_dot)
-            self.plan = replace(self.plan, schedule_tau0=tau)
+            self._task_tau0 = tau
             self._refresh_task()
         self._skip_to(tau)
         self.endpoint.statustext(_F.MAV_SEVERITY_INFO, f"Current mission item {seq}")

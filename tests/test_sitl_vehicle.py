@@ -1,0 +1,150 @@
+"""The SITL vehicle in process (no child process, no ground station): assembly from a
+mission file, the law of each mode, faults, mission completion.
+
+A :class:`vehicle_sim.sitl.Sitl` is stepped directly; its STATUSTEXTs are recorded by
+replacing the endpoint's ``statustext``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import pytest
+
+from autopilot.loop import Mode
+from comms.mavlink import CommandRequest
+from comms.mavlink_codec import mavlink
+from comms.mavlink_gcs import waypoint_items
+from fleet.mission import load_mission, parse_mission
+from vehicle_sim.__main__ import build_setup, default_mission
+from vehicle_sim.sitl import Failsafe, Sitl, SitlSettings
+
+M = mavlink
+ROOT = __file__.rsplit("/tests/", 1)[0]
+
+
+def _sitl(mission, vid, has_path=True):
+    setup = build_setup(mission, mission.vehicle(vid), has_path=has_path)
+    s = Sitl(setup, SitlSettings(sysid=vid, listen="udpin:127.0.0.1:0"))
+    s.texts = []
+    s.endpoint.statustext = lambda sev, text: s.texts.append(text)
+    return s
+
+
+def _cmd(s, command, *params):
+    p = tuple(params) + (0.0,) * (7 - len(params))
+    return s.on_command(CommandRequest(command, p, (255, 190)))
+
+
+@pytest.fixture
+def default():
+    s = _sitl(parse_mission(default_mission(4)), 4, has_path=False)
+    yield s
+    s.endpoint.close()
+
+
+def test_mission_file_vehicle_has_its_path_law_gains_and_the_other_modes():
+    s = _sitl(load_mission(f"{ROOT}/examples/auv_pf_case1.toml"), 1)
+    try:
+        assert s.mode is Mode.PATH_FOLLOWING
+        assert set(s.controllers) == {Mode.PATH_FOLLOWING, Mode.PATH_TRACKING,
+                                      Mode.TRAJECTORY_TRACKING}
+        assert s.params.get("PF_K1") == 0.5 and s.params.get("PF_K2") == 0.1   # Table 5.3
+        assert s.params.get("TT_K_V") == 0.0                                   # auv-tt: k_v = 0
+        assert s.params.get("CRUISE_SPEED") == 1.5
+        assert _cmd(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == M.MAV_RESULT_ACCEPTED
+        for _ in range(50):
+            s.step()
+        snap = s.snapshot()
+        assert snap.mission_total == 0 and snap.mission_state == M.MISSION_STATE_ACTIVE
+        assert snap.nav is not None and math.isfinite(snap.nav.xtrack_m)
+        assert s.t == pytest.approx(50 * s.dt) and s.dt == pytest.approx(s.setup.control_dt_s)
+    finally:
+        s.endpoint.close()
+
+
+def test_a_failing_law_aborts_with_a_fault_and_a_mode_change_clears_it(default):
+    s = default
+    assert s.mission_install(waypoint_items([(0, 5), (50, 5), (90, 30)]))[0] == 0
+
+    @dataclass(frozen=True)
+    class Broken:
+        inner: object
+        after: int
+
+        def init_memory(self, state, path, ref, tau0=None):
+            return (0, self.inner.init_memory(state, path, ref, tau0))
+
+        def step(self, state, path, ref, memory, dt):
+            k, mem = memory
+            if k >= self.after:
+                raise FloatingPointError("division by zero in the law")
+            out, mem = self.inner.step(state, path, ref, mem, dt)
+            return out, (k + 1, mem)
+
+    s.controllers[Mode.PATH_FOLLOWING] = Broken(s.controllers[Mode.PATH_FOLLOWING], 10)
+    s._refresh_task()
+    assert _cmd(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == M.MAV_RESULT_ACCEPTED
+    for _ in range(20):
+        s.step()
+    assert s.mode is Mode.ABORT and Failsafe.FAULT in s.flags
+    assert any("Failsafe FAULT" in t and "division by zero" in t for t in s.texts)
+    assert all(math.isfinite(v) for v in s.run.world.state)
+    assert s.snapshot().system_state == M.MAV_STATE_EMERGENCY
+    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 1.0)
+    assert r.result == M.MAV_RESULT_ACCEPTED
+    assert Failsafe.FAULT not in s.flags and s.mode is Mode.HOLD
+
+
+def test_a_non_finite_command_is_a_fault(default):
+    s = default
+    assert s.mission_install(waypoint_items([(0, 5), (50, 5), (90, 30)]))[0] == 0
+
+    @dataclass(frozen=True)
+    class NaNLaw:
+        inner: object
+
+        def init_memory(self, state, path, ref, tau0=None):
+            return self.inner.init_memory(state, path, ref, tau0)
+
+        def step(self, state, path, ref, memory, dt):
+            out, mem = self.inner.step(state, path, ref, memory, dt)
+            return replace(out, tau_r=math.nan), mem
+
+    s.controllers[Mode.PATH_FOLLOWING] = NaNLaw(s.controllers[Mode.PATH_FOLLOWING])
+    s._refresh_task()
+    _cmd(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    s.step()
+    assert s.mode is Mode.ABORT
+    assert any("Failsafe FAULT" in t and "nan" in t for t in s.texts), s.texts
+    s.step()
+    assert all(math.isfinite(v) for v in s.run.world.state)
+
+
+def test_pt_and_tt_run_on_an_uploaded_path_and_the_mission_completes(default):
+    s = default
+    assert s.mission_install(waypoint_items([(0, 0), (20, 0), (40, 5)]))[0] == 0
+    for mode in (Mode.PATH_TRACKING, Mode.TRAJECTORY_TRACKING, Mode.PATH_FOLLOWING):
+        r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                 float(mode.value))
+        assert r.result == M.MAV_RESULT_ACCEPTED
+        if not s.armed:
+            assert _cmd(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == M.MAV_RESULT_ACCEPTED
+        for _ in range(100):
+            s.step()
+        assert s.run.loop_state.mode is mode and s.run.last is not None
+    for _ in range(4000):
+        s.step()
+        if s.mission_complete:
+            break
+    assert s.mission_complete and s.mode is Mode.HOLD
+    assert "Mission complete: holding" in s.texts
+
+
+def test_disarmed_vehicle_puts_out_no_thrust(default):
+    s = default
+    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 1.0).result == M.MAV_RESULT_ACCEPTED
+    for _ in range(5):
+        s.step()
+    assert s.run.tau == (0.0, 0.0, 0.0)
+    assert set(s.snapshot().servo_pwm) == {1500}
