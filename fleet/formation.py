@@ -302,7 +302,16 @@ class FormationPath(Path):
               n: int = 2001) -> None:
         """Raise ValueError if the path is not regular on ``[tau_lo, tau_hi]``."""
         lo, hi = max(tau_lo, self.tau_min), min(tau_hi, self.tau_max)
-        self._check_regular(np.linspace(lo, hi, n), what)
+        taus = np.linspace(lo, hi, n)
+        self._check_regular(taus, what)
+        d1 = self.derivatives(taus)[1]
+        b1 = self.base.derivatives(taus)[1]
+        back = np.flatnonzero(d1[0] * b1[0] + d1[1] * b1[1] <= 0.0)
+        if back.size:
+            raise ValueError(
+                f"{what}: path is not regular for the formation: it runs against the "
+                f"baseline near tau = {taus[back[0]]:.6g} (an offset larger than the "
+                "baseline's radius of curvature on the inside of a bend)")
 
     def min_ubar(self, tau_lo: float, tau_hi: float, n: int = 2001) -> float:
         """Smallest ``|p'(tau)|`` sampled on ``[tau_lo, tau_hi]`` (0 at a cusp)."""
