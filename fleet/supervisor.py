@@ -121,6 +121,8 @@ class RunOptions:
         Restart a vehicle whose process exits or that stays lost.
     restart_after_periods : float
         Heartbeat periods a vehicle may stay LOST before it is restarted (``restart``).
+    max_restarts : int
+        Restarts per vehicle before it is given up (marked failed; the others go on).
     heartbeat_timeout_s : float or None
         Wall seconds to wait for the first heartbeats (None: 10 s + 1 s per vehicle).
     lost_periods : float
@@ -142,6 +144,7 @@ class RunOptions:
     base_port: int | None = 14560
     restart: bool = False
     restart_after_periods: float = 5.0
+    max_restarts: int = 3
     heartbeat_timeout_s: float | None = None
     lost_periods: float = 1.8
     live: bool | None = None
@@ -229,7 +232,7 @@ def toml_dumps(data: dict) -> str:
 # Telemetry from MAVLink
 # --------------------------------------------------------------------------------------
 class _Series:
-    __slots__ = ("pos", "att", "named", "nav", "servo", "mode", "start", "last_t")
+    __slots__ = ("pos", "att", "named", "nav", "servo", "mode", "start", "last_t", "pending")
 
     def __init__(self) -> None:
         self.pos: list[tuple] = []      # t, x, y, vn, ve
@@ -240,6 +243,7 @@ class _Series:
         self.mode: list[tuple] = []     # t, custom mode, armed
         self.start: list[tuple] = []    # (t_sim of start, mission time at start)
         self.last_t: float | None = None
+        self.pending: tuple | None = None   # a HEARTBEAT's mode, until the next timed message
 
 
 class TelemetryLog:
@@ -266,6 +270,10 @@ class TelemetryLog:
         if tb is not None:
             t = tb * 1e-3
             s.last_t = t
+            if s.pending is not None:
+                # a HEARTBEAT leads its burst: it belongs to the tick of the next timed one
+                s.mode.append((t, *s.pending))
+                s.pending = None
         else:
             t = s.last_t
         if mt == "LOCAL_POSITION_NED":
@@ -280,8 +288,8 @@ class TelemetryLog:
         elif mt == "SERVO_OUTPUT_RAW":
             s.servo.append((m.time_usec * 1e-6, tuple(getattr(m, f"servo{i}_raw")
                                                       for i in range(1, 17))))
-        elif mt == "HEARTBEAT" and m.get_srcComponent() == 1 and t is not None:
-            s.mode.append((t, m.custom_mode, bool(m.base_mode & 128)))
+        elif mt == "HEARTBEAT" and m.get_srcComponent() == 1:
+            s.pending = (m.custom_mode, bool(m.base_mode & 128))
         self.samples += 1
 
     def mark_start(self, vid: int, t_sim: float, t_mission: float = 0.0) -> None:
@@ -361,7 +369,7 @@ class TelemetryLog:
                     continue
                 vals = np.array([p[col] for p in piece], dtype=float)
                 idx = np.searchsorted(tm, grid + 1e-9, side="right") - 1
-                ok = (idx >= 0) & (grid <= tm[-1] + 1e-9)
+                ok = idx >= 0           # held to the end (a later segment overwrites)
                 y[ok] = vals[idx[ok]]
             return y
 
@@ -461,6 +469,8 @@ class Supervisor:
         self.log = TelemetryLog()
         self.events: list[dict] = []
         self.records: dict[int, list[int]] = {}
+        self.pids: dict[int, list[int]] = {}
+        self._frp_seq = 0
         self.restarts: dict[int, int] = {vid: 0 for vid in self.ids}
         self.lost_wall: dict[int, float] = {}
         self.dead: set[int] = set()
@@ -501,10 +511,11 @@ class Supervisor:
         if new is LinkState.LOST:
             self.lost_wall[sysid] = now
             link = self.gcs.vehicle(sysid)
+            silence = now - link.last_heartbeat_wall if link.last_heartbeat_wall else None
             self._event("lost", sysid, f"vehicle {sysid} LOST: no heartbeat for "
-                                       f"{self.opt.lost_periods:g} heartbeat periods "
-                                       f"({link.heartbeat_period_s():.3f} s each)",
-                        period_s=link.heartbeat_period_s())
+                                       f"{silence:.3f} s = {silence / link.heartbeat_period_s():.2f} "
+                                       f"heartbeat periods of {link.heartbeat_period_s():.3f} s",
+                        period_s=link.heartbeat_period_s(), silence_s=silence)
         elif new is LinkState.OK and old is LinkState.LOST:
             self.lost_wall.pop(sysid, None)
             self._event("regained", sysid, f"vehicle {sysid} heard again")
@@ -531,8 +542,9 @@ class Supervisor:
             from .vehicle_proc import fleet_key
 
             self.zenoh_endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+            own = max(set(range(1, 251)) - set(self.ids))
             self.zenoh = stack.enter_context(CoordTransport(
-                fleet_key(mission.name), 250, listen=[self.zenoh_endpoint],
+                fleet_key(mission.name), own, listen=[self.zenoh_endpoint],
                 on_record=self._on_record, hear_other_fleets=False))
         period = 1.0 / self.opt.speedup          # vehicle heartbeat: 1 Hz of sim time
         self.gcs = stack.enter_context(GroundStation(
@@ -552,6 +564,7 @@ class Supervisor:
         self.launcher.__enter__()
         for vid, (host, port) in self.launcher.endpoints().items():
             self.gcs.add_vehicle(vid, (host, port))
+            self.pids.setdefault(vid, []).append(self.launcher.vehicles[vid].pid)
 
     def _check_exits(self, during: str) -> None:
         for vid, rc in self.launcher.exited():
@@ -662,8 +675,10 @@ class Supervisor:
                     g.set_message_interval(vid, mid, hz)
             if m is None:
                 m = g.request_message(vid, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME)
-            self.log.mark_start(vid, m.time_boot_ms * 1e-3,
-                                (t_mission or {}).get(vid, 0.0))
+            tm0 = (t_mission or {}).get(vid, 0.0)
+            if tm0 is None:         # a restart: the fleet's clock now (as the FRP says)
+                tm0 = self.fleet_clock(exclude=vid)
+            self.log.mark_start(vid, m.time_boot_ms * 1e-3, tm0)
             return True
 
         for vid, res in g.for_each(vids, one).items():
@@ -672,6 +687,12 @@ class Supervisor:
 
     # ------------------------------------------------------------------ restart
     def _restart(self, vid: int, why: str) -> None:
+        if self.restarts[vid] >= self.opt.max_restarts:
+            if vid not in self.dead:
+                self.dead.add(vid)
+                self._event("restart-failed", vid, f"vehicle {vid}: not restarted again "
+                            f"({self.restarts[vid]} restart(s) already; {why})")
+            return
         t_now = self.log.mission_time(vid)
         ts = [self.log.mission_time(v) for v in self.ids if v != vid and v not in self.dead]
         ts = [t for t in ts if t is not None]
@@ -685,7 +706,10 @@ class Supervisor:
         v.argv = _replace_arg(v.argv, "--mission", str(mfile))
         if self.coordination is not None:
             v.argv = _replace_arg(v.argv, "--mission-time", repr(t_mission))
+            if "--sync-frp" not in v.argv:
+                v.argv = v.argv + ["--sync-frp"]
         self.launcher.restart(vid)
+        self.pids.setdefault(vid, []).append(v.pid)
         self.restarts[vid] += 1
         self.lost_wall.pop(vid, None)
         try:
@@ -700,7 +724,7 @@ class Supervisor:
                                    f"{v.returncode}:\n{v.stderr_tail()}", vid)
                 ev.wait(0.02)
             self._configure(vid)
-            self._start([vid], {vid: t_mission})
+            self._start([vid], {vid: None})
             self._event("rejoined", vid, f"vehicle {vid} restarted and started "
                                          f"(restart {self.restarts[vid]})")
         except (GcsError, RunError) as exc:
@@ -730,7 +754,11 @@ class Supervisor:
         for veh in data.get("vehicle", []):
             if veh.get("id") == vid:
                 start = dict(veh.get("start", {}))
-                start.update({k: st[k] for k in ("x", "y", "psi", "u", "v", "r")})
+                keys = ("x", "y", "psi", "u", "v", "r")
+                if not hasattr(self.specs[vid].model, "d_v"):
+                    keys = ("x", "y", "psi", "u", "r")     # a unicycle has no sway
+                    start.pop("v", None)
+                start.update({k: st[k] for k in keys})
                 veh["start"] = start
                 if math.isfinite(st["tau"]):
                     veh["tau0"] = st["tau"]
@@ -768,8 +796,37 @@ class Supervisor:
         self._interrupt = signal.Signals(signum).name
         self._stop.set()
 
+    def fleet_clock(self, exclude: int | None = None) -> float:
+        """The fleet's mission time now: the latest reported by a vehicle heard (the
+        clock the FRP records carry)."""
+        ts = [self.log.mission_time(v) for v in self.ids if v != exclude
+              and v not in self.dead and self.gcs.vehicle(v).state is LinkState.OK]
+        ts = [t for t in ts if t is not None]
+        return max(ts) if ts else self.fleet_time()
+
+    def _publish_frp(self) -> None:
+        """The formation reference for rejoining vehicles: fleet clock and mean tau."""
+        from comms.coordination import CoordRecord
+
+        if self.zenoh is None:
+            return
+        t = self.fleet_clock()
+        taus = [self.gcs.vehicle(v).named.get("PATH_TAU") for v in self.ids
+                if v not in self.dead]
+        taus = [x for x in taus if x is not None and math.isfinite(x)]
+        tau = float(np.mean(taus)) if taus else 0.0
+        try:
+            self.zenoh.publish_frp(CoordRecord.at(self.zenoh.vehicle_id, self._frp_seq, t,
+                                                  tau, 0.0))
+            self._frp_seq = (self._frp_seq + 1) % 65536
+        except Exception:  # noqa: BLE001 - the FRP is a help for rejoining, never fatal
+            pass
+
     def fleet_time(self) -> float:
-        ts = [self.log.mission_time(v) for v in self.ids if v not in self.dead]
+        """Mission time of the slowest vehicle still heard (a lost one does not hold the
+        fleet back)."""
+        ts = [self.log.mission_time(v) for v in self.ids if v not in self.dead
+              and (self.gcs is None or self.gcs.vehicle(v).state is LinkState.OK)]
         ts = [t for t in ts if t is not None]
         return min(ts) if ts else 0.0
 
@@ -790,11 +847,18 @@ class Supervisor:
         self.t_wall_start = time.monotonic()
         try:
             with contextlib.ExitStack() as stack:
-                self._launch(stack)
+                try:
+                    self._launch(stack)
+                except LaunchError as exc:
+                    raise RunError(str(exc), exc.vehicle_id) from None
                 self._wait_heartbeats(self.ids, self._hb_timeout(len(self.ids)))
+                eps = self.launcher.endpoints()
                 self._event("ready", None, f"{len(self.ids)} vehicle(s) answering: "
-                            + ", ".join(f"{vid}@{p}" for vid, (_, p)
-                                        in sorted(self.launcher.endpoints().items())))
+                            + ", ".join(f"{vid}@127.0.0.1:{eps[vid][1]} (pid "
+                                        f"{self.launcher.vehicles[vid].pid})"
+                                        for vid in sorted(eps)),
+                            endpoints={vid: eps[vid][1] for vid in eps},
+                            pids={vid: self.launcher.vehicles[vid].pid for vid in eps})
                 res = self.gcs.for_each(self.ids, self._configure)
                 for vid, r in sorted(res.items()):
                     if isinstance(r, Exception):
@@ -822,9 +886,13 @@ class Supervisor:
         t0 = time.monotonic()
         faults = sorted(opt.faults)
         tick = threading.Event()
+        next_frp = 0.0
         while not self._stop.is_set():
             self._check_exits("run")
             t = self.fleet_time()
+            if time.monotonic() >= next_frp:
+                self._publish_frp()
+                next_frp = time.monotonic() + 0.5 / opt.speedup
             while faults and t >= faults[0][0]:
                 ft, vid, what = faults.pop(0)
                 v = self.launcher.vehicles[vid]
@@ -966,6 +1034,7 @@ class Supervisor:
             link = g.vehicle(vid) if g is not None else None
             vehicles[vid] = {
                 "restarts": self.restarts[vid],
+                "pids": list(self.pids.get(vid, [])),
                 "lost_events": link.lost_count if link else None,
                 "mavlink_frames_received": link.rx_frames if link else None,
                 "link_quality": link.link_quality() if link else None,

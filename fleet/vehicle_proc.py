@@ -24,9 +24,13 @@ what this adds, for a mission with ``[formation]``:
   own law runs on its formation path frozen at the current mission time
   (:meth:`fleet.formation.Formation.path`);
 - mission time, the clock of the records and of the formation, is the time since
-  MISSION_START plus ``--mission-time`` (0; a restarted vehicle gets the fleet's
-  current mission time). Every vehicle starts within a control period of the others
-  (the supervisor starts them at once), so record times agree across processes to that.
+  MISSION_START plus ``--mission-time`` (0). Every vehicle starts within a control
+  period of the others (the supervisor starts them at once), so record times agree
+  across processes to that. A restarted vehicle (``--sync-frp``) takes the fleet's
+  clock at its MISSION_START from the supervisor's formation-reference records
+  (``fleet/<fleet>/frp``: the fleet's mission time and mean path parameter, published by
+  the supervisor twice per second of simulation time), and numbers its records above
+  anything its previous process can have sent, so that its neighbours accept them.
 
 Differences from in-process, by construction: a record crosses zenoh in a few
 milliseconds of wall time, so it is heard about one control period later at speed-up 10
@@ -65,7 +69,7 @@ class OnboardCoordination:
     """
 
     def __init__(self, run, mission, transport, *, mission_time0: float = 0.0,
-                 index: int = 0) -> None:
+                 index: int = 0, sync_frp: bool = False, speedup: float = 1.0) -> None:
         from autopilot.loop import Mode
         from comms.channel import AcousticChannel, ChannelConfig
         from comms.coordination import NeighbourTable
@@ -110,12 +114,30 @@ class OnboardCoordination:
             self.seq = (int(self.t0 / (self.k_per * dt)) + 16) % 65536
         self._lock = threading.Lock()
         self._inbox: list = []
+        self.sync_frp = sync_frp
+        self.speedup = speedup
+        self._frp: tuple[float, float] | None = None     # (record time s, wall at receipt)
         run.control = self.control
 
     # records arrive on a zenoh thread
     def on_record(self, item) -> None:
+        from comms.zenoh_transport import RecordKind
+
+        if item.kind is RecordKind.FRP:
+            self._frp = (item.record.t_ms * 1e-3, item.t_wall)
+            return
         with self._lock:
             self._inbox.append(item)
+
+    def fleet_clock(self) -> float | None:
+        """The fleet's mission time now from the supervisor's last FRP record (None if
+        none heard): its time plus the wall time since, times the speed-up."""
+        import time
+
+        frp = self._frp
+        if frp is None:
+            return None
+        return frp[0] + (time.monotonic() - frp[1]) * (self.speedup or 1.0)
 
     def _init(self, t_mission: float, meas, path) -> None:
         from autopilot.types import Reference
@@ -144,6 +166,12 @@ class OnboardCoordination:
         if ls.mode is not self.mode:
             self._plain_control(t, dt)
             return
+        if not ls.started and self.sync_frp:
+            clock = self.fleet_clock()
+            if clock is not None:      # a rejoining vehicle takes the fleet's clock
+                self.t0 = clock
+                dtc = self.mission.sim.control_dt_s
+                self.seq = (int(self.t0 / (self.k_per * dtc)) + 16) % 65536
         tm = self.t0 + (t - ls.t_mode_start)
         meas = run.world.measure()
         formation = self.spec.formation
@@ -223,7 +251,10 @@ def build_parser():
     p.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
                    help="zenoh endpoint to listen on (loopback), repeatable")
     p.add_argument("--mission-time", type=float, default=0.0, metavar="T",
-                   help="mission time at MISSION_START, s (a restarted vehicle's)")
+                   help="mission time at MISSION_START, s (a restarted vehicle's estimate)")
+    p.add_argument("--sync-frp", action="store_true",
+                   help="at MISSION_START take the mission time from the supervisor's "
+                        "formation-reference records (a rejoining vehicle)")
     return p
 
 
@@ -291,7 +322,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     with transport:
         coord = OnboardCoordination(setup.run, mission, transport,
-                                    mission_time0=args.mission_time, index=index)
+                                    mission_time0=args.mission_time, index=index,
+                                    sync_frp=args.sync_frp, speedup=args.speedup)
         try:
             sitl = Sitl(setup, settings)
         except OSError as exc:

@@ -1,0 +1,295 @@
+"""``fleet run`` end to end: SITL processes over MAVLink and zenoh against ``fleet sim``.
+
+Acceptance (issue 5): the three-AUV pipeline at speed-up 10 converges to the formation and
+agrees with ``fleet sim`` (final formation error within 0.2 m); a killed or frozen vehicle
+is marked lost within two heartbeat periods while the others keep formation among
+themselves; with --restart it rejoins; Ctrl-C leaves no process and no port behind; a bad
+mission or an unreachable vehicle gives a clear error and a non-zero exit.
+
+Every run uses free ports (``--base-port auto``); every process is stopped on every exit
+path (the supervisor's own guarantee, checked here by pid); waits have deadlines.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pymavlink")
+pytest.importorskip("zenoh")
+
+from fleet import cli  # noqa: E402
+from fleet.launcher import port_free  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+
+UNICYCLES = textwrap.dedent("""
+    [mission]
+    name = "uni-coord"
+    duration_s = 50.0
+    [sim]
+    physics_dt_s = 0.02
+    control_rate_hz = 25
+    log_rate_hz = 5
+    plant = "kinematic"
+    [path]
+    type = "line"
+    [defaults]
+    model = "unicycle-ch4"
+    controller = "unicycle-pf"
+    [defaults.reference]
+    speed_m_s = 1.0
+    [formation]
+    law = "decentralized-pf"
+    pattern = "in-line"
+    spacing_m = 4.0
+    [formation.gains]
+    speed_m_s = 1.0
+    u_min_m_s = 0.5
+    u_max_m_s = 1.5
+    [graph]
+    topology = "line"
+    [[vehicle]]
+    id = 1
+    start = { x = 0.0, y = -4.0 }
+    [[vehicle]]
+    id = 2
+    start = { x = -5.0, y = 0.0 }
+    [[vehicle]]
+    id = 3
+    start = { x = 5.0, y = 4.0 }
+""")
+
+
+def run_cli(*argv: str) -> tuple[int, str, str]:
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main(list(argv))
+    return code, out.getvalue(), err.getvalue()
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def _summary(d: Path) -> dict:
+    return json.loads((d / "summary.json").read_text())
+
+
+def _events(summary: dict, kind: str) -> list[dict]:
+    return [e for e in summary["run"]["events"] if e["kind"] == kind]
+
+
+def _all_pids(summary: dict) -> list[int]:
+    return [p for v in summary["vehicles"].values() for p in v.get("pids", [])]
+
+
+@pytest.fixture
+def unicycles(tmp_path):
+    p = tmp_path / "uni.toml"
+    p.write_text(UNICYCLES)
+    return p
+
+
+# --------------------------------------------------------------------------------------
+# The acceptance case: three INFANTE AUVs on the pipeline
+# --------------------------------------------------------------------------------------
+def test_pipeline_fleet_run_agrees_with_fleet_sim(tmp_path):
+    mission = EXAMPLES / "fleet_pipeline.toml"
+    run_dir, sim_dir = tmp_path / "run", tmp_path / "sim"
+    code, out, err = run_cli("run", str(mission), "--out", str(run_dir), "--speedup", "10",
+                             "--base-port", "auto", "--duration", "130", "--no-plots")
+    assert code == 0, err
+    code, _, err = run_cli("sim", str(mission), "--out", str(sim_dir), "--duration", "130",
+                           "--no-plots", "--quiet")
+    assert code == 0, err
+    run, sim = _summary(run_dir), _summary(sim_dir)
+    fe_run = run["fleet"]["coordination"]["final_formation_error_m"]
+    fe_sim = sim["fleet"]["coordination"]["final_formation_error_m"]
+    # measured: run 0.05 m, sim 0.0001 m (the run's error is the telemetry's timing:
+    # one control period of the vehicles' 1 m/s between processes)
+    assert fe_run < 0.1, fe_run
+    assert abs(fe_run - fe_sim) < 0.2, (fe_run, fe_sim)
+    assert run["fleet"]["all_converged"] and sim["fleet"]["all_converged"]
+    t_run = run["fleet"]["coordination"]["time_formation_error_below_0.5_m_s"]
+    t_sim = sim["fleet"]["coordination"]["time_formation_error_below_0.5_m_s"]
+    assert abs(t_run - t_sim) < 5.0, (t_run, t_sim)
+    assert run["run"]["runner"] == "sitl" and run["run"]["speedup"] == 10.0
+    # coordination records crossed zenoh: 16 bytes each, one per control period
+    for vid in ("1", "2", "3"):
+        v = run["vehicles"][vid]
+        assert v["messages_heard_by_supervisor"] > 0.9 * 130 * 50
+        assert v["bytes_heard_by_supervisor"] == 16 * v["messages_heard_by_supervisor"]
+        assert v["final_mode"] == "COORDINATED"
+    # the same telemetry contract as fleet sim, on the same log grid
+    head_run = (run_dir / "telemetry.csv").read_text().splitlines()[0].split(",")
+    head_sim = (sim_dir / "telemetry.csv").read_text().splitlines()[0].split(",")
+    assert head_run[:18] == head_sim[:18]
+    # a .tlog per vehicle that pymavlink reads
+    from pymavlink import mavutil
+
+    for vid in (1, 2, 3):
+        conn = mavutil.mavlink_connection(str(run_dir / f"vehicle_{vid}.tlog"))
+        n_hb = 0
+        while True:
+            m = conn.recv_match(type="HEARTBEAT")
+            if m is None:
+                break
+            n_hb += m.get_srcSystem() == vid
+        conn.close()
+        assert n_hb >= 130, n_hb           # 1 Hz of simulation time
+    assert all(_gone(p) for p in _all_pids(run))
+
+
+# --------------------------------------------------------------------------------------
+# Faults
+# --------------------------------------------------------------------------------------
+def test_killed_vehicle_lost_within_two_periods_others_keep_formation(tmp_path, unicycles):
+    out = tmp_path / "run"
+    code, _, err = run_cli("run", str(unicycles), "--out", str(out), "--speedup", "10",
+                           "--base-port", "auto", "--fault", "15:3:kill", "--no-plots",
+                           "--quiet")
+    assert code == 0, err
+    s = _summary(out)
+    lost = _events(s, "lost")
+    assert [e["vehicle"] for e in lost] == [3]
+    assert lost[0]["silence_s"] <= 2.0 * lost[0]["period_s"], lost[0]
+    assert _events(s, "exited")[0]["vehicle"] == 3
+    assert s["vehicles"]["3"]["t_end_s"] < 17.0
+    # vehicles 1 and 2 (still connected in the line graph) keep the formation
+    tel = np.genfromtxt(out / "telemetry.csv", delimiter=",", names=True, dtype=None,
+                        encoding="utf-8")
+    last = tel[tel["t"] == tel["t"].max()]
+    assert sorted(last["id"].tolist()) == [1, 2]
+    assert np.max(last["formation_error"]) < 0.1, last["formation_error"]
+    assert abs(last["path_param"][0] - last["path_param"][1]) < 0.1
+    assert all(_gone(p) for p in _all_pids(s))
+
+
+def test_restarted_vehicle_rejoins_the_formation(tmp_path, unicycles):
+    out = tmp_path / "run"
+    code, _, err = run_cli("run", str(unicycles), "--out", str(out), "--speedup", "10",
+                           "--base-port", "auto", "--fault", "10:2:kill", "--restart",
+                           "--duration", "90", "--no-plots", "--quiet")
+    assert code == 0, err
+    s = _summary(out)
+    assert s["vehicles"]["2"]["restarts"] == 1
+    assert len(_events(s, "rejoined")) == 1
+    assert s["vehicles"]["2"]["final_mode"] == "COORDINATED"
+    # measured 0.08 m at t = 90 s (the restarted vehicle starts 8 s of mission time
+    # behind: its process needs about 0.8 s of wall time to start at speed-up 10)
+    assert s["fleet"]["coordination"]["final_formation_error_m"] < 0.2
+    pids = s["vehicles"]["2"]["pids"]
+    assert len(pids) == 2 and all(_gone(p) for p in _all_pids(s))
+
+
+def test_frozen_vehicle_lost_and_the_run_ends_cleanly(tmp_path, unicycles):
+    out = tmp_path / "run"
+    code, _, err = run_cli("run", str(unicycles), "--out", str(out), "--speedup", "10",
+                           "--base-port", "auto", "--fault", "8:1:freeze", "--duration", "20",
+                           "--no-plots", "--quiet")
+    assert code == 0, err
+    s = _summary(out)
+    lost = _events(s, "lost")
+    assert [e["vehicle"] for e in lost] == [1]
+    assert lost[0]["silence_s"] <= 2.0 * lost[0]["period_s"], lost[0]
+    assert s["vehicles"]["1"]["t_end_s"] < 10.0
+    assert s["vehicles"]["2"]["t_end_s"] >= 20.0 - 1e-6
+    assert all(_gone(p) for p in _all_pids(s))         # the frozen one was killed too
+
+
+# --------------------------------------------------------------------------------------
+# Ctrl-C, bad input
+# --------------------------------------------------------------------------------------
+def test_ctrl_c_leaves_no_process_and_no_port(tmp_path, unicycles):
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "fleet", "run", str(unicycles), "--out",
+                             str(out), "--speedup", "2", "--base-port", "auto", "--duration",
+                             "600"], cwd=str(ROOT), env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    started = threading.Event()
+
+    def reader():
+        for line in proc.stderr:
+            lines.append(line)
+            if "mission started" in line:
+                started.set()
+
+    th = threading.Thread(target=reader, daemon=True)
+    th.start()
+    try:
+        assert started.wait(60), "".join(lines)
+        ready = next(line for line in lines if "answering" in line)
+        ports = [int(p) for p in __import__("re").findall(r"@127\.0\.0\.1:(\d+)", ready)]
+        pids = [int(p) for p in __import__("re").findall(r"pid (\d+)", ready)]
+        assert len(ports) == 3 and len(pids) == 3
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    th.join(5)
+    assert code == 130, "".join(lines)
+    assert "interrupted" in "".join(lines)
+    assert all(_gone(p) for p in pids), pids
+    assert all(port_free(p) for p in ports), ports
+    assert not out.exists()
+
+
+def test_bad_mission_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(UNICYCLES.replace('topology = "line"', 'topology = "mesh"'))
+    code, _, err = run_cli("run", str(bad), "--out", str(tmp_path / "o"), "--base-port",
+                           "auto")
+    assert code == 2
+    assert "graph.topology" in err and "mesh" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_port_taken_names_the_vehicle(tmp_path, unicycles):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    base = s.getsockname()[1] - 2
+    try:
+        code, _, err = run_cli("run", str(unicycles), "--out", str(tmp_path / "o"),
+                               "--base-port", str(base), "--speedup", "5")
+    finally:
+        s.close()
+    assert code == 1
+    assert "vehicle 2" in err and str(base + 2) in err and "in use" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_unreachable_vehicle_is_named():
+    port = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    port.bind(("127.0.0.1", 0))
+    p = port.getsockname()[1]
+    port.close()
+    code, out, err = run_cli("status", "--vehicles", f"9=127.0.0.1:{p}", "--timeout", "0.5")
+    assert code == 1
+    assert f"vehicle 9: UNREACHABLE" in err and f"127.0.0.1:{p}" in err
