@@ -58,6 +58,9 @@ class ParamSpec:
     description : str
     choices : tuple of str
         For enumerated integers: the meaning of 0, 1, ... (documentation).
+    range_doc : str
+        How the range reads in the documentation when ``[lo, hi]`` is not the whole story
+        (e.g. a gain that its control law validates further).
     """
 
     name: str
@@ -68,6 +71,7 @@ class ParamSpec:
     unit: str = ""
     description: str = ""
     choices: tuple[str, ...] = ()
+    range_doc: str = ""
 
     def __post_init__(self) -> None:
         if not _NAME_RE.match(self.name):
@@ -202,6 +206,8 @@ class ParamTable:
         lines = ["| name | type | unit | range | default | meaning |",
                  "|---|---|---|---|---|---|"]
         for s, v in zip(self.specs, self._values):
-            lines.append(f"| `{s.name}` | {s.ptype.name} | {s.unit or '-'} | {s.range_text()} "
-                         f"| {v:g} | {s.description} |")
+            rng = s.range_doc or s.range_text()
+            desc = s.description.replace("|", "\\|")
+            lines.append(f"| `{s.name}` | {s.ptype.name} | {s.unit or '-'} | {rng} "
+                         f"| {v:g} | {desc} |")
         return "\n".join(lines)

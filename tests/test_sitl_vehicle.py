@@ -50,7 +50,8 @@ def test_mission_file_vehicle_has_its_path_law_gains_and_the_other_modes():
         assert set(s.controllers) == {Mode.PATH_FOLLOWING, Mode.PATH_TRACKING,
                                       Mode.TRAJECTORY_TRACKING}
         assert s.params.get("PF_K1") == 0.5 and s.params.get("PF_K2") == 0.1   # Table 5.3
-        assert s.params.get("TT_K_V") == 0.0                                   # auv-tt: k_v = 0
+        assert "PT_K_V" in s.params and "TT_K_V" not in s.params   # auv-tt is PT with k_v = 0
+        assert s.controllers[Mode.TRAJECTORY_TRACKING].gains.k_v == 0.0
         assert s.params.get("CRUISE_SPEED") == 1.5
         assert _cmd(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == M.MAV_RESULT_ACCEPTED
         for _ in range(50):
@@ -148,3 +149,30 @@ def test_disarmed_vehicle_puts_out_no_thrust(default):
         s.step()
     assert s.run.tau == (0.0, 0.0, 0.0)
     assert set(s.snapshot().servo_pwm) == {1500}
+
+
+def test_docs_list_every_parameter_with_its_default_and_every_stream_with_its_rate(default):
+    """docs/mavlink.md is the contract: it must not drift from the code."""
+    from comms.mavlink_codec import STREAMS
+
+    doc = open(f"{ROOT}/docs/mavlink.md", encoding="utf-8").read()
+    rows = {}
+    for line in doc.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) >= 5 and cells[0].startswith("`") and cells[0].endswith("`"):
+            rows.setdefault(cells[0].strip("`"), []).append(float(cells[4]))
+    auv = _sitl(load_mission(f"{ROOT}/examples/auv_pf_case1.toml"), 1)
+    try:
+        for s in (default, auv):
+            for spec in s.params.specs:
+                assert spec.name in rows, f"{spec.name} missing from docs/mavlink.md"
+                if s is default or spec.name[:3] in ("TT_", "PF_", "PT_"):
+                    assert any(v == pytest.approx(spec.default, rel=1e-5)
+                               for v in rows[spec.name]), spec.name
+    finally:
+        auv.endpoint.close()
+    for st in STREAMS:
+        line = next((ln for ln in doc.splitlines() if ln.startswith(f"| {st.name} |")), None)
+        assert line is not None, f"stream {st.name} missing from docs/mavlink.md"
+        rate = line.split("|")[2].strip().split()[0]
+        assert float(rate) == st.default_hz, st.name

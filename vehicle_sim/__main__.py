@@ -132,6 +132,7 @@ def build_setup(mission: Any, spec: Any, *, has_path: bool = True):
 
     run = VehicleRun(mission, spec)
     controllers = dict(run.task.controllers)
+    fixed = {spec.mode: frozenset(LAWS[spec.controller].gains_fixed)}
     kind = spec.model.kind
     for law_kind, info in LAWS.items():
         if info.vehicle is not kind or info.mode in controllers:
@@ -148,6 +149,7 @@ def build_setup(mission: Any, spec: Any, *, has_path: bool = True):
                   file=sys.stderr)
             continue
         controllers[info.mode] = ctrl
+        fixed[info.mode] = frozenset(info.gains_fixed)
     speed = float(spec.reference.speed.value(0.0)[0])
     plan = PathPlan()
     if has_path:
@@ -161,7 +163,7 @@ def build_setup(mission: Any, spec: Any, *, has_path: bool = True):
     return VehicleSetup(run=run, control_dt_s=mission.sim.control_dt_s,
                         controllers=controllers, auto_mode=spec.mode,
                         cruise_speed_m_s=speed if speed > 0 else 1.0, file_plan=plan,
-                        name=spec.name)
+                        name=spec.name, fixed_gains=fixed)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -354,9 +354,10 @@ def gain_param_name(mode: Mode, field_name: str) -> str:
 
 
 def _attribute_docs(cls: type) -> dict[str, str]:
-    """``field -> description`` from a numpydoc ``Attributes`` section."""
+    """``field -> description`` from a numpydoc ``Attributes`` (or ``Parameters``) section."""
     doc = cls.__doc__ or ""
-    m = re.search(r"\n\s*Attributes\n\s*-+\n(.*?)(\n\s*\n\s*[A-Z][a-z]+\n\s*-+|\Z)", doc, re.S)
+    m = re.search(r"\n\s*(?:Attributes|Parameters)\n\s*-+\n(.*?)(\n\s*\n\s*[A-Z][a-z]+\n\s*-+|\Z)",
+                  doc, re.S)
     if not m:
         return {}
     out: dict[str, str] = {}
@@ -484,6 +485,9 @@ class VehicleSetup:
     file_plan : PathPlan
         The path from the mission file (PlanKind.NONE when there is none).
     name : str
+    fixed_gains : mapping Mode -> set of str
+        Gains of a mode's law that are part of its definition and are not exposed as
+        parameters (the AUV trajectory-tracking law is path tracking with ``k_v = 0``).
     """
 
     run: OnboardVehicle
@@ -493,6 +497,7 @@ class VehicleSetup:
     cruise_speed_m_s: float
     file_plan: PathPlan = field(default_factory=PathPlan)
     name: str = ""
+    fixed_gains: Mapping[Mode, frozenset] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------------------
@@ -593,7 +598,10 @@ class Sitl:
             if mode not in _GAIN_PREFIX or gains is None or not dataclasses.is_dataclass(gains):
                 continue
             docs = _attribute_docs(type(gains))
+            fixed = self.setup.fixed_gains.get(mode, frozenset())
             for f in dataclasses.fields(gains):
+                if f.name in fixed:
+                    continue
                 value = getattr(gains, f.name)
                 name = gain_param_name(mode, f.name)
                 if name in self._gain_params or any(s.name == name for s in specs):
@@ -609,7 +617,8 @@ class Sitl:
                 elif isinstance(value, float) and not isinstance(value, bool) \
                         and math.isfinite(value):
                     specs.append(ParamSpec(name, R, value, -1.0e6, 1.0e6, _unit_of(f.name),
-                                           f"{law}: {desc}".rstrip(": ")))
+                                           f"{law}: {desc}".rstrip(": "),
+                                           range_doc="law-checked"))
                     self._gain_params[name] = _GainParam(mode, f.name, None)
         return specs
 
