@@ -19,7 +19,8 @@ Input filtering, in order (each rejection is counted in ``errors_comm`` of SYS_S
 in :class:`LinkCounters`; the frame is otherwise ignored):
 
 1. a datagram is parsed on its own: bytes that are not a frame, a bad CRC or length,
-   incompatible flags, a frame cut off at the end of the datagram -> ``bad_frame``;
+   incompatible flags, a frame cut off at the end of the datagram, a datagram longer
+   than :attr:`VehicleEndpoint.MAX_DATAGRAM_BYTES` -> ``bad_frame``;
 2. MAVLink 1 frames -> ``mavlink1`` (this endpoint speaks MAVLink 2 only);
 3. with signing on, a frame that is unsigned, badly signed, a replay, or stale ->
    ``signature`` (:mod:`comms.mavlink_signing`);
@@ -260,6 +261,9 @@ class VehicleEndpoint:
     MAX_PEERS = 32
     MAX_DATAGRAMS_PER_POLL = 256
     MIN_DATAGRAMS_LATE = 16
+    #: Longer datagrams are dropped unparsed (one bad frame): 16 frames of the longest
+    #: MAVLink 2 frame (280 bytes) and then some; parsing 64 kB of junk costs ~10 ms.
+    MAX_DATAGRAM_BYTES = 8192
 
     def __init__(self, sysid: int, handler: VehicleHandler, params: ParamTable, *,
                  listen: str = "udpin:127.0.0.1:14561", gcs: Sequence[str] = (),
@@ -515,6 +519,9 @@ class VehicleEndpoint:
         c = self.counters
         c.rx_datagrams += 1
         c.rx_bytes += len(data)
+        if len(data) > self.MAX_DATAGRAM_BYTES:
+            self._reject("bad_frame")     # no ground station sends this much at once
+            return
         p = self._rx
         try:
             msgs = p.parse_buffer(data) or []

@@ -165,3 +165,24 @@ def test_a_flood_of_bad_input_leaves_it_alive_answering_and_on_time():
             assert proc.alive()
     finally:
         fuzz.close()
+
+
+def test_an_oversized_datagram_is_one_error_and_not_parsed():
+    """A 60 kB datagram is dropped unparsed (parsing that much junk would cost ~10 ms)."""
+    from comms.mavlink import VehicleEndpoint
+    from comms.mavlink_params import ParamTable
+
+    class _H:
+        def snapshot(self):
+            raise AssertionError("not needed")
+
+        mission_install = mission_set_current = on_command = on_heartbeat = snapshot
+
+    ep = VehicleEndpoint(3, _H(), ParamTable([]), listen="udpin:127.0.0.1:0")
+    try:
+        ep.handle_datagram(random.Random(SEED).randbytes(60_000), ("127.0.0.1", 9))
+        assert ep.counters.rejected["bad_frame"] == 1 and ep.counters.errors_comm == 1
+        ep.handle_datagram(_arm_cmd(target=3)[:-3], ("127.0.0.1", 9))   # truncated
+        assert ep.counters.rejected["bad_frame"] == 2
+    finally:
+        ep.close()
