@@ -111,6 +111,9 @@ class ChannelSpec:
         A neighbour not heard for longer is left out; with none left the vehicle runs
         nominally (s, > 0, inf: never).
     predict : PredictMode
+    outages : tuple of (t_start_s, t_end_s)
+        Windows in which no vehicle transmits (a modem switched off, a noisy period):
+        records due then are not sent (counted per vehicle as ``outage_skipped``).
     """
 
     link: LinkConfig = field(default_factory=LinkConfig)
@@ -118,6 +121,7 @@ class ChannelSpec:
     stagger: bool = True
     silence_s: float = 10.0
     predict: PredictMode = PredictMode.REFERENCE
+    outages: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -190,6 +194,7 @@ class _Coordinated:
         self.seq = 0
         self.broadcasts = 0
         self.decode_errors = 0
+        self.outage_skipped = 0
         self.nominal_time = 0.0
         self.cout = None
         self.n_fresh = 0
@@ -246,6 +251,7 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
     phase = {v.vid: (int(round(k * k_per / n)) % k_per if ch.stagger else 0)
              for k, v in enumerate(vehicles)}
     silence = ch.silence_s
+    outages = ch.outages
     predict = ch.predict
     law_kind = spec.law
     formation = spec.formation
@@ -260,8 +266,12 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
     for k in range(n_steps + 1):
         t = k * dt
         # 1. sends
+        silent_now = any(a <= t < b for a, b in outages)
         for v in vehicles:
             if k < n_steps and (k - phase[v.vid]) % k_per == 0 and k >= phase[v.vid]:
+                if silent_now:
+                    v.outage_skipped += 1
+                    continue
                 rec = CoordRecord.at(v.vid, v.seq, t, v.tau, _aux_clip(v.aux))
                 payload = encode(rec)
                 v.seq = next_seq(v.seq)
@@ -432,6 +442,7 @@ def coordination_summary(spec: CoordinationSpec, vehicles, channel: AcousticChan
             "received_dropped": {a.value: counts[a] for a in Admission
                                  if a is not Admission.ACCEPTED},
             "decode_errors": v.decode_errors,
+            "outage_skipped": v.outage_skipped,
             "nominal_time_s": v.nominal_time,
             "final_formation_error_m": float(fev[-1]) if fev.size else None,
             "max_formation_error_after_transient_m": float(np.max(fev[av])) if np.any(av) else None,

@@ -1596,10 +1596,16 @@ def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleS
         raise ct.error("predict", f"coordination law '{law.value}' sends a formation error, "
                        "not a rate, in the record's aux", value=predict.value,
                        expected='"reference" or "hold"')
+    outages = ct.pairs("outage_s", (), min_length=1,
+                       what="an array of [t_start_s, t_end_s] windows")
+    for i, (a, b) in enumerate(outages):
+        if not (0.0 <= a < b):
+            raise ct.error(f"outage_s[{i}]", "not a time window", value=[a, b],
+                           expected="[t_start_s, t_end_s] with 0 <= t_start_s < t_end_s")
     channel = ChannelSpec(link=link, message_period_s=period,
                           stagger=ct.boolean("stagger", True),
                           silence_s=ct.number("silence_s", 10.0, lo=0.0, lo_open=True, unit="s"),
-                          predict=predict)
+                          predict=predict, outages=tuple(outages))
     ct.finish()
     return CoordinationSpec(law=law, gains=gains, graph=graph, formation=formation,
                             channel=channel, leader=leader, tau0=tau0, transient_s=transient)
