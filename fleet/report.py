@@ -366,7 +366,9 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
     track; x horizontal, y vertical as in the thesis's figures), ``errors.png`` (xe, ye,
     psie, distance to the scheduled target), ``speeds.png`` (u with u_cmd, v, r with
     r_cmd, beta), ``forces.png`` (tau_u, tau_v, tau_r), ``targets.png`` (path_param and
-    path_param_ref), and ``thrusters.png`` when there are ``thrust_<i>`` columns.
+    path_param_ref), ``thrusters.png`` when there are ``thrust_<i>`` columns, and
+    ``coordination.png`` for a coordinated run (``coord_error`` column): the disagreement,
+    each vehicle's ``tau_i - mean tau`` and its formation error against time.
     """
     plot_dir = Path(plot_dir)
     plot_dir.mkdir(parents=True, exist_ok=True)
@@ -384,6 +386,16 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
     lo, hi = max(path.tau_min, lo - 0.1 * span), min(path.tau_max, hi + 0.1 * span)
     p = path.position(np.linspace(lo, hi, 800))
     ax.plot(p[0], p[1], color="0.5", lw=2.0, ls="--", label="path")
+    coordination = getattr(mission, "coordination", None)
+    if coordination is not None:          # each vehicle's formation path, at the end
+        t_end = float(np.nanmax(cols["t"].astype(float))) if len(cols["t"]) else 0.0
+        for k, (vid, _, _) in enumerate(groups):
+            try:
+                q = coordination.formation.path(vid, t_end).position(np.linspace(lo, hi, 800))
+            except (KeyError, ValueError):
+                continue
+            ax.plot(q[0], q[1], color="0.7", lw=0.8, ls=":",
+                    label="vehicles' paths" if k == 0 else None)
     for _, label, c in groups:
         line, = ax.plot(c["x"].astype(float), c["y"].astype(float), lw=1.3, label=label)
         ax.plot(c["x"][:1].astype(float), c["y"][:1].astype(float), "o", color=line.get_color())
@@ -435,6 +447,10 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
     series("targets.png", [("path_param", "tau (-- tau_d)", "path_param_ref")],
            "virtual target and schedule")
 
+    if "coord_error" in cols:
+        _coordination_plot(plot_dir, cols, groups, title)
+        written.append("coordination.png")
+
     thrusts = sorted(k for k in cols if k.startswith("thrust_"))
     if thrusts:
         fig, axes = _figure(len(thrusts))
@@ -449,6 +465,33 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
         _save(fig, plot_dir / "thrusters.png")
         written.append("thrusters.png")
     return written
+
+
+def _coordination_plot(plot_dir: Path, cols, groups, title: str) -> None:
+    """``coordination.png``: the fleet's disagreement max |tau_i - tau_j| against time (log
+    scale), each vehicle's ``tau_i - mean tau`` and its formation error (distance to its
+    slot)."""
+    fig, axes = _figure(3)
+    t_all = cols["t"].astype(float)
+    ts = np.unique(t_all)
+    ce = cols["coord_error"].astype(float)
+    dis = np.array([np.ptp(ce[t_all == tt]) if np.any(t_all == tt) else np.nan for tt in ts])
+    axes[0].semilogy(ts, np.maximum(dis, 1e-12), color="k", lw=1.3)
+    axes[0].set_ylabel("max |tau_i - tau_j|")
+    for _, label, c in groups:
+        tt = c["t"].astype(float)
+        axes[1].plot(tt, c["coord_error"].astype(float), lw=1.1, label=label)
+        if "formation_error" in c:
+            axes[2].semilogy(tt, np.maximum(c["formation_error"].astype(float), 1e-9), lw=1.1,
+                             label=label)
+    axes[1].set_ylabel("tau_i - mean tau")
+    axes[2].set_ylabel("formation error [m]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3, which="both")
+    axes[1].legend(fontsize=8, loc="best")
+    axes[0].set_title(f"{title}: coordination")
+    axes[-1].set_xlabel("t [s]")
+    _save(fig, plot_dir / "coordination.png")
 
 
 # --------------------------------------------------------------------------------------
@@ -572,6 +615,16 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
     f = summary.get("fleet", {})
     m = summary.get("mission", {})
     lines.append("")
+    co = f.get("coordination")
+    if co:
+        lines.append("")
+        lines.append(
+            f"coordination: {co.get('law')}, final disagreement "
+            f"{_cell(co.get('final_disagreement'), '.3g')}, formation error "
+            f"{_cell(co.get('final_formation_error_m'), '.3f')} m (max "
+            f"{_cell(co.get('max_formation_error_after_transient_m'), '.3f')} m after "
+            f"{_cell(co.get('transient_s'), 'g')} s), {co.get('bytes_per_message')} B/record, "
+            f"{_cell(co.get('mean_bytes_per_s_per_vehicle'), '.2f')} B/s per vehicle")
     lines.append(
         f"fleet: {f.get('vehicles', 0)} vehicle(s), converged: "
         f"{_cell(f.get('all_converged'), '')}"
