@@ -25,7 +25,7 @@ import math
 import re
 from dataclasses import dataclass
 from enum import Enum
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable
 
 from pymavlink.dialects.v20 import common as mavlink
 

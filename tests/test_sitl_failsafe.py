@@ -31,6 +31,8 @@ def _lose_gcs(g: GroundStation, vid: int, timeout_s: float) -> tuple[float, floa
     g.heartbeat()
     g.send(M.MAVLink_command_long_message(vid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
                                           float(M.MAVLINK_MSG_ID_SYSTEM_TIME), 0, 0, 0, 0, 0, 0))
+    # the requested SYSTEM_TIME follows its ACK at once (a periodic one may come before)
+    g.wait("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_REQUEST_MESSAGE, timeout=3)
     after = g.wait("SYSTEM_TIME", timeout=3).time_boot_ms / 1000.0
     txt = g.wait_statustext("Failsafe GCS_LOST", timeout=timeout_s + 5.0, since=n)
     last, timeout, fired = map(float, _FIRED.search(txt).groups())

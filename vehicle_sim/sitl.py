@@ -76,7 +76,7 @@ from dataclasses import dataclass, field, replace
 from enum import Enum, IntFlag
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
-from autopilot.loop import PATH_MODES, HoldGains, LoopState, Mode, Schedule, SpeedProfile, Task, set_mode
+from autopilot.loop import PATH_MODES, LoopState, Mode, Schedule, SpeedProfile, Task, set_mode
 from autopilot.paths import Circle, OffsetPath, Path, WaypointPath
 from autopilot.types import ControlOutput, VehicleState
 from comms.mavlink import CommandReply, CommandRequest, VehicleEndpoint
@@ -1066,8 +1066,9 @@ class Sitl:
         simulation runs ahead of the wall clock by at most ``Q`` (100 ms by default). In
         between it sleeps in :meth:`comms.mavlink.VehicleEndpoint.service`, which answers
         every message as soon as it arrives. Batching periods keeps the processor's caches
-        warm, which is most of the cost of a period at real time. Input is also polled
-        every 8 periods within a batch (high speed-ups). When the loop is more than
+        warm, which is most of the cost of a period at real time. Between the periods of a
+        batch, up to 4 waiting datagrams are handled, so that a command arriving during a
+        batch is not held until its end. When the loop is more than
         ``max_lag_s`` late it re-anchors the schedule (``overruns``).
         """
         K = self.settings.speedup
@@ -1095,8 +1096,7 @@ class Sitl:
                         break
                     if self.t >= horizon - 1e-9 or self._stop.is_set():
                         break
-                    if n % 8 == 0:
-                        ep.poll_input(ep.MIN_DATAGRAMS_LATE)
+                    ep.poll_input(4)
                 if done:
                     break
                 if K > 0:
