@@ -52,8 +52,15 @@ and the vehicle's PT law gets ``tau_d = tau_0``, ``tau_d_dot = tau0_dot``; its s
 update ``tau_i_dot = tau0_dot - k_v tanh(Phi_Ei)`` with ``Phi_Ei = ... + k_tau (tau_i -
 tau_0)`` is then (6.34) exactly. Each vehicle broadcasts ``e_i = Pe_i^T W Pe_i`` in
 ``aux``; the sum is over itself and every vehicle it hears (Assumption 6.2.2: the graph
-must be complete). Each vehicle integrates its own copy of ``tau_0``; with the same data
-the copies are equal, and they drift apart only by what loss and delay hide.
+must be complete). Each vehicle integrates its own copy of ``tau_0``: with the same data
+the copies are equal, but loss and delay give each copy different data (its own error is
+fresh, the others' are old), and nothing in (6.33) pulls the copies back together
+(measured on the 3-unicycle triangle: a record every 2 s leaves a disagreement of 0.36,
+with 30 % loss and 1 s delay 1.8). Beyond the thesis, the record's value carries the
+sender's copy (:meth:`FRPFormationPT.value`; no other vehicle's target parameter is
+needed by 6.34) and each copy moves toward the mean of those it hears,
+``+ k_sync mean_j (tau0_j - tau0_i)``, which is zero when the copies agree (so ideal
+communication gives 6.33 exactly) and makes them agree otherwise.
 
 :class:`IndividualFormationPT` (6.37-6.39): the formation feedback acts on every
 vehicle's target instead of on the FRP. (6.39) as printed, ``tau_i_dot = tau0_dot - k_v
@@ -422,6 +429,10 @@ class LeaderFollowerPF:
                                       g.u_max_m_s), term=ds,
                            extras={"kappa": kap, "delta_s": ds}), memory
 
+    def value(self, own_tau: float, memory: CoordMemory) -> float:
+        """Broadcast the own target's parameter."""
+        return own_tau
+
     def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
         """Broadcast the target's rate (the leader's ``u_L`` in 6.9)."""
         return own_tau_dot
@@ -524,6 +535,10 @@ class DecentralizedPF:
         return CoordOutput(ref, term=x, nominal=not neighbours,
                            extras={"kappa": kap}), memory
 
+    def value(self, own_tau: float, memory: CoordMemory) -> float:
+        """Broadcast the own target's parameter."""
+        return own_tau
+
     def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
         """Broadcast the target's rate (for ``u_d_dot`` and sender-rate prediction)."""
         return own_tau_dot
@@ -550,15 +565,22 @@ class FRPGains:
         Formation feedback gain (>= 0; the thesis suggests 0 < k_f < 1 and runs 1).
     W : (float, float, float)
         Diagonal of the weighting matrix on ``(xe, ye, psie)`` (>= 0; sec. 6.3.2: 1, 1, 1).
+    k_sync : float
+        Synchronization of the on-board FRP copies, 1/s (>= 0; beyond the thesis): each
+        copy moves toward the mean of the copies it hears,
+        ``+ k_sync mean_j (tau0_j - tau0_i)``. 0 keeps the thesis's (6.33) alone, whose
+        copies drift apart under loss and delay (module doc).
     """
 
     omega0: float = 1.0
     k_f: float = 0.5
     W: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    k_sync: float = 0.5
 
     def __post_init__(self) -> None:
         _num("omega0", self.omega0, lo=0.0, lo_open=True)
         _num("k_f", self.k_f, lo=0.0)
+        _num("k_sync", self.k_sync, lo=0.0)
         object.__setattr__(self, "W", _weights(self.W))
 
 
@@ -580,12 +602,21 @@ class FRPFormationPT:
              own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
         g = self.gains
         e = formation_error_weight(own.last, g.W)
+        sync = 0.0
         for nb in neighbours.values():
             e += nb.aux
+            sync += nb.tau - memory.tau0          # neighbours' values are their FRP copies
         tau0_dot = g.omega0 * (1.0 - g.k_f * math.tanh(e))
+        if neighbours and g.k_sync:
+            tau0_dot += g.k_sync * sync / len(neighbours)
         ref = Reference(t=t, tau_d=memory.tau0, tau_d_dot=tau0_dot)
         out = CoordOutput(ref, term=e, nominal=not neighbours, extras={"tau0": memory.tau0})
         return out, CoordMemory(tau0=memory.tau0 + tau0_dot * dt)
+
+    def value(self, own_tau: float, memory: CoordMemory) -> float:
+        """Broadcast the on-board FRP copy ``tau_0`` (what the other copies synchronize to;
+        (6.34) needs no other vehicle's target parameter)."""
+        return memory.tau0
 
     def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
         """Broadcast the own formation error ``Pe^T W Pe`` (6.33)."""
@@ -655,6 +686,10 @@ class IndividualFormationPT:
                           extras={"tau0": memory.tau0})
         return out, CoordMemory(tau0=memory.tau0 + w0 * dt)
 
+    def value(self, own_tau: float, memory: CoordMemory) -> float:
+        """Broadcast the own target's parameter."""
+        return own_tau
+
     def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
         """Broadcast the own ``Phi_Ei`` (the law's Phi minus what was injected)."""
         return _phi_of(out) - injected
@@ -718,6 +753,10 @@ class DecentralizedPT:
         ref = Reference(t=t, tau_d=own.tau - c / self.k_tau_eff, tau_d_dot=g.omega0)
         out = CoordOutput(ref, term=c, nominal=not neighbours, injected=c)
         return out, CoordMemory(tau0=memory.tau0 + g.omega0 * dt)
+
+    def value(self, own_tau: float, memory: CoordMemory) -> float:
+        """Broadcast the own target's parameter."""
+        return own_tau
 
     def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
         """Broadcast the target's rate."""

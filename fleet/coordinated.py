@@ -272,7 +272,8 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
                 if silent_now:
                     v.outage_skipped += 1
                     continue
-                rec = CoordRecord.at(v.vid, v.seq, t, v.tau, _aux_clip(v.aux))
+                rec = CoordRecord.at(v.vid, v.seq, t, v.law.value(v.tau, v.cmem),
+                                     _aux_clip(v.aux))
                 payload = encode(rec)
                 v.seq = next_seq(v.seq)
                 v.broadcasts += 1

@@ -84,16 +84,22 @@ def out_with(xe=0.0, ye=0.0, psie=0.0, phi=0.0):
 
 
 def test_frp_formation_feedback_6_33():
-    law = FRPFormationPT(FRPGains(omega0=0.1, k_f=1.0, W=(1.0, 2.0, 0.5)))
+    law = FRPFormationPT(FRPGains(omega0=0.1, k_f=1.0, W=(1.0, 2.0, 0.5), k_sync=0.5))
     mem = law.init_memory(0.0, tau0=-3.0)
     own = OwnState(tau=-2.9, last=out_with(0.3, -0.2, 0.1))
     e_own = 0.09 + 2 * 0.04 + 0.5 * 0.01
-    out, mem2 = law.step(1.0, 0.1, own, {2: Neighbour(0.0, 0.4), 3: Neighbour(0.0, 0.1)},
-                         StraightLine(), mem)
+    # neighbours' values are their FRP copies: equal copies, no synchronization term
+    nb = {2: Neighbour(-3.0, 0.4), 3: Neighbour(-3.0, 0.1)}
+    out, mem2 = law.step(1.0, 0.1, own, nb, StraightLine(), mem)
     rate = 0.1 * (1 - math.tanh(e_own + 0.5))
     assert out.ref.tau_d == -3.0 and out.ref.tau_d_dot == pytest.approx(rate)
     assert mem2.tau0 == pytest.approx(-3.0 + rate * 0.1)
     assert law.aux(out_with(0.3, -0.2, 0.1), 0.0) == pytest.approx(e_own)
+    assert law.value(-2.9, mem) == -3.0                   # the record carries the copy
+    # copies that disagree move toward their mean
+    nb = {2: Neighbour(-2.8, 0.4), 3: Neighbour(-3.0, 0.1)}
+    out, _ = law.step(1.0, 0.1, own, nb, StraightLine(), mem)
+    assert out.ref.tau_d_dot == pytest.approx(rate + 0.5 * 0.1)
     with pytest.raises(ValueError, match=r"W\[1\]: expected a value >= 0"):
         FRPGains(W=(1.0, -1.0, 1.0))
 

@@ -98,3 +98,22 @@ def test_reordered_and_stale_records_are_dropped_and_counted():
         coord(res)["link_delivered"]
     s = series(res)
     assert np.max(s["formation_error_max"][s["t"] >= 170.0]) < 0.5
+
+
+def test_frp_copies_stay_together_over_a_lossy_link():
+    """(6.33) alone lets the on-board FRP copies drift apart under loss and delay; the
+    synchronization term (k_sync) keeps them together."""
+    def edit(k_sync):
+        def f(d):
+            d["mission"]["duration_s"] = 120.0
+            d["formation"]["law"] = "frp-pt"
+            d["formation"]["gains"] = {"omega0": 1.0, "k_f": 0.5, "k_sync": k_sync}
+            d["defaults"]["gains"]["tau_law"] = "static"
+            d["graph"] = {"topology": "all"}
+            d["channel"] = {"message_period_s": 2.0, "loss": 0.3, "delay_s": 1.0}
+        return f
+    _, plain = run("ch6_triangle_3_unicycles.toml", edit(0.0))
+    _, synced = run("ch6_triangle_3_unicycles.toml", edit(0.5))
+    assert coord(plain)["final_disagreement"] > 0.5          # measured 1.8
+    assert coord(synced)["final_disagreement"] < 0.01        # measured 3.8e-3
+    assert coord(synced)["max_formation_error_after_transient_m"] < 0.05
