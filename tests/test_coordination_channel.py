@@ -4,8 +4,10 @@ budget (16 B per record, 8 B/s per vehicle).
 
 Measured on this machine (recorded for the report): the lossy pipeline example (30 %
 loss, 1 s delay, 80 bit/s links, a record per vehicle every 2 s) keeps the formation
-error below 0.095 m after t = 170 s (0.5 m asked); with a 60 s outage the vehicles run
-nominally from 10 s into it and rejoin within one message period after it.
+error below 0.080 m after t = 170 s (0.5 m asked; 198 of 600 link offers lost); with a
+40 s outage (180-220 s) the vehicles run nominally from 189-189.5 s to 220-221 s, the
+formation error peaks at 0.12 m and is 0.022 m at 260 s; a 3 s jitter on 1 s records
+makes the receivers drop 209 overtaken records of 794 delivered.
 """
 import tomllib
 from pathlib import Path

@@ -4,9 +4,9 @@ asserting the figures. The missions are the examples (examples/ch6_*.toml) with 
 channel made ideal; everything else (gains, ICs, graph) is the example's.
 
 Measured on this machine (20 Hz autopilot, 0.05 s physics), recorded for the report:
-- circles: normalized disagreement < 0.01 from t = 400 s, 5.9e-4 at 600 s; speeds along
-  the path 1.000, 2.000, 3.000, 4.000 m/s (surge 0.833, 1.787, 2.763, 3.748 m/s: this
-  reduced INFANTE model side-slips by -0.59 .. -0.36 rad on these circles);
+- circles: normalized disagreement < 0.01 from t = 400 s, 1.7e-3 at 500 s; speeds along
+  the path 1.000, 2.000, 3.000, 4.000 m/s (surge 0.833, 1.787, 2.764, 3.749 m/s: this
+  reduced INFANTE model side-slips by -0.587 .. -0.356 rad on these circles);
 - pipeline: formation error below 0.1 m from t = 111.5 s (decentralized) and 151 s
   (leader-follower); during the triangle -> in-line -> triangle changes it stays below
   0.06 m.
