@@ -152,6 +152,11 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
                 ) -> SimResult:
     """Run every vehicle of ``mission`` for its duration, in one process.
 
+    A coordinated mission (``mission.coordination``, from ``[formation]``) runs through
+    :func:`fleet.coordinated.run_coordinated` (formation paths, coordination laws and
+    records through the acoustic channel model); the outputs are the same plus its
+    coordination columns and figures.
+
     Parameters
     ----------
     mission : fleet.mission.Mission

@@ -168,3 +168,30 @@ def test_lyapunov_sum_of_6_39_with_own_feedback_is_non_negative():
         phi = rng.normal(scale=rng.uniform(0.1, 5.0), size=rng.integers(2, 8))
         s = phi.sum()
         assert float(np.sum(phi * np.tanh(phi + s))) >= -1e-12, phi.tolist()
+
+
+def test_fleet_sim_on_a_coordinated_mission_writes_the_outputs(tmp_path):
+    import json
+    from pathlib import Path
+
+    from fleet.cli import main
+    from fleet.report import TELEMETRY_COLUMNS
+
+    ex = Path(__file__).resolve().parent.parent / "examples" / "ch6_triangle_3_unicycles.toml"
+    out = tmp_path / "run"
+    assert main(["sim", str(ex), "--out", str(out), "--quiet", "--duration", "20"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    c = summary["fleet"]["coordination"]
+    assert c["law"] == "decentralized-pt" and c["graph_edges"] == [[1, 2], [2, 3]]
+    assert c["bytes_per_message"] == 16 and c["mean_bytes_per_s_per_vehicle"] == 8.0
+    assert len(c["series"]["t"]) == len(c["series"]["disagreement"]) > 100
+    assert c["series"]["disagreement_norm"][0] == pytest.approx(math.sqrt(8.0))
+    for vid in ("1", "2", "3"):
+        v = summary["vehicles"][vid]
+        assert v["messages_sent"] == 10 and v["bytes_sent"] == 160 and v["bytes_per_s"] == 8.0
+        assert v["received_accepted"] == v["messages_received"] > 0
+    header = (out / "telemetry.csv").read_text().splitlines()[0].split(",")
+    assert header[:len(TELEMETRY_COLUMNS)] == list(TELEMETRY_COLUMNS)
+    for col in ("formation_error", "coord_error", "coord_nominal", "neighbours"):
+        assert col in header
+    assert (out / "plots" / "coordination.png").stat().st_size > 10_000
