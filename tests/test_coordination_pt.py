@@ -186,3 +186,26 @@ def test_auv_path_tracking_coordination_decentralized_and_frp():
     s = series(c)
     assert s["disagreement"][-1] < 0.01
     assert np.max(s["formation_error_max"][s["t"] >= 60.0]) < 0.1
+
+
+def test_rotating_formation_6_21_6_22_is_tracked():
+    """A triangle about the straight baseline rotated by (6.22) from 0 to pi/2 between
+    t = 20 s and 40 s: the vehicles follow the moving slots and end rotated."""
+    def edit(d):
+        for v in d["vehicle"]:
+            v.pop("formation_offset", None)
+            v["tau0"] = 0.0
+        d["formation"].update({"pattern": "triangle", "spacing_m": 7.0, "l0_m": 5.0,
+                               "rotation_rad": [[0.0, 0.0], [20.0, 0.0],
+                                                [40.0, math.pi / 2]]})
+        d["defaults"]["gains"]["u_max_m_s"] = 2.5
+    m, res = run_example("ch6_triangle_3_unicycles.toml", edit=edit)
+    s = series(res)
+    assert np.max(s["formation_error_max"][(s["t"] >= 15.0) & (s["t"] < 20.0)]) < 0.05
+    assert np.max(s["formation_error_max"][s["t"] >= 50.0]) < 0.05
+    tel = res.telemetry
+    end = tel["t"] == tel["t"].max()
+    x1, y1 = tel["x"][end & (tel["id"] == 1)][0], tel["y"][end & (tel["id"] == 1)][0]
+    x2, y2 = tel["x"][end & (tel["id"] == 2)][0], tel["y"][end & (tel["id"] == 2)][0]
+    # l2 = [-5, 7] rotated by R(pi/2) of (6.22) = [[0, 1], [-1, 0]]: [7, 5] (baseline along x)
+    assert (x2 - x1, y2 - y1) == pytest.approx((7.0, 5.0), abs=0.05)
