@@ -23,6 +23,7 @@ made a path along x), :class:`PolynomialPath` (the S-path 5.65 with Tables 5.2 a
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -435,6 +436,9 @@ class WaypointPath(Path):
         self._sx = CubicSpline(self.knots, pts[:, 0], bc_type=bc)
         self._sy = CubicSpline(self.knots, pts[:, 1], bc_type=bc)
         self.closed = closed
+        self._cxs = [tuple(float(v) for v in col) for col in self._sx.c.T]
+        self._cys = [tuple(float(v) for v in col) for col in self._sy.c.T]
+        self._knots = [float(k) for k in self.knots]
         self.tau_min, self.tau_max = 0.0, float(self.knots[-1])
         if not closed:
             self.tau_min, self.tau_max = 0.0, float(self.knots[-1])
@@ -448,6 +452,25 @@ class WaypointPath(Path):
             d[k, 0] = self._sx(t, k)
             d[k, 1] = self._sy(t, k)
         return d
+
+    def scalar_derivatives(self, tau: float) -> tuple[float, ...]:
+        # The spline's own piecewise coefficients, evaluated with plain math (scipy's
+        # per-call overhead is ~10x the arithmetic). Outside the knots the end pieces
+        # extrapolate, as CubicSpline does.
+        if self.closed:
+            tau = tau % self.tau_max
+        knots = self._knots
+        i = min(max(bisect.bisect_right(knots, tau) - 1, 0), len(knots) - 2)
+        h = tau - knots[i]
+        out = []
+        for coeffs in (self._cxs[i], self._cys[i]):
+            a, b, c, d = coeffs            # p = a h^3 + b h^2 + c h + d
+            out.append((((a * h + b) * h + c) * h + d,
+                        (3.0 * a * h + 2.0 * b) * h + c,
+                        6.0 * a * h + 2.0 * b,
+                        6.0 * a))
+        (x0, x1, x2, x3), (y0, y1, y2, y3) = out
+        return (x0, y0, x1, y1, x2, y2, x3, y3, 0.0, 0.0)
 
 
 class OffsetPath(Path):

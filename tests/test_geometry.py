@@ -229,3 +229,12 @@ def test_scalar_derivatives_match_array_derivatives(path):
         d = path.derivatives(np.array(tau))
         expect = [float(d[k, j]) for k in range(5) for j in range(2)]
         np.testing.assert_allclose(path.scalar_derivatives(tau), expect, rtol=1e-7, atol=1e-9)
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_waypoint_scalar_derivatives_match_scipy(closed):
+    w = paths.WaypointPath([(0, 0), (20, 5), (40, -5), (60, 10), (70, 30)], closed=closed)
+    for tau in (0.0, 3.3, float(w.knots[2]), 55.0, w.tau_max - 1e-3):
+        d = w.derivatives(np.array(tau))
+        expect = [float(d[k, j]) for k in range(5) for j in range(2)]
+        np.testing.assert_allclose(w.scalar_derivatives(tau), expect, rtol=1e-9, atol=1e-9)
