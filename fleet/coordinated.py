@@ -231,7 +231,7 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
         Telemetry (contract columns plus the coordination columns) and the summary's
         extra figures (``coordination_summary``).
     """
-    from .sim import _BASE_COLUMNS, SimResult, VehicleRun
+    from .sim import SimResult, VehicleRun, rows_to_columns, run_figures
 
     spec: CoordinationSpec = mission.coordination
     dt = mission.sim.control_dt_s
@@ -364,24 +364,8 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
         for v in vehicles:
             v.run.world.step(v.run.command, dt)
     wall = time.perf_counter() - wall0
-    names = list(_BASE_COLUMNS)
-    for r in rows:
-        for key in r:
-            if key not in names:
-                names.append(key)
-    telemetry: dict[str, np.ndarray] = {}
-    for key in names:
-        if key == "mode":
-            telemetry[key] = np.array([r[key] for r in rows], dtype=object)
-        else:
-            telemetry[key] = np.array([r.get(key, math.nan) for r in rows], dtype=float)
-    telemetry["id"] = telemetry["id"].astype(int)
-    extra = {
-        "runner": "in-process",
-        "control_steps": n_steps,
-        "wall_time_s": wall,
-        "sim_seconds_per_wall_second": mission.duration_s / wall if wall > 0 else None,
-    }
+    telemetry = rows_to_columns(rows)
+    extra = run_figures(n_steps, wall, mission.duration_s)
     extra.update(coordination_summary(spec, vehicles, channel, series, mission.duration_s,
                                       telemetry))
     return SimResult(telemetry=telemetry, summary_extra=extra)

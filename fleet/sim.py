@@ -190,6 +190,13 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
         for run in runs:
             run.world.step(run.command, dt)
     wall = time.perf_counter() - wall0
+    return SimResult(telemetry=rows_to_columns(rows),
+                     summary_extra=run_figures(n_steps, wall, mission.duration_s))
+
+
+def rows_to_columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Log rows (one dict per vehicle per tick) to equal-length columns: the base columns
+    first, then any extra key in order of first appearance (missing cells are NaN)."""
     names = list(_BASE_COLUMNS)
     for r in rows:
         for key in r:
@@ -202,10 +209,14 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
         else:
             telemetry[key] = np.array([r.get(key, math.nan) for r in rows], dtype=float)
     telemetry["id"] = telemetry["id"].astype(int)
-    extra = {
+    return telemetry
+
+
+def run_figures(n_steps: int, wall_s: float, duration_s: float) -> dict[str, Any]:
+    """The in-process runner's own figures for summary.json."""
+    return {
         "runner": "in-process",
         "control_steps": n_steps,
-        "wall_time_s": wall,
-        "sim_seconds_per_wall_second": mission.duration_s / wall if wall > 0 else None,
+        "wall_time_s": wall_s,
+        "sim_seconds_per_wall_second": duration_s / wall_s if wall_s > 0 else None,
     }
-    return SimResult(telemetry=telemetry, summary_extra=extra)
