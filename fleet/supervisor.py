@@ -119,8 +119,9 @@ class RunOptions:
         Vehicle N listens on ``base_port + N``; None: free ports.
     restart : bool
         Restart a vehicle whose process exits or that stays lost.
-    restart_after_periods : float
-        Heartbeat periods a vehicle may stay LOST before it is restarted (``restart``).
+    restart_after_periods, restart_after_min_s : float
+        A vehicle LOST for longer than this many heartbeat periods and this many wall
+        seconds (a stall of a loaded machine is not a hang) is restarted (``restart``).
     max_restarts : int
         Restarts per vehicle before it is given up (marked failed; the others go on).
     heartbeat_timeout_s : float or None
@@ -144,6 +145,7 @@ class RunOptions:
     base_port: int | None = 14560
     restart: bool = False
     restart_after_periods: float = 5.0
+    restart_after_min_s: float = 2.0
     max_restarts: int = 3
     heartbeat_timeout_s: float | None = None
     lost_periods: float = 1.8
@@ -232,7 +234,8 @@ def toml_dumps(data: dict) -> str:
 # Telemetry from MAVLink
 # --------------------------------------------------------------------------------------
 class _Series:
-    __slots__ = ("pos", "att", "named", "nav", "servo", "mode", "start", "last_t", "pending")
+    __slots__ = ("pos", "att", "named", "nav", "servo", "mode", "start", "last_t", "pending",
+                 "sync", "segments")
 
     def __init__(self) -> None:
         self.pos: list[tuple] = []      # t, x, y, vn, ve
@@ -244,6 +247,8 @@ class _Series:
         self.start: list[tuple] = []    # (t_sim of start, mission time at start)
         self.last_t: float | None = None
         self.pending: tuple | None = None   # a HEARTBEAT's mode, until the next timed message
+        self.sync: list[tuple] = []     # (t_sim, wall at reception) of LOCAL_POSITION_NED
+        self.segments = 0               # process restarts seen (sim time went back)
 
 
 class TelemetryLog:
@@ -251,10 +256,11 @@ class TelemetryLog:
     callback), in the vehicle's simulation time; :meth:`resample` puts them on the
     mission's log grid of mission time."""
 
-    def __init__(self) -> None:
+    def __init__(self, speedup: float = 1.0) -> None:
         self._s: dict[int, _Series] = {}
         self._lock = threading.Lock()
         self.samples = 0
+        self.speedup = float(speedup)
 
     def series(self, vid: int) -> _Series:
         s = self._s.get(vid)
@@ -277,7 +283,10 @@ class TelemetryLog:
         else:
             t = s.last_t
         if mt == "LOCAL_POSITION_NED":
+            if s.sync and t < s.sync[-1][0] - 1e-6:
+                s.segments += 1
             s.pos.append((t, m.x, m.y, m.vx, m.vy))
+            s.sync.append((t, t_wall))
         elif mt == "ATTITUDE":
             s.att.append((t, m.yaw, m.yawspeed))
         elif mt == "NAMED_VALUE_FLOAT":
@@ -297,17 +306,81 @@ class TelemetryLog:
         (a restart adds a new segment)."""
         self.series(vid).start.append((t_sim, t_mission))
 
-    def mission_time(self, vid: int) -> float | None:
-        """The latest mission time reported by ``vid``."""
+    def mission_time(self, vid: int, now: bool = False) -> float | None:
+        """The latest mission time reported by ``vid`` (``now``: carried forward to this
+        instant at the speed-up, from the wall time its last position arrived)."""
         s = self._s.get(vid)
-        if s is None or not s.start or s.last_t is None:
-            return None
+        if s is None or not s.start or s.last_t is None or s.segments >= len(s.start):
+            return None             # not started, or a restarted process not started yet
         t0, tm0 = s.start[-1]
-        return tm0 + (s.last_t - t0)
+        tm = tm0 + (s.last_t - t0)
+        if now and s.sync:
+            t_last, wall = s.sync[-1]
+            tm = tm0 + (t_last - t0) + max(0.0, time.monotonic() - wall) * self.speedup
+        return tm
 
     # ------------------------------------------------------------------ resampling
-    def resample(self, vid: int, grid: np.ndarray) -> dict[str, np.ndarray]:
-        """Columns for vehicle ``vid`` on the mission-time ``grid`` (NaN where no data)."""
+    # ------------------------------------------------------------------ common clock
+    @staticmethod
+    def _split(samples: list[tuple]) -> list[list[tuple]]:
+        """Samples split by process (a restarted process's sim time starts again)."""
+        pieces: list[list[tuple]] = [[]]
+        last = -math.inf
+        for smp in samples:
+            if smp[0] is None:
+                continue
+            if smp[0] < last - 1e-6:
+                pieces.append([])
+            last = smp[0]
+            pieces[-1].append(smp)
+        return pieces
+
+    def _wall0(self, vid: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per process segment: sim times and the wall instant of sim time 0 there.
+
+        A paced vehicle runs ``t_sim = K (wall - wall0)``; each sample arrives a little
+        after its tick, so ``wall - t_sim / K`` over-estimates ``wall0`` by the
+        transport and scheduling delay. Its minimum over a sliding window of 1001 samples
+        (100 s of simulation at 10 Hz) is the estimate; the window follows a vehicle
+        whose pacing slips."""
+        s = self._s.get(vid)
+        out = []
+        if s is None:
+            return out
+        K = self.speedup if self.speedup > 0 else 1.0
+        for piece in self._split(s.sync):
+            if not piece:
+                out.append((np.array([]), np.array([])))
+                continue
+            ts = np.array([p[0] for p in piece], dtype=float)
+            w = np.array([p[1] for p in piece], dtype=float) - ts / K
+            h = 500
+            pad = np.concatenate([np.full(h, np.inf), w, np.full(h, np.inf)])
+            win = np.lib.stride_tricks.sliding_window_view(pad, 2 * h + 1)
+            out.append((ts, win.min(axis=1)))
+        return out
+
+    def start_wall(self, vid: int) -> float | None:
+        """Wall instant (``time.monotonic()``) of the vehicle's first start."""
+        s = self._s.get(vid)
+        segs = self._wall0(vid)
+        if s is None or not s.start or not segs or segs[0][0].size == 0:
+            return None
+        ts, w0 = segs[0]
+        t0 = s.start[0][0]
+        return float(np.interp(t0, ts, w0)) + t0 / (self.speedup or 1.0)
+
+    def resample(self, vid: int, grid: np.ndarray,
+                 wall_ref: float | None = None) -> dict[str, np.ndarray]:
+        """Columns for vehicle ``vid`` on the mission-time ``grid`` (NaN where no data).
+
+        Mission time is the fleet's clock ``K (wall - wall_ref)`` at the scheduled wall
+        instant of each sample's control period (``wall_ref``: the instant the fleet's
+        MISSION_START burst left; see :meth:`_wall0`), the clock the coordinated
+        vehicles stamp their records with, so that vehicles are compared at the same
+        instant even when they handled MISSION_START a few milliseconds apart. Without
+        ``wall_ref`` (or wall data) each vehicle's own start is its time 0.
+        """
         s = self._s.get(vid)
         n = grid.size
         nan = np.full(n, np.nan)
@@ -315,34 +388,30 @@ class TelemetryLog:
                                         "path_param", "coord_err", "mode", "armed")}
         if s is None or not s.start:
             return out
+        K = self.speedup if self.speedup > 0 else 1.0
+        walls = self._wall0(vid) if wall_ref is not None else []
 
         def segs(samples: list[tuple]) -> list[tuple[np.ndarray, list]]:
-            """Split samples by process segment (a sim-time drop starts a new one) and
-            convert to mission time."""
+            """Samples by process segment, on mission time."""
             if not samples:
                 return []
-            pieces: list[list[tuple]] = [[]]
-            last = -math.inf
-            for smp in samples:
-                if smp[0] is None:
-                    continue
-                if smp[0] < last - 1e-6:
-                    pieces.append([])
-                last = smp[0]
-                pieces[-1].append(smp)
             res = []
             starts = s.start
-            # segment i of the samples belongs to start i (restarts append a start each)
-            for i, piece in enumerate(pieces):
+            for i, piece in enumerate(self._split(samples)):
                 if not piece or i >= len(starts):
                     continue
-                t0, tm0 = starts[i] if len(starts) > i else starts[-1]
+                t0, tm0 = starts[i]
                 t = np.array([p[0] for p in piece], dtype=float)
                 if i > 0:       # a restart: its samples before its start are not the mission's
                     keep = t >= t0 - 1e-9
                     t = t[keep]
                     piece = [p for p, k in zip(piece, keep) if k]
-                res.append((tm0 + (t - t0), piece))
+                if i < len(walls) and walls[i][0].size:
+                    ts, w0 = walls[i]
+                    tm = t + K * (np.interp(t, ts, w0) - wall_ref)
+                else:
+                    tm = tm0 + (t - t0)
+                res.append((tm, piece))
             return res
 
         def interp(samples: list[tuple], col: int, angle: bool = False) -> np.ndarray:
@@ -466,9 +535,10 @@ class Supervisor:
         self.coordination = getattr(mission, "coordination", None)
         self.ids = [v.id for v in mission.vehicles]
         self.specs = {v.id: v for v in mission.vehicles}
-        self.log = TelemetryLog()
+        self.log = TelemetryLog(options.speedup)
         self.events: list[dict] = []
         self.records: dict[int, list[int]] = {}
+        self.w0_wall: float | None = None
         self.pids: dict[int, list[int]] = {}
         self._frp_seq = 0
         self.restarts: dict[int, int] = {vid: 0 for vid in self.ids}
@@ -621,16 +691,18 @@ class Supervisor:
         return out
 
     def _start(self, vids: list[int], t_mission: dict[int, float] | None = None) -> None:
-        """Start each vehicle (concurrently) and record the sim time of its start.
+        """Start the vehicles at once and record the sim time of each one's start.
 
-        One burst per vehicle, sent without waiting in between: the telemetry intervals
-        again (each stream's phase becomes the tick that handles it: at the start, the
-        samples fall on the mission's log grid), MISSION_START, REQUEST_MESSAGE(SYSTEM_TIME).
-        The last two are handled in the same service window (the vehicle may split a
-        burst across a control period, but not two datagrams in a row but rarely), so
-        SYSTEM_TIME carries the simulation time at which the law starts. Then the acknowledgements are collected; a missing one is resent
-        through the command protocol (the phase may then be off by a control period,
-        which the resampling absorbs).
+        Three tight loops from this one thread, without waiting in between (the vehicles
+        then start within microseconds of wall time of each other, plus the phase of
+        their control periods): the telemetry intervals again (each stream's phase
+        becomes the tick that handles it: at the start, the samples fall on the
+        mission's log grid), MISSION_START, REQUEST_MESSAGE(SYSTEM_TIME). A vehicle
+        handles its MISSION_START and the request that follows in the same service
+        window, so that SYSTEM_TIME (the one right behind the request's ACK) carries the
+        simulation time at which its law starts. Then the acknowledgements are
+        collected; a missing one is resent through the command protocol (the start time
+        is then read with a fresh request).
         """
         g = self.gcs
         streams = self._streams()
@@ -639,19 +711,31 @@ class Supervisor:
             p = list(p) + [0.0] * (7 - len(p))
             return mavlink.MAVLink_command_long_message(vid, 1, command, 0, *p)
 
-        def one(vid: int):
-            acks: dict[int, int] = {}
-            m = None
-            wanted = ("COMMAND_ACK", "SYSTEM_TIME")
-            with g.expect(vid, lambda x: x.get_type() in wanted) as w:
+        wanted = ("COMMAND_ACK", "SYSTEM_TIME")
+        with contextlib.ExitStack() as stack:
+            waiters = {vid: stack.enter_context(
+                g.expect(vid, lambda x: x.get_type() in wanted)) for vid in vids}
+            for vid in vids:
                 for mid, hz in streams:
                     us = -1.0 if hz is None else 1e6 / hz
                     g.send(vid, cmd(vid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mid), us))
+            # a restart's mission time: the fleet's clock as the MISSION_START leaves
+            t_cap = {vid: self.fleet_clock(exclude=vid) for vid in vids
+                     if (t_mission or {}).get(vid, 0.0) is None}
+            if self.w0_wall is None:
+                self.w0_wall = time.monotonic()     # mission time 0 of the fleet clock
+            for vid in vids:
                 g.send(vid, cmd(vid, mavlink.MAV_CMD_MISSION_START, 0.0, 0.0))
+            for vid in vids:
                 g.send(vid, cmd(vid, mavlink.MAV_CMD_REQUEST_MESSAGE,
                                 float(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME)))
+            deadline = time.monotonic() + 1.0 + 0.02 * len(vids)
+            got: dict[int, tuple] = {}
+            for vid in vids:
+                w = waiters[vid]
+                acks: dict[int, int] = {}
+                m = None
                 requested = False       # the SYSTEM_TIME that answers follows its ACK
-                deadline = time.monotonic() + 1.0
                 while time.monotonic() < deadline:
                     x = w.get(deadline - time.monotonic())
                     if x is None:
@@ -666,6 +750,10 @@ class Supervisor:
                     if m is not None and acks.get(mavlink.MAV_CMD_MISSION_START) is not None \
                             and acks.get(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0) >= len(streams):
                         break
+                got[vid] = (acks, m)
+
+        def finish(vid: int):
+            acks, m = got[vid]
             ms = acks.get(mavlink.MAV_CMD_MISSION_START)
             if ms is None or ms < 0:
                 m = None
@@ -676,12 +764,12 @@ class Supervisor:
             if m is None:
                 m = g.request_message(vid, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME)
             tm0 = (t_mission or {}).get(vid, 0.0)
-            if tm0 is None:         # a restart: the fleet's clock now (as the FRP says)
-                tm0 = self.fleet_clock(exclude=vid)
+            if tm0 is None:         # a restart: the fleet's clock at its start (the FRP's)
+                tm0 = t_cap[vid]
             self.log.mark_start(vid, m.time_boot_ms * 1e-3, tm0)
             return True
 
-        for vid, res in g.for_each(vids, one).items():
+        for vid, res in g.for_each(vids, finish).items():
             if isinstance(res, Exception):
                 raise RunError(f"start: {res}", vid)
 
@@ -797,12 +885,16 @@ class Supervisor:
         self._stop.set()
 
     def fleet_clock(self, exclude: int | None = None) -> float:
-        """The fleet's mission time now: the latest reported by a vehicle heard (the
-        clock the FRP records carry)."""
-        ts = [self.log.mission_time(v) for v in self.ids if v != exclude
+        """The fleet's mission time now, the clock the FRP records carry: K times the wall
+        time since the fleet's MISSION_START burst left (every vehicle's own clock starts
+        then, within the few milliseconds it takes to handle it). Before the start, the
+        latest mission time a vehicle reported."""
+        if self.w0_wall is not None:
+            return self.opt.speedup * (time.monotonic() - self.w0_wall)
+        ts = [self.log.mission_time(v, now=True) for v in self.ids if v != exclude
               and v not in self.dead and self.gcs.vehicle(v).state is LinkState.OK]
         ts = [t for t in ts if t is not None]
-        return max(ts) if ts else self.fleet_time()
+        return float(np.median(ts)) if ts else self.fleet_time()
 
     def _publish_frp(self) -> None:
         """The formation reference for rejoining vehicles: fleet clock and mean tau."""
@@ -864,6 +956,7 @@ class Supervisor:
                     if isinstance(r, Exception):
                         raise RunError(f"configuration: {r}", vid)
                 self._start(self.ids)
+                self._start_frp(stack)
                 self._event("started", None, f"mission started on {len(self.ids)} "
                                              f"vehicle(s) at speed-up {opt.speedup:g}")
                 self._supervise()
@@ -886,13 +979,35 @@ class Supervisor:
         t0 = time.monotonic()
         faults = sorted(opt.faults)
         tick = threading.Event()
-        next_frp = 0.0
+        self._supervise_loop(wall_limit, t0, faults, tick)
+
+    def _start_frp(self, stack: contextlib.ExitStack) -> None:
+        """Publish the fleet clock and mean path parameter (FRP records) twice per
+        second of simulation time from a thread (also while a restart blocks the
+        supervision loop), from the start burst on."""
+        if self.zenoh is None:
+            return
+        stop = threading.Event()
+        period = 0.5 / self.opt.speedup
+
+        def loop():
+            self._publish_frp()
+            while not stop.wait(period):
+                self._publish_frp()
+
+        th = threading.Thread(target=loop, name="fleet-frp", daemon=True)
+        th.start()
+
+        def halt():
+            stop.set()
+            th.join(2.0)
+        stack.callback(halt)
+
+    def _supervise_loop(self, wall_limit: float, t0: float, faults: list, tick) -> None:
+        opt, dur = self.opt, self.mission.duration_s
         while not self._stop.is_set():
             self._check_exits("run")
             t = self.fleet_time()
-            if time.monotonic() >= next_frp:
-                self._publish_frp()
-                next_frp = time.monotonic() + 0.5 / opt.speedup
             while faults and t >= faults[0][0]:
                 ft, vid, what = faults.pop(0)
                 v = self.launcher.vehicles[vid]
@@ -907,7 +1022,8 @@ class Supervisor:
                     if vid in self.dead:
                         continue
                     period = self.gcs.vehicle(vid).heartbeat_period_s()
-                    if time.monotonic() - since > opt.restart_after_periods * period:
+                    limit = max(opt.restart_after_periods * period, opt.restart_after_min_s)
+                    if time.monotonic() - since > limit:
                         self._restart(vid, "lost")
             live = [v for v in self.ids if v not in self.dead]
             if not live:
@@ -938,10 +1054,20 @@ class Supervisor:
         grid = np.arange(n + 1) * dt
         if grid[-1] < mission.duration_s - 1e-9:
             grid = np.append(grid, mission.duration_s)
-        per = {vid: self.log.resample(vid, grid) for vid in self.ids}
+        wall_ref = self.w0_wall if self.coordination is not None else None
+        per = {vid: self.log.resample(vid, grid, wall_ref) for vid in self.ids}
         geo = _Geometry(mission)
         cols: dict[str, list] = {}
-        taus = np.array([per[v]["path_param"] for v in self.ids])
+        # the logged parameter is the target's after the control step; the law's errors
+        # (and the in-process formation error) are at its parameter before the step: one
+        # control period of its rate earlier
+        pre = {}
+        for vid in self.ids:
+            tau = per[vid]["path_param"]
+            with np.errstate(all="ignore"):
+                rate = np.gradient(tau, grid) if grid.size > 1 else np.zeros(grid.size)
+            pre[vid] = tau - np.nan_to_num(rate) * mission.sim.control_dt_s
+        taus = np.array([pre[v] for v in self.ids])
         with np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             tau_mean = np.nanmean(taus, axis=0) if taus.size else np.array([])
@@ -950,11 +1076,7 @@ class Supervisor:
             ok = np.isfinite(c["x"]) & np.isfinite(c["psi"])
             k = np.flatnonzero(ok)
             spec = self.specs[vid]
-            # the logged parameter is the target's after the control step; the law's errors
-            # are at its parameter before the step: one control period of its rate earlier
-            tau = c["path_param"][k]
-            rate = np.gradient(tau, grid[k]) if k.size > 1 else np.zeros(k.size)
-            tau_pre = tau - np.nan_to_num(rate) * mission.sim.control_dt_s
+            tau_pre = pre[vid][k]
             xe, ye_geo, psie, fe = geo.errors(vid, spec, grid[k], c["x"][k], c["y"][k],
                                               c["psi"][k], c["beta"][k], tau_pre,
                                               tau_mean[k] if tau_mean.size else None)
@@ -979,7 +1101,7 @@ class Supervisor:
             if fe is not None:
                 block["formation_error"] = fe
                 block["dist_target"] = fe
-                block["coord_error"] = c["path_param"][k] - tau_mean[k]
+                block["coord_error"] = tau_pre - tau_mean[k]
             for key, val in block.items():
                 cols.setdefault(key, []).append(np.asarray(val))
         out: dict[str, np.ndarray] = {}

@@ -23,18 +23,23 @@ what this adds, for a mission with ``[formation]``:
   the coordination law (``autopilot.coordination``) gives the reference and the vehicle's
   own law runs on its formation path frozen at the current mission time
   (:meth:`fleet.formation.Formation.path`);
-- mission time, the clock of the records and of the formation, is the time since
-  MISSION_START plus ``--mission-time`` (0). Every vehicle starts within a control
-  period of the others (the supervisor starts them at once), so record times agree
-  across processes to that. A restarted vehicle (``--sync-frp``) takes the fleet's
-  clock at its MISSION_START from the supervisor's formation-reference records
-  (``fleet/<fleet>/frp``: the fleet's mission time and mean path parameter, published by
-  the supervisor twice per second of simulation time), and numbers its records above
-  anything its previous process can have sent, so that its neighbours accept them.
+- mission time, the clock of the records and of the formation, is the fleet's clock:
+  the supervisor's formation-reference records (``fleet/<fleet>/frp``, twice per second
+  of simulation time: the fleet's mission time and mean path parameter) carry
+  ``F = K (wall - W0)``, ``W0`` the instant the fleet's MISSION_START burst left, and each
+  control period is stamped with ``F`` at its scheduled wall instant
+  (:meth:`OnboardCoordination._clock`). So vehicles that handled their MISSION_START a
+  few milliseconds apart (hundreds of ms of simulation at K = 10 on a loaded machine)
+  still agree on the time, and a restarted vehicle joins the fleet's clock. Before the
+  first FRP record the clock is the time since MISSION_START plus ``--mission-time``. A
+  restarted vehicle numbers its records above anything its previous process can have
+  sent, so that its neighbours accept them.
 
-Differences from in-process, by construction: a record crosses zenoh in a few
-milliseconds of wall time, so it is heard about one control period later at speed-up 10
-(the prediction at the reference rate covers it); the channel's range limit is not
+Differences from in-process, by construction: a record crosses zenoh in well under a
+millisecond of wall time but is processed at the receiver's next control period, so it is
+one control period old where the in-process runner's is fresh (the prediction at the
+reference rate covers that); the vehicles' clocks start within a control period of each
+other (the supervisor sends every MISSION_START in one tight loop); the channel's range limit is not
 applied (a receiver does not know the sender's true position; loss, delay, jitter and the
 rate budget are); the rate budget and the Gilbert-Elliott state are per link as
 in-process.
@@ -50,9 +55,17 @@ import math
 import re
 import sys
 import threading
+import time
 from typing import Any, Sequence
 
-__all__ = ["main", "fleet_key", "OnboardCoordination"]
+__all__ = ["main", "fleet_key", "OnboardCoordination", "FLEET_MAX_LAG_S"]
+
+#: Pacing: how far (wall s) a coordinated vehicle may fall behind its schedule before it
+#: gives up catching up and re-anchors its clock. A lone SITL re-anchors after 0.25 s (it
+#: never sprints); in a fleet a re-anchored clock stays behind the others for good, which
+#: the coordination then sees as a permanent delay of K times the stall. So a vehicle of a
+#: fleet catches up (runs unpaced until it is back on schedule) after stalls up to this.
+FLEET_MAX_LAG_S = 10.0
 
 
 def fleet_key(name: str) -> str:
@@ -65,16 +78,20 @@ class OnboardCoordination:
     """The coordination layer around one vehicle's :class:`fleet.sim.VehicleRun`.
 
     Installed by replacing ``run.control``: in COORDINATED (armed) it runs the
-    coordinated step, otherwise the vehicle's ordinary loop.
+    coordinated step, otherwise the vehicle's ordinary loop. The vehicle's coordination
+    state is the in-process runner's own (:class:`fleet.coordinated._Coordinated`), and
+    :meth:`control` is the body of :func:`fleet.coordinated.run_coordinated`'s loop for
+    one vehicle, in the same order (send, deliver, coordinate, control), with zenoh in
+    place of the function call. Keep the two in step: the body should become one function
+    of ``fleet.coordinated`` that both call.
     """
 
     def __init__(self, run, mission, transport, *, mission_time0: float = 0.0,
                  index: int = 0, sync_frp: bool = False, speedup: float = 1.0) -> None:
         from autopilot.loop import Mode
         from comms.channel import AcousticChannel, ChannelConfig
-        from comms.coordination import NeighbourTable
 
-        from .coordinated import PredictMode
+        from .coordinated import PredictMode, _Coordinated
         from .sim import VehicleRun
 
         self.run = run
@@ -87,36 +104,31 @@ class OnboardCoordination:
         self._plain_control = VehicleRun.control.__get__(run)
         ch = self.spec.channel
         self.channel = AcousticChannel(ChannelConfig(ch.link), seed=int(mission.seed))
-        self.neighbour_ids = self.spec.graph.neighbours(self.vid)
-        self.table = NeighbourTable(self.vid, self.neighbour_ids)
-        self.predict = ch.predict
-        self.REFERENCE, self.SENDER = PredictMode.REFERENCE, PredictMode.SENDER
+        self.PredictMode = PredictMode
+        self._Coordinated = _Coordinated
         dt = mission.sim.control_dt_s
         period = ch.message_period_s if ch.message_period_s is not None else dt
         self.k_per = max(1, int(round(period / dt)))
         n = len(mission.vehicles)
         self.phase = int(round(index * self.k_per / n)) % self.k_per if ch.stagger else 0
-        self.law = None
-        self.ctrl = None
-        self.cmem = None
-        self.memory = None
-        self.tau_dot = 0.0
-        self.last = None
-        self.aux = 0.0
-        self.seq = 0
+        formation = self.spec.formation
+        self.static_path = (formation.path(self.vid, 0.0)
+                            if getattr(formation, "_static", False) else None)
+        self.v = None            # the _Coordinated state, made at MISSION_START
         self.k = 0
         self.sent = 0
-        self.decode_errors = 0
-        self.started_at = None
-        if self.t0 > 0:
-            # a restarted vehicle: its records must be newer (seq) than everything its
-            # previous process sent, at most one per message period since t = 0
-            self.seq = (int(self.t0 / (self.k_per * dt)) + 16) % 65536
+        self.send_errors = 0
         self._lock = threading.Lock()
         self._inbox: list = []
         self.sync_frp = sync_frp
         self.speedup = speedup
         self._frp: tuple[float, float] | None = None     # (record time s, wall at receipt)
+        from collections import deque
+
+        self._cs: deque = deque(maxlen=32)
+        self._c: float | None = None
+        self._w0 = math.inf
+        self._last_offer: dict[int, float] = {}
         run.control = self.control
 
     # records arrive on a zenoh thread
@@ -129,110 +141,146 @@ class OnboardCoordination:
         with self._lock:
             self._inbox.append(item)
 
-    def fleet_clock(self) -> float | None:
-        """The fleet's mission time now from the supervisor's last FRP record (None if
-        none heard): its time plus the wall time since, times the speed-up."""
-        import time
+    def _clock(self, t: float) -> float | None:
+        """Mission time of this control period on the fleet's clock (None before the
+        first FRP record).
 
-        frp = self._frp
-        if frp is None:
-            return None
-        return frp[0] + (time.monotonic() - frp[1]) * (self.speedup or 1.0)
+        The supervisor's FRP records carry the fleet clock ``F = K (wall - W0)`` (``W0``:
+        the instant the fleet's MISSION_START burst left). This period's scheduled wall
+        instant is ``w0 + t / K`` (``w0``: the wall instant of sim time 0, the minimum of
+        ``wall - t / K`` over the periods so far), so its mission time is
+        ``t + c`` with ``c = F_rec + K (w0 - wall_rec)``; transport delay only lowers a
+        sample of ``c``, so the largest of the last 32 is kept.
+        """
+        frp, self._frp = self._frp, None
+        if frp is not None and self.speedup > 0 and math.isfinite(self._w0):
+            self._cs.append(frp[0] + self.speedup * (self._w0 - frp[1]))
+            self._c = max(self._cs)
+        return None if self._c is None else t + self._c
 
-    def _init(self, t_mission: float, meas, path) -> None:
-        from autopilot.types import Reference
+    def _start(self, tm: float) -> None:
+        """A fresh coordination state at mission time ``tm`` (MISSION_START)."""
+        from dataclasses import replace
 
-        spec = self.spec
-        task = self.run.task
-        self.ctrl = task.controllers[self.mode]
-        self.law = spec.build_law(self.vid, self.ctrl)
-        self.cmem = self.law.init_memory(t_mission, spec.tau0)
-        g = spec.gains_obj()
-        speed0 = float(g.speed_m_s) if spec.law.is_pf else 1.0
-        omega0 = 1.0 if spec.law.is_pf else float(g.omega0)
-        ref0 = Reference(t=t_mission, u_d=speed0, tau_d=spec.tau0, tau_d_dot=omega0)
-        self.memory = self.ctrl.init_memory(meas, path, ref0, self.run.spec.tau0)
-        self.tau_dot = 0.0
-        self.last = None
-        self.aux = 0.0
-        self.k = int(round(self.t0 / self.mission.sim.control_dt_s))
+        run = self.run
+        # the in-process state object, on this vehicle's COORDINATED controller
+        task = run.task
+        v = self._Coordinated.__new__(self._Coordinated)
+        saved = run.task
+        run.task = replace(task, controllers={**task.controllers,
+                                              run.spec.mode: task.controllers[self.mode]})
+        try:
+            self._Coordinated.__init__(v, run, self.spec, self.mission)
+        finally:
+            run.task = saved
+        if tm != 0.0:
+            v.cmem = v.law.init_memory(tm, self.spec.tau0)
+        v.init(tm, self.spec)
+        dtc = self.mission.sim.control_dt_s
+        if tm > 0:
+            # a restarted vehicle: its records must be newer (seq) than everything its
+            # previous process sent, at most one per message period since t = 0
+            v.seq = (int(tm / (self.k_per * dtc)) + 16) % 65536
+        self.v = v
+        self.k = int(round(tm / dtc))
 
     def control(self, t: float, dt: float) -> None:
         from autopilot.coordination import Neighbour, OwnState
-        from comms.coordination import AUX_MAX, CoordRecord, RecordError, decode, encode, next_seq
+        from comms.coordination import CoordRecord, RecordError, decode, encode, next_seq
+
+        from .coordinated import _aux_clip
 
         run = self.run
         ls = run.loop_state
+        if self.speedup > 0:       # the wall instant of sim time 0 (its earliest estimate)
+            self._w0 = min(self._w0, time.monotonic() - t / self.speedup)
         if ls.mode is not self.mode:
+            self._clock(t)
             self._plain_control(t, dt)
             return
-        if not ls.started and self.sync_frp:
-            clock = self.fleet_clock()
-            if clock is not None:      # a rejoining vehicle takes the fleet's clock
-                self.t0 = clock
-                dtc = self.mission.sim.control_dt_s
-                self.seq = (int(self.t0 / (self.k_per * dtc)) + 16) % 65536
-        tm = self.t0 + (t - ls.t_mode_start)
-        meas = run.world.measure()
-        formation = self.spec.formation
-        path = formation.path(self.vid, tm)
+        tm_own = self._clock(t)
         if not ls.started:
-            self._init(tm, meas, path)
+            self._start(tm_own if self._c is not None else self.t0 + (t - ls.t_mode_start))
             run.loop_state = dataclasses.replace(ls, started=True)
-        law = self.law
-        # 1. send when due (the in-process runner's staggered schedule)
-        if self.k >= self.phase and (self.k - self.phase) % self.k_per == 0:
-            aux = self.aux if math.isfinite(self.aux) else 0.0
-            aux = max(-AUX_MAX, min(AUX_MAX, aux))
-            rec = CoordRecord.at(self.vid, self.seq, tm, float(self.memory.tau), aux)
-            try:
-                self.transport.publish(rec)
-                self.sent += 1
-            except Exception:  # noqa: BLE001 - a closed session must not stop the vehicle
-                pass
-            self.seq = next_seq(self.seq)
+        v = self.v
+        law = v.law
+        spec = self.spec
+        ch = spec.channel
+        tm = tm_own if self._c is not None else self.t0 + (t - run.loop_state.t_mode_start)
+        # 1. send when due (the in-process runner's staggered schedule and outages)
+        k = self.k
+        if (k - self.phase) % self.k_per == 0 and k >= self.phase:
+            if any(a <= tm < b for a, b in ch.outages):
+                v.outage_skipped += 1
+            else:
+                try:
+                    rec = CoordRecord.at(v.vid, v.seq, max(tm, 0.0), law.value(v.tau, v.cmem),
+                                         _aux_clip(v.aux))
+                    v.seq = next_seq(v.seq)
+                    v.broadcasts += 1
+                    self.transport.publish(rec)
+                    self.sent += 1
+                except Exception as exc:  # noqa: BLE001 - never stop the vehicle's loop
+                    self.send_errors += 1
+                    if self.send_errors == 1:
+                        print(f"fleet.vehicle_proc: vehicle {self.vid}: record not sent: "
+                              f"{exc}", file=sys.stderr, flush=True)
         # 2. what zenoh brought, through the channel model at this receiver
         with self._lock:
             inbox, self._inbox = self._inbox, []
         for item in inbox:
             rec = item.record
-            if rec.sender not in self.neighbour_ids:
+            j = rec.sender
+            if j not in v.neighbour_ids:
                 continue
-            self.channel.offer(min(rec.t_ms * 1e-3, tm), rec.sender, self.vid, item.payload, 0.0)
+            # offered at the sender's time: a record from a neighbour whose clock is ahead
+            # is delivered when this vehicle's clock gets there (never from its future)
+            t_send = max(rec.t_ms * 1e-3, self._last_offer.get(j, -math.inf))
+            self._last_offer[j] = t_send
+            self.channel.offer(t_send, j, self.vid, item.payload, 0.0)
         for d in self.channel.deliver(tm + 1e-9):
             try:
                 rec = decode(d.payload)
             except RecordError:
-                self.decode_errors += 1
+                v.decode_errors += 1
                 continue
-            self.table.update(rec, t_recv=max(d.t_delivered, tm))
-        # 3. neighbours as known now, the law, the vehicle's own law
+            v.table.update(rec, t_recv=max(d.t_delivered, tm))
+        # 3-4. coordinate and control (run_coordinated's body)
+        meas = run.world.measure()
+        tau_before = float(v.memory.tau)
+        path = (self.static_path if self.static_path is not None else
+                spec.formation.path(v.vid, tm, tau_before, law.reference_rate(tau_before)))
         nbs = {}
-        silence = self.spec.channel.silence_s
-        for j in self.neighbour_ids:
-            e = self.table.entry(j)
+        predict = ch.predict
+        for j in v.neighbour_ids:
+            e = v.table.entry(j)
             if e is None:
                 continue
             age = tm - e.t_s
-            if age > silence:
+            if age > ch.silence_s:
                 continue
-            if self.predict is self.REFERENCE:
+            if predict is self.PredictMode.REFERENCE:
                 val = e.value + law.reference_rate(e.value) * age
-            elif self.predict is self.SENDER:
+            elif predict is self.PredictMode.SENDER:
                 val = e.value + e.aux * age
             else:
                 val = e.value
-            nbs[j] = Neighbour(tau=val, aux=e.aux, age_s=age)
-        tau_before = float(self.memory.tau)
-        own = OwnState(tau=tau_before, tau_dot=self.tau_dot, last=self.last)
-        cout, self.cmem = law.step(tm, dt, own, nbs, path, self.cmem)
-        # the controller may have been changed by a parameter set
-        ctrl = run.task.controllers.get(self.mode, self.ctrl)
-        out, self.memory = ctrl.step(meas, path, cout.ref, self.memory, dt)
-        self.tau_dot = (float(out.path_param) - tau_before) / dt if dt > 0 else 0.0
-        self.last = out
-        self.aux = law.aux(out, self.tau_dot, cout.injected)
-        run.loop_state = dataclasses.replace(run.loop_state, memory=self.memory)
+            nbs[j] = Neighbour(val, e.aux, age)
+        v.n_fresh = len(nbs)
+        v.tau_t = tau_before
+        last = v.last
+        own = OwnState(tau_before, v.tau_dot, last, meas.beta,
+                       last.beta_dot if last is not None else 0.0, v.aux)
+        cout, v.cmem = law.step(tm, dt, own, nbs, path, v.cmem)
+        ctrl = run.task.controllers.get(self.mode, v.ctrl)   # a parameter set may change it
+        out, v.memory = ctrl.step(meas, path, cout.ref, v.memory, dt)
+        v.tau_dot = (out.path_param - tau_before) / dt if dt > 0 else 0.0
+        v.last = out
+        v.cout = cout
+        v.aux = law.aux(out, v.tau_dot, cout.injected)
+        if cout.nominal:
+            v.nominal_time += dt
+        run.loop_state = dataclasses.replace(run.loop_state, memory=v.memory)
         run.task = dataclasses.replace(run.task, path=path)
         run.actuate(meas, self.mode.name, out, (out.tau_u, out.tau_v, out.tau_r))
         self.k += 1
@@ -296,7 +344,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 speedup=args.speedup, home_deg=args.home,
                                 duration_s=args.duration, signing_key=key,
                                 mission_timeout_s=args.mission_timeout,
-                                mission_retries=args.mission_retries)
+                                mission_retries=args.mission_retries,
+                                max_lag_s=FLEET_MAX_LAG_S)
     except ValueError as exc:
         print(f"fleet.vehicle_proc: {exc}", file=sys.stderr)
         return 2
