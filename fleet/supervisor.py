@@ -794,8 +794,6 @@ class Supervisor:
         v.argv = _replace_arg(v.argv, "--mission", str(mfile))
         if self.coordination is not None:
             v.argv = _replace_arg(v.argv, "--mission-time", repr(t_mission))
-            if "--sync-frp" not in v.argv:
-                v.argv = v.argv + ["--sync-frp"]
         self.launcher.restart(vid)
         self.pids.setdefault(vid, []).append(v.pid)
         self.restarts[vid] += 1

@@ -87,7 +87,7 @@ class OnboardCoordination:
     """
 
     def __init__(self, run, mission, transport, *, mission_time0: float = 0.0,
-                 index: int = 0, sync_frp: bool = False, speedup: float = 1.0) -> None:
+                 index: int = 0, speedup: float = 1.0) -> None:
         from autopilot.loop import Mode
         from comms.channel import AcousticChannel, ChannelConfig
 
@@ -120,7 +120,6 @@ class OnboardCoordination:
         self.send_errors = 0
         self._lock = threading.Lock()
         self._inbox: list = []
-        self.sync_frp = sync_frp
         self.speedup = speedup
         self._frp: tuple[float, float] | None = None     # (record time s, wall at receipt)
         from collections import deque
@@ -299,10 +298,8 @@ def build_parser():
     p.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
                    help="zenoh endpoint to listen on (loopback), repeatable")
     p.add_argument("--mission-time", type=float, default=0.0, metavar="T",
-                   help="mission time at MISSION_START, s (a restarted vehicle's estimate)")
-    p.add_argument("--sync-frp", action="store_true",
-                   help="at MISSION_START take the mission time from the supervisor's "
-                        "formation-reference records (a rejoining vehicle)")
+                   help="mission time at MISSION_START until the first FRP record, s (a "
+                        "restarted vehicle's estimate)")
     return p
 
 
@@ -372,7 +369,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     with transport:
         coord = OnboardCoordination(setup.run, mission, transport,
                                     mission_time0=args.mission_time, index=index,
-                                    sync_frp=args.sync_frp, speedup=args.speedup)
+                                    speedup=args.speedup)
         try:
             sitl = Sitl(setup, settings)
         except OSError as exc:
