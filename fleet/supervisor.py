@@ -125,7 +125,7 @@ class RunOptions:
     max_restarts : int
         Restarts per vehicle before it is given up (marked failed; the others go on).
     heartbeat_timeout_s : float or None
-        Wall seconds to wait for the first heartbeats (None: 10 s + 1 s per vehicle).
+        Wall seconds to wait for the first heartbeats (None: 10 s + 2 s per vehicle).
     lost_periods : float
         Silence (heartbeat periods) after which a vehicle is LOST.
     live : bool or None
@@ -856,7 +856,7 @@ class Supervisor:
     def _hb_timeout(self, n: int) -> float:
         if self.opt.heartbeat_timeout_s is not None:
             return self.opt.heartbeat_timeout_s
-        return 10.0 + 1.0 * n
+        return 10.0 + 2.0 * n      # start-up: each process imports for ~1 s of CPU
 
     def _shutdown(self) -> None:
         """Disarm what is still heard, then stop every process."""

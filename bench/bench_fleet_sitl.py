@@ -1,0 +1,301 @@
+"""Fleets of SITL processes on this machine: how many hold real time, eight at speed-up
+10, and how many MAVLink messages per second the supervisor takes in.
+
+::
+
+    python bench/bench_fleet_sitl.py                       # all three
+    python bench/bench_fleet_sitl.py --only realtime --sizes 8,16,24,32,40 --duration 20
+    python bench/bench_fleet_sitl.py --only fast --fast-n 8 --fast-speedup 10 --fast-duration 120
+    python bench/bench_fleet_sitl.py --only intake --intake-seconds 3
+
+1. **Real time.** ``fleet run`` (``fleet.supervisor.Supervisor``) of N coordinated INFANTE
+   AUVs (one ``python -m fleet.vehicle_proc`` process each: SITL + zenoh peer + the
+   decentralized PF coordination law; 50 Hz control, 100 Hz physics, lanes 10 m apart on
+   a straight baseline, one record per vehicle per second, telemetry at 10 Hz) at
+   speed-up 1 for ``--duration`` s of mission time. A control step is *late* when it
+   ran more than one control period (20 ms) after its scheduled wall instant. Every
+   LOCAL_POSITION_NED (sent by the step itself, one step in five) is timed on arrival at
+   the supervisor: ``lateness = wall - (w0 + t_sim / K)``, ``w0`` the earliest
+   ``wall - t_sim / K`` of that vehicle (its pacing anchor). Reported: the share of late
+   steps over all vehicles, the 99th percentile lateness, the vehicles the supervisor
+   marked lost. The largest N with fewer than 1 % late steps is the figure.
+2. **Speed-up.** ``examples/fleet_survey8.toml`` (eight coordinated INFANTE AUVs) at
+   ``--fast-speedup`` for ``--fast-duration`` s of mission time: the achieved mission
+   seconds per wall second, the late share as above, and the final formation error.
+3. **Intake.** The supervisor's ground-station socket (``comms.gcs.GroundStation``) fed
+   by a separate blaster process sending LOCAL_POSITION_NED frames from 32 system ids as
+   fast as it can for ``--intake-seconds``: frames parsed and dispatched per second (and
+   the share the kernel dropped); plus the parse-and-dispatch rate without a socket.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def _mission(n: int, duration: float) -> str:
+    lanes = [10.0 * (k - (n - 1) / 2.0) for k in range(n)]
+    head = textwrap.dedent(f"""
+        [mission]
+        name = "bench-fleet-{n}"
+        duration_s = {duration}
+        seed = 0
+        [sim]
+        physics_dt_s = 0.01
+        control_rate_hz = 50
+        log_rate_hz = 10
+        plant = "dynamic"
+        [path]
+        type = "line"
+        [defaults]
+        model = "infante"
+        controller = "auv-pf"
+        actuation = "under"
+        [defaults.reference]
+        speed_m_s = 1.0
+        [formation]
+        law = "decentralized-pf"
+        [graph]
+        topology = "line"
+        [channel]
+        message_period_s = 1.0
+    """)
+    veh = "".join(f"""
+[[vehicle]]
+id = {k + 1}
+formation_offset = {{ lateral_m = {lat} }}
+start = {{ x = {-2.0 * (k % 3)}, y = {lat}, psi = 0.0, u = 0.5 }}
+""" for k, lat in enumerate(lanes))
+    return head + veh
+
+
+def _lateness(sup, K: float, dt: float) -> tuple[np.ndarray, int]:
+    lat = []
+    for vid in sup.ids:
+        s = sup.log.series(vid)
+        for piece in sup.log._split(s.sync):
+            if len(piece) < 2:
+                continue
+            t = np.array([p[0] for p in piece])
+            w = np.array([p[1] for p in piece])
+            start = s.start[0][0] if s.start else t[0]
+            keep = t >= start
+            t, w = t[keep], w[keep]
+            if t.size < 2:
+                continue
+            off = w - t / K
+            lat.append(off - off.min())
+    lat = np.concatenate(lat) if lat else np.array([])
+    return lat, int(np.sum(lat > dt / K))
+
+
+def run_fleet(mission_text: str, speedup: float, tag: str):
+    from fleet.mission import load_mission
+    from fleet.supervisor import RunOptions, Supervisor
+
+    with tempfile.TemporaryDirectory(prefix="bench-fleet-") as d:
+        p = Path(d) / f"{tag}.toml"
+        p.write_text(mission_text)
+        mission = load_mission(p)
+        n = len(mission.vehicles)
+        sup = Supervisor(mission, RunOptions(speedup=speedup, base_port=None, live=False,
+                                             tlogs=False, lost_periods=1.8,
+                                             heartbeat_timeout_s=20.0 + 3.0 * n),
+                         stream=open(os.devnull, "w"))
+        import resource
+
+        t0 = time.monotonic()
+        load0 = os.getloadavg()[0]
+        ru_c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        ru_s0 = resource.getrusage(resource.RUSAGE_SELF)
+        try:
+            res = sup.run()
+            err = None
+        except Exception as exc:  # noqa: BLE001 - a size that cannot run is a result
+            res, err = None, f"{type(exc).__name__}: {exc}"
+        wall = time.monotonic() - t0
+        load1 = os.getloadavg()[0]
+        ru_c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        ru_s1 = resource.getrusage(resource.RUSAGE_SELF)
+        cpu_children = (ru_c1.ru_utime + ru_c1.ru_stime) - (ru_c0.ru_utime + ru_c0.ru_stime)
+        cpu_self = (ru_s1.ru_utime + ru_s1.ru_stime) - (ru_s0.ru_utime + ru_s0.ru_stime)
+        lat, late = _lateness(sup, speedup, mission.sim.control_dt_s)
+        lost = sorted({e["vehicle"] for e in sup.events if e["kind"] == "lost"})
+        # mission seconds per wall second between the start burst and the last sample
+        ends = [sup.log.series(v).sync[-1][1] for v in sup.ids if sup.log.series(v).sync]
+        rate = (mission.duration_s / (max(ends) - sup.w0_wall)
+                if ends and sup.w0_wall is not None and max(ends) > sup.w0_wall else math.nan)
+        out = {"wall_s": wall, "late": late, "samples": int(lat.size),
+               "late_share": late / lat.size if lat.size else math.nan,
+               "p99_ms": float(np.percentile(lat, 99)) * 1e3 if lat.size else math.nan,
+               "lost": lost, "error": err, "load": (load0, load1),
+               "frames": sup.gcs.rx_frames if sup.gcs is not None else 0,
+               "t_run": None, "fe": None, "cpu_children_s": cpu_children, "rate": rate,
+               "dt_wall_ms": 1e3 * mission.sim.control_dt_s / speedup,
+               "cpu_supervisor_s": cpu_self, "n": len(sup.ids)}
+        if res is not None:
+            from fleet.report import compute_summary, merge_extra
+
+            summary = merge_extra(compute_summary(res.telemetry, mission), res.summary_extra)
+            c = summary["fleet"].get("coordination", {})
+            out["fe"] = c.get("final_formation_error_m")
+            out["t_run"] = mission.duration_s
+        sup.cleanup()
+        return out
+
+
+def bench_realtime(sizes: list[int], duration: float) -> None:
+    print(f"## Real time: N coordinated INFANTE AUVs at speed-up 1, {duration:g} s each")
+    print(f"`python bench/bench_fleet_sitl.py --only realtime --sizes "
+          f"{','.join(map(str, sizes))} --duration {duration:g}`\n")
+    print("| vehicles | late steps | p99 lateness | lost | CPU per vehicle | supervisor CPU | "
+          "wall s | load 1 min (before, after) |")
+    print("|---|---|---|---|---|---|---|---|")
+    best = None
+    for n in sizes:
+        r = run_fleet(_mission(n, duration), 1.0, f"rt{n}")
+        share = r["late_share"]
+        lost = ",".join(map(str, r["lost"])) or "-"
+        note = f" ({r['error']})" if r["error"] else ""
+        print(f"| {n} | {100 * share:.2f} % of {r['samples']} | {r['p99_ms']:.1f} ms | {lost} | "
+              f"{100 * r['cpu_children_s'] / n / r['wall_s']:.1f} % | "
+              f"{100 * r['cpu_supervisor_s'] / r['wall_s']:.1f} % | "
+              f"{r['wall_s']:.1f} | {r['load'][0]:.2f}, {r['load'][1]:.2f} |{note}", flush=True)
+        if r["error"] is None and share < 0.01:
+            best = n
+        elif best is not None:
+            break
+    print(f"\nlargest fleet at real time with < 1 % late control steps: {best}\n")
+
+
+def bench_fast(n: int, speedup: float, duration: float) -> None:
+    print(f"## Speed-up: examples/fleet_survey8.toml at speed-up {speedup:g}, "
+          f"{duration:g} s of mission time")
+    print(f"`python bench/bench_fleet_sitl.py --only fast --fast-n {n} --fast-speedup "
+          f"{speedup:g} --fast-duration {duration:g}`\n")
+    text = (ROOT / "examples" / "fleet_survey8.toml").read_text()
+    text = text.replace("duration_s = 1500.0", f"duration_s = {duration}")
+    if n != 8:
+        text = _mission(n, duration)
+    r = run_fleet(text, speedup, "fast")
+    print("| vehicles | speed-up asked | achieved (mission s per wall s) | start-up + run wall s | "
+          "p99 lateness | samples > 1 control period late | CPU per vehicle | supervisor CPU | "
+          "MAVLink frames/s in | final formation error |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    fe = f"{r['fe']:.3f} m" if r["fe"] is not None else "-"
+    print(f"| {n} | {speedup:g} | {r['rate']:.2f} | {r['wall_s']:.1f} | {r['p99_ms']:.1f} ms "
+          f"({r['p99_ms'] / r['dt_wall_ms']:.1f} periods of {r['dt_wall_ms']:.0f} ms) | "
+          f"{100 * r['late_share']:.1f} % of {r['samples']} | "
+          f"{100 * r['cpu_children_s'] / n / r['wall_s']:.1f} % | "
+          f"{100 * r['cpu_supervisor_s'] / r['wall_s']:.1f} % | "
+          f"{r['frames'] / r['wall_s']:.0f} | {fe} |" + (f" {r['error']}" if r["error"] else ""))
+    print("\n(lateness is timed on arrival at the supervisor, so it includes the supervisor's "
+          "own reception jitter of a few ms: at speed-up 10 a control period is 2 ms of wall "
+          "time, below what this measures; the achieved rate is the figure)")
+    print(f"\n(load 1 min before, after: {r['load'][0]:.2f}, {r['load'][1]:.2f})\n")
+
+
+_BLASTER = r"""
+import socket, sys, time
+sys.path.insert(0, {root!r})
+from pymavlink.dialects.v20 import common as m
+port, seconds = int(sys.argv[1]), float(sys.argv[2])
+frames = []
+for sid in range(1, 33):
+    mav = m.MAVLink(None, srcSystem=sid, srcComponent=1)
+    for k in range(8):
+        frames.append(m.MAVLink_local_position_ned_message(k * 100, 1.0, 2.0, 0, 1, 0, 0).pack(mav))
+        mav.seq = (mav.seq + 1) & 255
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+addr = ("127.0.0.1", port)
+n = 0
+end = time.monotonic() + seconds
+while time.monotonic() < end:
+    for f in frames:
+        s.sendto(f, addr)
+    n += len(frames)
+print(n)
+"""
+
+
+def bench_intake(seconds: float) -> None:
+    from pymavlink.dialects.v20 import common as m
+
+    from comms.gcs import GroundStation
+
+    print(f"## Supervisor MAVLink intake")
+    print(f"`python bench/bench_fleet_sitl.py --only intake --intake-seconds {seconds:g}`\n")
+    # parse and dispatch without a socket
+    bufs = []
+    for sid in range(1, 33):
+        mav = m.MAVLink(None, srcSystem=sid, srcComponent=1)
+        for k in range(64):
+            bufs.append(m.MAVLink_local_position_ned_message(k, 1, 2, 0, 1, 0, 0).pack(mav))
+            mav.seq = (mav.seq + 1) & 255
+    with GroundStation(range(1, 33)) as g:
+        t = time.perf_counter()
+        for _ in range(3):
+            for b in bufs:
+                g.handle_datagram(b)
+        direct = 3 * len(bufs) / (time.perf_counter() - t)
+    # through the socket, from another process
+    with GroundStation(range(1, 33), heartbeat_hz=1.0) as g:
+        port = g.address[1]
+        code = _BLASTER.format(root=str(ROOT))
+        t0 = time.monotonic()
+        n0 = g.rx_frames
+        p = subprocess.run([sys.executable, "-c", code, str(port), str(seconds)],
+                           capture_output=True, text=True, timeout=seconds + 60)
+        # let the receive thread finish what is queued
+        deadline = time.monotonic() + 2.0
+        last = -1
+        while g.rx_frames != last and time.monotonic() < deadline:
+            last = g.rx_frames
+            time.sleep(0.05)
+        wall = time.monotonic() - t0
+        got = g.rx_frames - n0
+    sent = int(p.stdout.strip() or 0)
+    print("| path | messages/s | note |")
+    print("|---|---|---|")
+    print(f"| parse + dispatch (`GroundStation.handle_datagram`, no socket) | {direct:,.0f} | "
+          "32 system ids, LOCAL_POSITION_NED |")
+    print(f"| UDP socket, receive thread, from a blaster process | {got / seconds:,.0f} | "
+          f"{sent:,} sent in {seconds:g} s, {got:,} handled ({100 * (1 - got / max(sent, 1)):.0f} % "
+          "dropped by the kernel when the sender outruns the receiver) |")
+    print()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", choices=("realtime", "fast", "intake"))
+    ap.add_argument("--sizes", default="8,16,24,32,40")
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--fast-n", type=int, default=8)
+    ap.add_argument("--fast-speedup", type=float, default=10.0)
+    ap.add_argument("--fast-duration", type=float, default=120.0)
+    ap.add_argument("--intake-seconds", type=float, default=3.0)
+    a = ap.parse_args(argv)
+    print(f"(load average at start: {os.getloadavg()[0]:.2f}; {os.cpu_count()} cores)\n")
+    if a.only in (None, "intake"):
+        bench_intake(a.intake_seconds)
+    if a.only in (None, "fast"):
+        bench_fast(a.fast_n, a.fast_speedup, a.fast_duration)
+    if a.only in (None, "realtime"):
+        bench_realtime([int(x) for x in a.sizes.split(",")], a.duration)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
