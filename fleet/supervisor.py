@@ -15,12 +15,14 @@
 3. **Upload.** Per vehicle, concurrently: the telemetry streams the report needs, at the
    mission's log rate (LOCAL_POSITION_NED, ATTITUDE, NAV_CONTROLLER_OUTPUT,
    NAMED_VALUE_FLOAT, SERVO_OUTPUT_RAW; the others it does not need are turned off);
-   the parameters: the vehicle's formation offset at t = 0 (``FORM_LAT_OFS``,
-   ``FORM_ALONG_OFS``) for an uncoordinated fleet with offsets, each read back. The path
-   itself is the mission's: every vehicle process loads the mission file and holds its
-   path from the start (a polynomial pipeline has no MAVLink mission-item form; for a
-   coordinated fleet the process builds its formation path, which changes in time).
-   ``fleet upload`` sends a waypoint or loiter path over the mission protocol instead.
+   the parameters: the mission's gains of the vehicle's law (``PF_*``, ``PT_*``, ``TT_*``,
+   and ``CO_*`` for the COORDINATED mode) and its cruise speed, each set with PARAM_SET
+   and confirmed from the echoed value (a vehicle started from another file would be
+   brought to the mission's values, and a refusal stops the run naming the parameter).
+   The path itself is the mission's: every vehicle process loads the mission file and
+   holds its path from the start (a polynomial pipeline has no MAVLink mission-item
+   form; for a coordinated fleet the process builds its formation path, which changes in
+   time). ``fleet upload`` sends a waypoint or loiter path over the mission protocol.
 4. **Arm and start.** Mode IDLE, arm (thrusters live, law not running yet), then
    MISSION_START to every vehicle at once, which enters the mission's mode (PF, PT, TT or
    COORDINATED). Mission time 0 of each vehicle is its simulation time at the start,
@@ -539,6 +541,7 @@ class Supervisor:
         self.events: list[dict] = []
         self.records: dict[int, list[int]] = {}
         self.w0_wall: float | None = None
+        self.params_set: dict[int, int] = {}
         self.pids: dict[int, list[int]] = {}
         self._frp_seq = 0
         self.restarts: dict[int, int] = {vid: 0 for vid in self.ids}
@@ -668,14 +671,56 @@ class Supervisor:
         g = self.gcs
         for mid, hz in self._streams():
             g.set_message_interval(vid, mid, hz)
-        if self.coordination is None:
-            off = _formation_offset(self.mission, vid)
-            if off is not None:
-                along, lat = off
-                g.param_set(vid, "FORM_LAT_OFS", float(lat))
-                g.param_set(vid, "FORM_ALONG_OFS", float(along))
+        n = self._upload_params(vid)
+        self.params_set[vid] = n
         g.set_mode(vid, Mode.IDLE)
         g.arm(vid)
+
+    def _mission_params(self, vid: int) -> dict[str, float]:
+        """The mission's settings of vehicle ``vid`` as its MAVLink parameters: the law's
+        gains (``<TT|PF|PT|CO>_<GAIN>``, docs/mavlink.md; an Enum by its index) and the
+        cruise speed."""
+        from vehicle_sim.sitl import MAX_SPEED_M_S, gain_param_name
+
+        spec = self.specs[vid]
+        out: dict[str, float] = {}
+        try:
+            gains = spec.build_controller().gains
+        except Exception:  # noqa: BLE001 - a law without gains: nothing to set
+            gains = None
+        modes = [spec.mode] + ([Mode.COORDINATED] if self.coordination is not None else [])
+        if gains is not None:
+            import dataclasses as _dc
+            import enum as _enum
+
+            for f in _dc.fields(gains):
+                v = getattr(gains, f.name)
+                if isinstance(v, _enum.Enum):
+                    v = float(list(type(v)).index(v))
+                elif isinstance(v, bool) or not isinstance(v, (int, float)) \
+                        or not math.isfinite(v):
+                    continue
+                for mode in modes:
+                    out[gain_param_name(mode, f.name)] = float(v)
+        speed = float(spec.reference.speed.value(0.0)[0])
+        if 0.05 <= speed <= MAX_SPEED_M_S:
+            out["CRUISE_SPEED"] = speed
+        return out
+
+    def _upload_params(self, vid: int) -> int:
+        """Set the mission's parameters on the vehicle, each confirmed from its echo
+        (PARAM_VALUE); returns how many were set. A parameter the vehicle does not have
+        (another law in another mode) is skipped; a refusal is an error naming it."""
+        g = self.gcs
+        have = g.param_list(vid)
+        n = 0
+        for name, value in self._mission_params(vid).items():
+            pv = have.get(name)
+            if pv is None:
+                continue
+            g.param_set(vid, name, value, pv.ptype)
+            n += 1
+        return n
 
     def _has_thrusters(self) -> bool:
         from .mission import PlantKind
@@ -1153,6 +1198,7 @@ class Supervisor:
         for vid in self.ids:
             link = g.vehicle(vid) if g is not None else None
             vehicles[vid] = {
+                "params_uploaded": self.params_set.get(vid),
                 "restarts": self.restarts[vid],
                 "pids": list(self.pids.get(vid, [])),
                 "lost_events": link.lost_count if link else None,
@@ -1262,12 +1308,6 @@ def _replace_arg(argv: list[str], flag: str, value: str) -> list[str]:
     else:
         out += [flag, value]
     return out
-
-
-def _formation_offset(mission, vid: int) -> tuple[float, float] | None:
-    """Constant (along, lateral) offset of ``vid`` at t = 0 when the mission has one but
-    no coordination; None otherwise."""
-    return None
 
 
 class _Geometry:

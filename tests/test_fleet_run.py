@@ -144,6 +144,7 @@ def test_pipeline_fleet_run_agrees_with_fleet_sim(tmp_path):
         assert v["messages_heard_by_supervisor"] > 0.9 * 130 * 50
         assert v["bytes_heard_by_supervisor"] == 16 * v["messages_heard_by_supervisor"]
         assert v["final_mode"] == "COORDINATED"
+        assert v["params_uploaded"] >= 10         # PF_* and CO_* gains, CRUISE_SPEED
     # the same telemetry contract as fleet sim, on the same log grid
     head_run = (run_dir / "telemetry.csv").read_text().splitlines()[0].split(",")
     head_sim = (sim_dir / "telemetry.csv").read_text().splitlines()[0].split(",")
