@@ -243,16 +243,26 @@ def _mode_name(custom_mode: int | None) -> str:
         return str(custom_mode)
 
 
-def status_rows(gcs, ids: Sequence[int], log=None) -> list[dict]:
-    """One row per vehicle from what the ground station last heard (JSON-ready)."""
+def status_rows(gcs, ids: Sequence[int], log=None, fleet_mean: bool = False) -> list[dict]:
+    """One row per vehicle from what the ground station last heard (JSON-ready).
+
+    ``coord_error`` is the vehicle's COORD_ERR (its reference minus its path parameter),
+    or with ``fleet_mean`` its path parameter minus the fleet's mean (a coordinated
+    fleet, whose vehicles' own reference is their own target)."""
     rows = []
     now = time.monotonic()
+    taus = [gcs.vehicle(v).named.get("PATH_TAU") for v in ids]
+    taus = [x for x in taus if x is not None and math.isfinite(x)]
+    mean = sum(taus) / len(taus) if taus else None
     for vid in ids:
         v = gcs.vehicle(vid)
         pos = v.get("LOCAL_POSITION_NED")
         nav = v.get("NAV_CONTROLLER_OUTPUT")
         tau = v.named.get("PATH_TAU")
         cerr = v.named.get("COORD_ERR")
+        if fleet_mean:
+            cerr = (tau - mean) if (tau is not None and mean is not None
+                                    and math.isfinite(tau)) else None
         q = v.link_quality()
         ago = v.last_heard_ago_s(now)
         t_mission = log.mission_time(vid) if log is not None else None

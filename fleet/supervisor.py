@@ -485,6 +485,7 @@ class LiveView:
         if not force and now - self._last < 0.25:
             return
         self._last = now
+        t_mission = min(t_mission, self.total)
         frac = min(1.0, max(0.0, t_mission / self.total)) if self.total > 0 else 1.0
         fill = int(round(frac * 30))
         bar = f"{self.label} [{'#' * fill}{'-' * (30 - fill)}] {100 * frac:5.1f}%  " \
@@ -1085,7 +1086,8 @@ class Supervisor:
     def _table(self) -> str:
         from .gcs_cli import format_status, status_rows
 
-        return format_status(status_rows(self.gcs, self.ids, self.log))
+        return format_status(status_rows(self.gcs, self.ids, self.log,
+                                         fleet_mean=self.coordination is not None))
 
     # ------------------------------------------------------------------ outputs
     def _telemetry(self) -> dict[str, np.ndarray]:
