@@ -35,6 +35,7 @@ vehicle that does not answer within ``--timeout`` is named as unreachable.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -701,10 +702,18 @@ def _cmd_launch(args) -> int:
     except MissionError as exc:
         _err("launch", str(exc))
         return EXIT_INVALID
-    if getattr(mission, "coordination", None) is not None:
-        print("fleet launch: note: the coordination law runs in 'fleet run'; launched "
-              "vehicles run their own law without coordination", file=sys.stderr)
     ids = [v.id for v in mission.vehicles]
+    coordinated = getattr(mission, "coordination", None) is not None
+    zenoh_ep = None
+    extra = None
+    if coordinated:
+        from .launcher import free_tcp_port
+
+        zenoh_ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+
+        def extra(vid: int) -> list[str]:
+            return ["--zenoh-connect", zenoh_ep, "--zenoh-listen",
+                    f"tcp/127.0.0.1:{free_tcp_port()}"]
     stop = threading.Event()
     why = {"sig": None}
 
@@ -716,11 +725,22 @@ def _cmd_launch(args) -> int:
     reg_path = None
     status = EXIT_OK
     try:
-        with FleetLauncher(mission.file, ids, speedup=args.speedup,
-                           base_port=args.base_port) as fl, \
-                GroundStation(fl.endpoints(), heartbeat_hz=max(1.0, args.speedup)) as gcs:
+        with contextlib.ExitStack() as stack:
+            if coordinated:         # the rendezvous of the vehicles' zenoh peers
+                from comms.zenoh_transport import CoordTransport
+
+                from .vehicle_proc import fleet_key
+
+                stack.enter_context(CoordTransport(
+                    fleet_key(mission.name), max(set(range(1, 251)) - set(ids)),
+                    listen=[zenoh_ep], hear_other_fleets=False))
+            fl = stack.enter_context(FleetLauncher(
+                mission.file, ids, speedup=args.speedup, base_port=args.base_port,
+                extra_args=extra, module="fleet.vehicle_proc" if coordinated else "vehicle_sim"))
+            gcs = stack.enter_context(GroundStation(fl.endpoints(),
+                                                    heartbeat_hz=max(1.0, args.speedup)))
             try:
-                gcs.wait_heartbeats(timeout=10.0 + len(ids),
+                gcs.wait_heartbeats(timeout=10.0 + 2.0 * len(ids),
                                     wake=lambda: _launch_check(fl))
             except UnreachableError as exc:
                 _err("launch", str(exc))
