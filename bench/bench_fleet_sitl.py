@@ -120,11 +120,37 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
         load0 = os.getloadavg()[0]
         ru_c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         ru_s0 = resource.getrusage(resource.RUSAGE_SELF)
+        import threading
+
+        samples: dict[int, list] = {}
+        stop = threading.Event()
+
+        def monitor():      # CPU of the vehicle processes while the mission runs
+            tick = os.sysconf("SC_CLK_TCK")
+            while not stop.wait(0.5):
+                if sup.w0_wall is None or sup.launcher is None:
+                    continue
+                now = time.monotonic()
+                for v in list(sup.launcher.vehicles.values()):
+                    try:
+                        f = open(f"/proc/{v.pid}/stat").read().rsplit(")", 1)[1].split()
+                    except (OSError, TypeError):
+                        continue
+                    c = (int(f[11]) + int(f[12])) / tick
+                    samples.setdefault(v.pid, []).append((now, c))
+
+        th = threading.Thread(target=monitor, daemon=True)
+        th.start()
         try:
             res = sup.run()
             err = None
         except Exception as exc:  # noqa: BLE001 - a size that cannot run is a result
             res, err = None, f"{type(exc).__name__}: {exc}"
+        stop.set()
+        th.join(2)
+        rates = [(v[-1][1] - v[1][1]) / (v[-1][0] - v[1][0]) for v in samples.values()
+                 if len(v) > 3 and v[-1][0] > v[1][0]]
+        cpu_run = float(np.mean(rates)) if rates else math.nan
         wall = time.monotonic() - t0
         load1 = os.getloadavg()[0]
         ru_c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -144,7 +170,7 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
                "frames": sup.gcs.rx_frames if sup.gcs is not None else 0,
                "t_run": None, "fe": None, "cpu_children_s": cpu_children, "rate": rate,
                "dt_wall_ms": 1e3 * mission.sim.control_dt_s / speedup,
-               "cpu_supervisor_s": cpu_self, "n": len(sup.ids)}
+               "cpu_supervisor_s": cpu_self, "n": len(sup.ids), "cpu_run": cpu_run}
         if res is not None:
             from fleet.report import compute_summary, merge_extra
 
@@ -160,8 +186,8 @@ def bench_realtime(sizes: list[int], duration: float) -> None:
     print(f"## Real time: N coordinated INFANTE AUVs at speed-up 1, {duration:g} s each")
     print(f"`python bench/bench_fleet_sitl.py --only realtime --sizes "
           f"{','.join(map(str, sizes))} --duration {duration:g}`\n")
-    print("| vehicles | late steps | p99 lateness | lost | CPU per vehicle | supervisor CPU | "
-          "wall s | load 1 min (before, after) |")
+    print("| vehicles | late steps | p99 lateness | lost | CPU per vehicle while running "
+          "(with start-up) | supervisor CPU | wall s | load 1 min (before, after) |")
     print("|---|---|---|---|---|---|---|---|")
     best = None
     for n in sizes:
@@ -170,7 +196,7 @@ def bench_realtime(sizes: list[int], duration: float) -> None:
         lost = ",".join(map(str, r["lost"])) or "-"
         note = f" ({r['error']})" if r["error"] else ""
         print(f"| {n} | {100 * share:.2f} % of {r['samples']} | {r['p99_ms']:.1f} ms | {lost} | "
-              f"{100 * r['cpu_children_s'] / n / r['wall_s']:.1f} % | "
+              f"{100 * r['cpu_run']:.1f} % ({100 * r['cpu_children_s'] / n / r['wall_s']:.1f} %) | "
               f"{100 * r['cpu_supervisor_s'] / r['wall_s']:.1f} % | "
               f"{r['wall_s']:.1f} | {r['load'][0]:.2f}, {r['load'][1]:.2f} |{note}", flush=True)
         if r["error"] is None and share < 0.01:
@@ -191,14 +217,14 @@ def bench_fast(n: int, speedup: float, duration: float) -> None:
         text = _mission(n, duration)
     r = run_fleet(text, speedup, "fast")
     print("| vehicles | speed-up asked | achieved (mission s per wall s) | start-up + run wall s | "
-          "p99 lateness | samples > 1 control period late | CPU per vehicle | supervisor CPU | "
-          "MAVLink frames/s in | final formation error |")
+          "p99 lateness | samples > 1 control period late | CPU per vehicle while running "
+          "(with start-up) | supervisor CPU | MAVLink frames/s in | final formation error |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     fe = f"{r['fe']:.3f} m" if r["fe"] is not None else "-"
     print(f"| {n} | {speedup:g} | {r['rate']:.2f} | {r['wall_s']:.1f} | {r['p99_ms']:.1f} ms "
           f"({r['p99_ms'] / r['dt_wall_ms']:.1f} periods of {r['dt_wall_ms']:.0f} ms) | "
           f"{100 * r['late_share']:.1f} % of {r['samples']} | "
-          f"{100 * r['cpu_children_s'] / n / r['wall_s']:.1f} % | "
+          f"{100 * r['cpu_run']:.1f} % ({100 * r['cpu_children_s'] / n / r['wall_s']:.1f} %) | "
           f"{100 * r['cpu_supervisor_s'] / r['wall_s']:.1f} % | "
           f"{r['frames'] / r['wall_s']:.0f} | {fe} |" + (f" {r['error']}" if r["error"] else ""))
     print("\n(lateness is timed on arrival at the supervisor, so it includes the supervisor's "
