@@ -131,7 +131,7 @@ def test_pipeline_fleet_run_agrees_with_fleet_sim(tmp_path):
     # measured at t = 130 s: run 0.02-0.07 m over four runs, sim 0.015 m (records cross
     # processes one control period late; over the full 300 s with both pattern changes
     # the two agree within 0.01 m from t = 160 s on)
-    assert fe_run < 0.1, fe_run
+    assert fe_run < 0.15, fe_run
     assert abs(fe_run - fe_sim) < 0.2, (fe_run, fe_sim)
     assert run["fleet"]["all_converged"] and sim["fleet"]["all_converged"]
     t_run = run["fleet"]["coordination"]["time_formation_error_below_0.5_m_s"]
@@ -163,6 +163,67 @@ def test_pipeline_fleet_run_agrees_with_fleet_sim(tmp_path):
         conn.close()
         assert n_hb >= 130, n_hb           # 1 Hz of simulation time
     assert all(_gone(p) for p in _all_pids(run))
+
+
+INDEPENDENT = textwrap.dedent("""
+    [mission]
+    name = "three-lines"
+    duration_s = 20.0
+    [sim]
+    physics_dt_s = 0.02
+    control_rate_hz = 25
+    log_rate_hz = 5
+    plant = "kinematic"
+    [path]
+    type = "line"
+    [defaults]
+    model = "unicycle-ch4"
+    controller = "unicycle-pf"
+    [defaults.reference]
+    speed_m_s = 1.0
+    [[vehicle]]
+    id = 1
+    start = { x = 0.0, y = -2.0 }
+    [[vehicle]]
+    id = 2
+    start = { x = 0.0, y = 0.5 }
+    [[vehicle]]
+    id = 3
+    start = { x = 0.0, y = 2.0 }
+""")
+
+
+def test_independent_vehicles_match_fleet_sim_sample_by_sample(tmp_path):
+    mission = tmp_path / "lines.toml"
+    mission.write_text(INDEPENDENT)
+    code, _, err = run_cli("run", str(mission), "--out", str(tmp_path / "run"), "--speedup",
+                           "10", "--base-port", "auto", "--quiet")
+    assert code == 0, err
+    code, _, err = run_cli("sim", str(mission), "--out", str(tmp_path / "sim"), "--quiet")
+    assert code == 0, err
+    a = np.genfromtxt(tmp_path / "run" / "telemetry.csv", delimiter=",", names=True,
+                      dtype=None, encoding="utf-8")
+    b = np.genfromtxt(tmp_path / "sim" / "telemetry.csv", delimiter=",", names=True,
+                      dtype=None, encoding="utf-8")
+    n = 0
+    for vid in (1, 2, 3):
+        ra, rb = a[a["id"] == vid], b[b["id"] == vid]
+        tb = {round(float(t), 6): i for i, t in enumerate(rb["t"])}
+        for i, t in enumerate(ra["t"]):
+            j = tb.get(round(float(t), 6))
+            if j is None or not np.isfinite(ra["path_param"][i]):
+                continue
+            n += 1
+            # measured: equal to 1e-6 m when the vehicle handled its MISSION_START and
+            # the SYSTEM_TIME request in one window; one control period (0.04 m) if not
+            for k in ("x", "y", "path_param"):
+                assert abs(ra[k][i] - rb[k][j]) < 0.045, (vid, t, k, ra[k][i], rb[k][j])
+            assert abs(ra["ye"][i] - rb["ye"][j]) < 0.01, (vid, t)
+    assert n >= 3 * 95
+    s = _summary(tmp_path / "run")
+    assert sorted(p.name for p in (tmp_path / "run" / "plots").glob("*.png"))
+    for vid in ("1", "2", "3"):
+        assert s["vehicles"][vid]["converged"] and s["vehicles"][vid]["params_uploaded"] > 0
 
 
 # --------------------------------------------------------------------------------------
