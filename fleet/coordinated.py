@@ -222,6 +222,50 @@ def _aux_clip(a: float) -> float:
     return max(-AUX_MAX, min(AUX_MAX, a))
 
 
+def coordinate_and_control(v: "_Coordinated", ctrl, meas, path, t: float, dt: float,
+                           silence_s: float, predict: "PredictMode"):
+    """One vehicle's coordination law and motion-control law for one control period.
+
+    The one copy of this step, used by the in-process runner (:func:`run_coordinated`) and
+    by the coordinated SITL process (``fleet.vehicle_proc``): neighbours' last records,
+    predicted forward to ``t`` (or dropped when older than ``silence_s``), feed the
+    coordination law, whose reference drives the vehicle's own law ``ctrl`` on ``path``.
+    Updates ``v``'s memories and bookkeeping; returns ``(ControlOutput, CoordOutput)``.
+    """
+    law = v.law
+    tau_before = float(v.memory.tau)
+    nbs: dict[int, Neighbour] = {}
+    entry = v.table.entry
+    for j in v.neighbour_ids:
+        e = entry(j)
+        if e is None:
+            continue
+        age = t - e.t_s
+        if age > silence_s:
+            continue
+        if predict is PredictMode.REFERENCE:
+            val = e.value + law.reference_rate(e.value) * age
+        elif predict is PredictMode.SENDER:
+            val = e.value + e.aux * age
+        else:
+            val = e.value
+        nbs[j] = Neighbour(val, e.aux, age)
+    v.n_fresh = len(nbs)
+    v.tau_t = tau_before
+    last = v.last
+    own = OwnState(tau_before, v.tau_dot, last, meas.beta,
+                   last.beta_dot if last is not None else 0.0, v.aux)
+    cout, v.cmem = law.step(t, dt, own, nbs, path, v.cmem)
+    out, v.memory = ctrl.step(meas, path, cout.ref, v.memory, dt)
+    v.tau_dot = (out.path_param - tau_before) / dt if dt > 0 else 0.0
+    v.last = out
+    v.cout = cout
+    v.aux = law.aux(out, v.tau_dot, cout.injected)
+    if cout.nominal:
+        v.nominal_time += dt
+    return out, cout
+
+
 def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = None):
     """Run a mission with a ``coordination`` spec (see the module doc).
 
@@ -298,36 +342,8 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
             tau_before = float(v.memory.tau)
             path = (static_paths[v.vid] if static_paths is not None
                     else formation.path(v.vid, t, tau_before, law.reference_rate(tau_before)))
-            nbs: dict[int, Neighbour] = {}
-            entry = v.table.entry
-            for j in v.neighbour_ids:
-                e = entry(j)
-                if e is None:
-                    continue
-                age = t - e.t_s
-                if age > silence:
-                    continue
-                if predict is PredictMode.REFERENCE:
-                    val = e.value + law.reference_rate(e.value) * age
-                elif predict is PredictMode.SENDER:
-                    val = e.value + e.aux * age
-                else:
-                    val = e.value
-                nbs[j] = Neighbour(val, e.aux, age)
-            v.n_fresh = len(nbs)
-            v.tau_t = tau_before
-            last = v.last
-            own = OwnState(tau_before, v.tau_dot, last, meas.beta,
-                           last.beta_dot if last is not None else 0.0, v.aux)
             frp_before = v.cmem.tau0
-            cout, v.cmem = law.step(t, dt, own, nbs, path, v.cmem)
-            out, v.memory = v.ctrl.step(meas, path, cout.ref, v.memory, dt)
-            v.tau_dot = (out.path_param - tau_before) / dt if dt > 0 else 0.0
-            v.last = out
-            v.cout = cout
-            v.aux = law.aux(out, v.tau_dot, cout.injected)
-            if cout.nominal:
-                v.nominal_time += dt
+            out, cout = coordinate_and_control(v, v.ctrl, meas, path, t, dt, silence, predict)
             v.u_d = cout.ref.u_d if pf else math.nan
             v.ref_param = tau_before if pf else frp_before
             run.actuate(meas, mode_name, out, (out.tau_u, out.tau_v, out.tau_r))

@@ -184,10 +184,9 @@ class OnboardCoordination:
         self.k = int(round(tm / dtc))
 
     def control(self, t: float, dt: float) -> None:
-        from autopilot.coordination import Neighbour, OwnState
         from comms.coordination import CoordRecord, RecordError, decode, encode, next_seq
 
-        from .coordinated import _aux_clip
+        from .coordinated import _aux_clip, coordinate_and_control
 
         run = self.run
         ls = run.loop_state
@@ -244,41 +243,13 @@ class OnboardCoordination:
                 v.decode_errors += 1
                 continue
             v.table.update(rec, t_recv=max(d.t_delivered, tm))
-        # 3-4. coordinate and control (run_coordinated's body)
+        # 3-4. coordinate and control (the same step as run_coordinated)
         meas = run.world.measure()
         tau_before = float(v.memory.tau)
         path = (self.static_path if self.static_path is not None else
                 spec.formation.path(v.vid, tm, tau_before, law.reference_rate(tau_before)))
-        nbs = {}
-        predict = ch.predict
-        for j in v.neighbour_ids:
-            e = v.table.entry(j)
-            if e is None:
-                continue
-            age = tm - e.t_s
-            if age > ch.silence_s:
-                continue
-            if predict is self.PredictMode.REFERENCE:
-                val = e.value + law.reference_rate(e.value) * age
-            elif predict is self.PredictMode.SENDER:
-                val = e.value + e.aux * age
-            else:
-                val = e.value
-            nbs[j] = Neighbour(val, e.aux, age)
-        v.n_fresh = len(nbs)
-        v.tau_t = tau_before
-        last = v.last
-        own = OwnState(tau_before, v.tau_dot, last, meas.beta,
-                       last.beta_dot if last is not None else 0.0, v.aux)
-        cout, v.cmem = law.step(tm, dt, own, nbs, path, v.cmem)
         ctrl = run.task.controllers.get(self.mode, v.ctrl)   # a parameter set may change it
-        out, v.memory = ctrl.step(meas, path, cout.ref, v.memory, dt)
-        v.tau_dot = (out.path_param - tau_before) / dt if dt > 0 else 0.0
-        v.last = out
-        v.cout = cout
-        v.aux = law.aux(out, v.tau_dot, cout.injected)
-        if cout.nominal:
-            v.nominal_time += dt
+        out, _ = coordinate_and_control(v, ctrl, meas, path, tm, dt, ch.silence_s, ch.predict)
         run.loop_state = dataclasses.replace(run.loop_state, memory=v.memory)
         run.task = dataclasses.replace(run.task, path=path)
         run.actuate(meas, self.mode.name, out, (out.tau_u, out.tau_v, out.tau_r))
