@@ -138,10 +138,12 @@ def test_pipeline_fleet_run_agrees_with_fleet_sim(tmp_path):
     t_sim = sim["fleet"]["coordination"]["time_formation_error_below_0.5_m_s"]
     assert abs(t_run - t_sim) < 5.0, (t_run, t_sim)
     assert run["run"]["runner"] == "sitl" and run["run"]["speedup"] == 10.0
-    # coordination records crossed zenoh: 16 bytes each, one per control period
+    # coordination records crossed zenoh: 16 bytes each, one per vehicle every 2 s of
+    # simulation time (the example's [channel] message_period_s): 8 B/s per vehicle
+    assert run["fleet"]["coordination"]["mean_bytes_per_s_per_vehicle"] <= 8.5
     for vid in ("1", "2", "3"):
         v = run["vehicles"][vid]
-        assert v["messages_heard_by_supervisor"] > 0.9 * 130 * 50
+        assert 0.9 * 130 / 2 < v["messages_heard_by_supervisor"] < 1.1 * 130 / 2 + 2
         assert v["bytes_heard_by_supervisor"] == 16 * v["messages_heard_by_supervisor"]
         assert v["final_mode"] == "COORDINATED"
         assert v["params_uploaded"] >= 10         # PF_* and CO_* gains, CRUISE_SPEED
