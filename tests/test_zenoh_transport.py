@@ -245,6 +245,25 @@ def test_in_process_queue_overflow_scope_and_frp():
             CoordTransport("gamma", 2, connect=[ep(port)]) as tx, \
             CoordTransport("delta", 3, connect=[ep(port)]) as other:
         assert rx.wait_for_peers(2, DEADLINE_S) and tx.wait_for_subscribers(DEADLINE_S)
+        # Warm-up: a put issued while zenoh is still declaring routes can be dropped (seen
+        # once in CI: 5 of 6 arrived), so first see one coord and one FRP record through,
+        # then count from a clean baseline.
+        seen = set()
+        sent = [0]
+
+        def routes_up():
+            tx.publish(CoordRecord.at(2, 900, 0.0, 1.0))
+            tx.publish_frp(CoordRecord.at(2, 900, 0.0, 1.0))
+            sent[0] += 2
+            seen.update(r.kind for r in rx.drain())
+            return seen >= {RecordKind.COORD, RecordKind.FRP}
+
+        assert poll_until(routes_up), seen
+        # the last warm-up puts may still be in flight: wait for all of them (or the ones
+        # lost before the routes were up to stay lost for a settle interval)
+        poll_until(lambda: rx.stats().received >= sent[0], deadline_s=1.0)
+        rx.drain()
+        base = rx.stats()
         for k in range(5):
             assert tx.publish(CoordRecord.at(2, k, float(k), 10.0 + k)) == 16
         tx.publish_frp(CoordRecord.at(2, 0, 5.0, 42.0, 0.5))
@@ -254,14 +273,15 @@ def test_in_process_queue_overflow_scope_and_frp():
             own = encode(CoordRecord.at(1, 0, 1.0, 666.0))
             assert poll_until(lambda: (inj.put(coord_key("gamma", 1), own),
                                        rx.stats().rejected[Reject.OWN_ID] >= 1)[1])
-        assert poll_until(lambda: rx.stats().received >= 6), rx.stats()
+        assert poll_until(lambda: rx.stats().received - base.received >= 6), rx.stats()
         st = rx.stats()
         kept = rx.drain()
-        assert st.received == 6 and st.received_bytes == 96
+        assert st.received - base.received == 6
+        assert st.received_bytes - base.received_bytes == 96
         # hear_other_fleets=False: delta's key never arrives; only the own-id echo(es)
         assert st.rejected_total == st.rejected[Reject.OWN_ID] >= 1
         # bounded queue: the two newest records were kept, the rest counted as overflow
-        assert len(kept) == 2 and st.overflow == 4
+        assert len(kept) == 2 and st.overflow - base.overflow == 4
         frp = [r for r in kept if r.kind is RecordKind.FRP]
         assert len(frp) == 1 and frp[0].record.value == 42.0 and frp[0].key == "fleet/gamma/frp"
         assert all(r.record.value != 666.0 for r in kept)
