@@ -266,25 +266,31 @@ def test_in_process_queue_overflow_scope_and_frp():
         base = rx.stats()
         for k in range(5):
             assert tx.publish(CoordRecord.at(2, k, float(k), 10.0 + k)) == 16
-        tx.publish_frp(CoordRecord.at(2, 0, 5.0, 42.0, 0.5))
         other.publish(CoordRecord.at(3, 0, 1.0, 666.0))  # other fleet: not subscribed to
         with zenoh.open(make_config(ZenohMode.PEER, [], [ep(port)], gossip=False)) as inj:
             # a record carrying rx's own id on its own key: an echo or an id clash
             own = encode(CoordRecord.at(1, 0, 1.0, 666.0))
             assert poll_until(lambda: (inj.put(coord_key("gamma", 1), own),
                                        rx.stats().rejected[Reject.OWN_ID] >= 1)[1])
-        assert poll_until(lambda: rx.stats().received - base.received >= 6), rx.stats()
+        assert poll_until(lambda: rx.stats().received - base.received >= 5), rx.stats()
         st = rx.stats()
         kept = rx.drain()
-        assert st.received - base.received == 6
-        assert st.received_bytes - base.received_bytes == 96
+        assert st.received - base.received == 5
+        assert st.received_bytes - base.received_bytes == 80
         # hear_other_fleets=False: delta's key never arrives; only the own-id echo(es)
         assert st.rejected_total == st.rejected[Reject.OWN_ID] >= 1
-        # bounded queue: the two newest records were kept, the rest counted as overflow
-        assert len(kept) == 2 and st.overflow - base.overflow == 4
-        frp = [r for r in kept if r.kind is RecordKind.FRP]
-        assert len(frp) == 1 and frp[0].record.value == 42.0 and frp[0].key == "fleet/gamma/frp"
+        # bounded queue: the two newest records (one publisher, one key: in order) were
+        # kept, the rest counted as overflow
+        assert len(kept) == 2 and st.overflow - base.overflow == 3
+        assert [r.record.value for r in kept] == [13.0, 14.0]
         assert all(r.record.value != 666.0 for r in kept)
+        # the formation reference point's key (ordering across keys is not guaranteed,
+        # hence on its own)
+        tx.publish_frp(CoordRecord.at(2, 0, 5.0, 42.0, 0.5))
+        frp = []
+        assert poll_until(lambda: frp.extend(r for r in rx.drain()
+                                              if r.kind is RecordKind.FRP) or bool(frp))
+        assert len(frp) == 1 and frp[0].record.value == 42.0 and frp[0].key == "fleet/gamma/frp"
         with pytest.raises(ValueError, match="record sender 1 is not this transport's vehicle id 2"):
             tx.publish(CoordRecord.at(1, 0, 0.0, 0.0))
     assert rx.closed and tx.closed
