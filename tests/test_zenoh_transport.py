@@ -108,15 +108,21 @@ def spawn():
 def wait_for(children, cond, what: str, deadline_s: float = DEADLINE_S) -> None:
     """Pump children's output until cond() holds; fail naming `what` at the deadline."""
     deadline = time.monotonic() + deadline_s
+    ended: set[int] = set()          # children whose stdout reached EOF (all read)
     while not cond():
         if time.monotonic() > deadline:
             diag = {c.proc.args[4] if len(c.proc.args) > 4 else "?": (c.events[-3:], c.stderr[-5:])
                     for c in children}
             pytest.fail(f"timed out waiting for {what}: {diag}")
-        for c in children:
-            if not c.pump(0.02) and not cond():
-                pytest.fail(f"child exited early while waiting for {what}: "
-                            f"rc={c.proc.poll()} stderr={''.join(c.stderr)[-2000:]}")
+        if len(ended) == len(children):
+            # every child has exited and all of its output is in: cond can no longer hold
+            c = children[-1]
+            pytest.fail(f"child exited early while waiting for {what}: "
+                        f"rc={[c.proc.poll() for c in children]} "
+                        f"stderr={''.join(c.stderr)[-2000:]}")
+        for i, c in enumerate(children):
+            if i not in ended and not c.pump(0.02):
+                ended.add(i)   # one child done (e.g. after its final line): pump the others
 
 
 def poll_until(cond, deadline_s: float = DEADLINE_S) -> bool:
