@@ -1081,6 +1081,13 @@ class Supervisor:
             if t >= dur - 1e-9 and all(
                     (self.log.mission_time(v) or 0.0) >= dur - 1e-9 for v in live
                     if self.gcs.vehicle(v).state is LinkState.OK):
+                # A vehicle that lags the fleet clock (a loaded machine) reports its
+                # last log ticks on that clock a little later: keep receiving for a few
+                # log periods of wall time so the telemetry grid is complete at t = dur.
+                grace_end = time.monotonic() + max(
+                    0.25, 3.0 * self.mission.sim.log_dt_s / opt.speedup)
+                while time.monotonic() < grace_end and not self._stop.is_set():
+                    tick.wait(0.02)
                 break
             if time.monotonic() - t0 > wall_limit:
                 raise RunError(f"the mission did not reach t = {dur:g} s within "
