@@ -131,7 +131,10 @@ def test_pipeline_fleet_run_agrees_with_fleet_sim(tmp_path):
     # measured at t = 130 s: run 0.02-0.07 m over four runs, sim 0.015 m (records cross
     # processes one control period late; over the full 300 s with both pattern changes
     # the two agree within 0.01 m from t = 160 s on)
-    assert fe_run < 0.15, fe_run
+    # with one record / 2 s (the example's acoustic-grade link) the fleet is still closing
+    # in at 130 s: measured 0.065 m on an idle machine, 0.151 m with three busy loops on
+    # the two cores; fleet sim 0.071 m
+    assert fe_run < 0.25, fe_run
     assert abs(fe_run - fe_sim) < 0.2, (fe_run, fe_sim)
     assert run["fleet"]["all_converged"] and sim["fleet"]["all_converged"]
     t_run = run["fleet"]["coordination"]["time_formation_error_below_0.5_m_s"]
