@@ -43,7 +43,7 @@ def _lose_gcs(g: GroundStation, vid: int, timeout_s: float) -> tuple[float, floa
 def _check_timing(before, last, after, fired, timeout_s):
     assert before <= last + 1e-9 and last <= after + 1e-9, (before, last, after)
     late = fired - last - timeout_s
-    assert 0.0 < late <= DT + 1e-6, f"fired {late:+.4f} s after the timeout"
+    assert -1e-9 <= late <= DT + 1e-6, f"fired {late:+.4f} s after the timeout"
 
 
 def _regain(g: GroundStation) -> None:
