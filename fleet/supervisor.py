@@ -551,6 +551,7 @@ class Supervisor:
         self._stop = threading.Event()
         self._done = False
         self._interrupt: str | None = None
+        self._supervising = False
         self._tmp = Path(tempfile.mkdtemp(prefix="fleet-run-"))
         self.tlog_dir = self._tmp / "tlogs"
         self.gcs: GroundStation | None = None
@@ -928,6 +929,16 @@ class Supervisor:
         self._interrupt = signal.Signals(signum).name
         self._stop.set()
 
+    def _sigint(self, signum, frame) -> None:
+        # While supervising, Ctrl-C only asks the loop to stop: a KeyboardInterrupt raised
+        # at an arbitrary point (inside a lock, a thread join) could leave the clean-up
+        # waiting on a lock; run() raises KeyboardInterrupt once everything is stopped.
+        # Before that (launch, configuration) it interrupts at once, as usual.
+        if self._supervising:
+            self._signal(signum, frame)
+        else:
+            raise KeyboardInterrupt
+
     def fleet_clock(self, exclude: int | None = None) -> float:
         """The fleet's mission time now, the clock the FRP records carry: K times the wall
         time since the fleet's MISSION_START burst left (every vehicle's own clock starts
@@ -978,8 +989,10 @@ class Supervisor:
         """
         mission, opt = self.mission, self.opt
         old_term = None
+        old_int = None
         if threading.current_thread() is threading.main_thread():
             old_term = signal.signal(signal.SIGTERM, self._signal)
+            old_int = signal.signal(signal.SIGINT, self._sigint)
         self.t_wall_start = time.monotonic()
         try:
             with contextlib.ExitStack() as stack:
@@ -1009,12 +1022,21 @@ class Supervisor:
                 self._start_frp(stack)
                 self._event("started", None, f"mission started on {len(self.ids)} "
                                              f"vehicle(s) at speed-up {opt.speedup:g}")
-                self._supervise()
-                self.view.draw(self._table(), self.fleet_time(), force=True)
+                self._supervising = True
+                try:
+                    self._supervise()
+                finally:
+                    self._supervising = False
+                if self._interrupt != "SIGINT":
+                    self.view.draw(self._table(), self.fleet_time(), force=True)
+            if self._interrupt == "SIGINT":
+                raise KeyboardInterrupt     # everything above has been stopped
             telemetry = self._telemetry()
         finally:
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
+            if old_int is not None:
+                signal.signal(signal.SIGINT, old_int)
             self.view.close()
         if self._interrupt == "SIGTERM":
             raise RunError("stopped by SIGTERM (every vehicle process was stopped)")
