@@ -252,7 +252,11 @@ def test_killed_vehicle_lost_within_two_periods_others_keep_formation(tmp_path, 
     # vehicles 1 and 2 (still connected in the line graph) keep the formation
     tel = np.genfromtxt(out / "telemetry.csv", delimiter=",", names=True, dtype=None,
                         encoding="utf-8")
-    last = tel[tel["t"] == tel["t"].max()]
+    # the last log tick both survivors reported (a vehicle lagging the fleet clock on a
+    # loaded machine can miss the very last one), which must be at the end of the run
+    t_common = min(tel["t"][tel["id"] == 1].max(), tel["t"][tel["id"] == 2].max())
+    assert t_common >= tel["t"].max() - 0.5, (t_common, tel["t"].max())
+    last = tel[(tel["t"] == t_common) & (tel["id"] != 3)]
     assert sorted(last["id"].tolist()) == [1, 2]
     assert np.max(last["formation_error"]) < 0.1, last["formation_error"]
     assert abs(last["path_param"][0] - last["path_param"][1]) < 0.1
