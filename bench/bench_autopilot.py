@@ -31,7 +31,7 @@ from autopilot.allocation import allocate, default_table  # noqa: E402
 from autopilot.auv_pf import AUVPathFollowing, AUVPFGains, YawRateLaw  # noqa: E402
 from autopilot.auv_pt import AUVPathTracking, AUVPTGains  # noqa: E402
 from autopilot.loop import LoopState, Mode, Task, loop_step  # noqa: E402
-from autopilot.models import INFANTE, SIRENE, UNICYCLE_CH4  # noqa: E402
+from autopilot.models import SIRENE, UNICYCLE_CH4  # noqa: E402
 from autopilot.paths import S_PATH_TABLE_5_2, PolynomialPath, Sinusoid  # noqa: E402
 from autopilot.types import Reference, VehicleState  # noqa: E402
 from autopilot.unicycle import UnicyclePT  # noqa: E402
@@ -39,14 +39,7 @@ from vehicle_sim.thrusters import ThrusterBank  # noqa: E402
 from vehicle_sim.world import SimVehicle  # noqa: E402
 
 
-def _time(fn, repeat: int, number: int) -> tuple[float, float, float]:
-    means = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        means.append((time.perf_counter() - t0) / number * 1e6)
-    return statistics.median(means), min(means), max(means)
+from _timing import time_calls as _time  # noqa: E402
 
 
 def sim_mission(duration_s: float) -> dict:

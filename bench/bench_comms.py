@@ -41,14 +41,7 @@ from comms.channel import (  # noqa: E402
 from comms.coordination import CoordRecord, NeighbourTable, decode, encode  # noqa: E402
 
 
-def _time(fn, repeat: int, number: int) -> tuple[float, float, float]:
-    means = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        means.append((time.perf_counter() - t0) / number * 1e6)
-    return statistics.median(means), min(means), max(means)
+from _timing import time_calls as _time  # noqa: E402
 
 
 def _line(name: str, fig: tuple[float, float, float], unit: str = "us") -> None:

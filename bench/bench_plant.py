@@ -13,9 +13,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import statistics
 import sys
-import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -30,14 +28,7 @@ from vehicle_sim.world import (  # noqa: E402
 )
 
 
-def _time(fn, repeat: int, number: int) -> tuple[float, float, float]:
-    means = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        means.append((time.perf_counter() - t0) / number * 1e6)
-    return statistics.median(means), min(means), max(means)
+from _timing import time_calls as _time  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
