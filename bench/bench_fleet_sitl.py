@@ -13,12 +13,16 @@
    decentralized PF coordination law; 50 Hz control, 100 Hz physics, lanes 10 m apart on
    a straight baseline, one record per vehicle per second, telemetry at 10 Hz) at
    speed-up 1 for ``--duration`` s of mission time. A control step is *late* when it
-   ran more than one control period (20 ms) after its scheduled wall instant. Every
-   LOCAL_POSITION_NED (sent by the step itself, one step in five) is timed on arrival at
-   the supervisor: ``lateness = wall - (w0 + t_sim / K)``, ``w0`` the earliest
-   ``wall - t_sim / K`` of that vehicle (its pacing anchor). Reported: the share of late
-   steps over all vehicles, the 99th percentile lateness, the vehicles the supervisor
-   marked lost. The largest N with fewer than 1 % late steps is the figure.
+   started more than one control period (20 ms) after its scheduled wall instant; each
+   vehicle counts its own (NAMED_VALUE_INT ``STEPS`` and ``LATE_STEPS``, 1 Hz), and the
+   figure is the share over all vehicles from mission start (within the 1 s of those
+   messages) to the end. The start-up before the mission (32 processes importing at
+   once) is not in it. A second, looser measure includes the supervisor's own reception
+   delay: every LOCAL_POSITION_NED (sent by the step itself, one step in five) is timed
+   on arrival at the supervisor, ``lateness = wall - (w0 + t_sim / K)``, ``w0`` the
+   earliest ``wall - t_sim / K`` of that vehicle (its pacing anchor). Also reported: the
+   99th percentile of that arrival lateness, the vehicles the supervisor marked lost.
+   The largest N with fewer than 1 % late control steps is the figure.
 2. **Speed-up.** ``examples/fleet_survey8.toml`` (eight coordinated INFANTE AUVs) at
    ``--fast-speedup`` for ``--fast-duration`` s of mission time: the achieved mission
    seconds per wall second, the late share as above, and the final formation error.
@@ -125,11 +129,24 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
         samples: dict[int, list] = {}
         stop = threading.Event()
 
+        steps0: dict[int, tuple[float, float]] = {}
+
+        def own_count(vid):   # the vehicle's own (STEPS, LATE_STEPS), NAMED_VALUE_INT
+            named = sup.gcs.vehicle(vid).named
+            if "STEPS" in named and "LATE_STEPS" in named:
+                return named["STEPS"], named["LATE_STEPS"]
+            return None
+
         def monitor():      # CPU of the vehicle processes while the mission runs
             tick = os.sysconf("SC_CLK_TCK")
             while not stop.wait(0.5):
                 if sup.w0_wall is None or sup.launcher is None:
                     continue
+                for vid in sup.ids:
+                    if vid not in steps0:
+                        c = own_count(vid)
+                        if c is not None:
+                            steps0[vid] = c
                 now = time.monotonic()
                 for v in list(sup.launcher.vehicles.values()):
                     try:
@@ -158,6 +175,12 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
         cpu_children = (ru_c1.ru_utime + ru_c1.ru_stime) - (ru_c0.ru_utime + ru_c0.ru_stime)
         cpu_self = (ru_s1.ru_utime + ru_s1.ru_stime) - (ru_s0.ru_utime + ru_s0.ru_stime)
         lat, late = _lateness(sup, speedup, mission.sim.control_dt_s)
+        own_steps = own_late = 0
+        for vid in sup.ids:
+            c1 = own_count(vid)
+            if c1 is not None and vid in steps0:
+                own_steps += c1[0] - steps0[vid][0]
+                own_late += c1[1] - steps0[vid][1]
         lost = sorted({e["vehicle"] for e in sup.events if e["kind"] == "lost"})
         # mission seconds per wall second between the start burst and the last sample
         ends = [sup.log.series(v).sync[-1][1] for v in sup.ids if sup.log.series(v).sync]
@@ -170,7 +193,9 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
                "frames": sup.gcs.rx_frames if sup.gcs is not None else 0,
                "t_run": None, "fe": None, "cpu_children_s": cpu_children, "rate": rate,
                "dt_wall_ms": 1e3 * mission.sim.control_dt_s / speedup,
-               "cpu_supervisor_s": cpu_self, "n": len(sup.ids), "cpu_run": cpu_run}
+               "cpu_supervisor_s": cpu_self, "n": len(sup.ids), "cpu_run": cpu_run,
+               "own_steps": own_steps, "own_late": own_late,
+               "own_share": own_late / own_steps if own_steps else math.nan}
         if res is not None:
             from fleet.report import compute_summary, merge_extra
 
@@ -186,16 +211,18 @@ def bench_realtime(sizes: list[int], duration: float) -> None:
     print(f"## Real time: N coordinated INFANTE AUVs at speed-up 1, {duration:g} s each")
     print(f"`python bench/bench_fleet_sitl.py --only realtime --sizes "
           f"{','.join(map(str, sizes))} --duration {duration:g}`\n")
-    print("| vehicles | late steps | p99 lateness | lost | CPU per vehicle while running "
+    print("| vehicles | late control steps (vehicles' own count) | late samples on arrival "
+          "at the supervisor | p99 arrival lateness | lost | CPU per vehicle while running "
           "(with start-up) | supervisor CPU | wall s | load 1 min (before, after) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     best = None
     for n in sizes:
         r = run_fleet(_mission(n, duration), 1.0, f"rt{n}")
-        share = r["late_share"]
+        share = r["own_share"]
         lost = ",".join(map(str, r["lost"])) or "-"
         note = f" ({r['error']})" if r["error"] else ""
-        print(f"| {n} | {100 * share:.2f} % of {r['samples']} | {r['p99_ms']:.1f} ms | {lost} | "
+        print(f"| {n} | {100 * share:.2f} % of {r['own_steps']:.0f} | "
+              f"{100 * r['late_share']:.2f} % of {r['samples']} | {r['p99_ms']:.1f} ms | {lost} | "
               f"{100 * r['cpu_run']:.1f} % ({100 * r['cpu_children_s'] / n / r['wall_s']:.1f} %) | "
               f"{100 * r['cpu_supervisor_s'] / r['wall_s']:.1f} % | "
               f"{r['wall_s']:.1f} | {r['load'][0]:.2f}, {r['load'][1]:.2f} |{note}", flush=True)
@@ -203,7 +230,8 @@ def bench_realtime(sizes: list[int], duration: float) -> None:
             best = n
         elif best is not None:
             break
-    print(f"\nlargest fleet at real time with < 1 % late control steps: {best}\n")
+    print(f"\nlargest fleet at real time with < 1 % late control steps (the vehicles' own "
+          f"count): {best}\n")
 
 
 def bench_fast(n: int, speedup: float, duration: float) -> None:
@@ -217,11 +245,13 @@ def bench_fast(n: int, speedup: float, duration: float) -> None:
         text = _mission(n, duration)
     r = run_fleet(text, speedup, "fast")
     print("| vehicles | speed-up asked | achieved (mission s per wall s) | start-up + run wall s | "
-          "p99 lateness | samples > 1 control period late | CPU per vehicle while running "
+          "late control steps (vehicles' own count) | p99 arrival lateness | samples > 1 "
+          "control period late on arrival | CPU per vehicle while running "
           "(with start-up) | supervisor CPU | MAVLink frames/s in | final formation error |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     fe = f"{r['fe']:.3f} m" if r["fe"] is not None else "-"
-    print(f"| {n} | {speedup:g} | {r['rate']:.2f} | {r['wall_s']:.1f} | {r['p99_ms']:.1f} ms "
+    print(f"| {n} | {speedup:g} | {r['rate']:.2f} | {r['wall_s']:.1f} | "
+          f"{100 * r['own_share']:.2f} % of {r['own_steps']:.0f} | {r['p99_ms']:.1f} ms "
           f"({r['p99_ms'] / r['dt_wall_ms']:.1f} periods of {r['dt_wall_ms']:.0f} ms) | "
           f"{100 * r['late_share']:.1f} % of {r['samples']} | "
           f"{100 * r['cpu_run']:.1f} % ({100 * r['cpu_children_s'] / n / r['wall_s']:.1f} %) | "

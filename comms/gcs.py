@@ -353,7 +353,9 @@ class VehicleLink:
     """What the ground station knows of one vehicle (updated by the receive thread).
 
     Times ending in ``_wall`` are ``time.monotonic()`` seconds. ``sim_time_s`` is the
-    vehicle's own clock (``time_boot_ms`` of its last timestamped message).
+    vehicle's own clock (``time_boot_ms`` of its last timestamped message). ``named`` holds
+    the last value of each NAMED_VALUE_FLOAT and NAMED_VALUE_INT by name (``PATH_TAU``,
+    ``FAILSAFE``, ``STEPS``, ``LATE_STEPS``, ...).
     """
 
     sysid: int
@@ -811,7 +813,7 @@ class GroundStation:
                         transition = (link.state, LinkState.OK)
                         link.state = LinkState.OK
                         link.lost_since_wall = None
-            elif mtype == "NAMED_VALUE_FLOAT":
+            elif mtype == "NAMED_VALUE_FLOAT" or mtype == "NAMED_VALUE_INT":
                 link.named[_text(m.name)] = m.value
             elif mtype == "STATUSTEXT":
                 self._statustext(link, m, now)

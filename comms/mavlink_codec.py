@@ -193,6 +193,10 @@ class VehicleSnapshot:
         SYS_STATUS errors_count1..4 (see docs/mavlink.md).
     failsafe_flags : int
         Latched failsafe bits (NAMED_VALUE_INT ``FAILSAFE``).
+    paced_steps, late_steps : int
+        Control periods run by the paced loop, and those of them that started more than
+        one control period after their scheduled wall instant (NAMED_VALUE_INT ``STEPS``,
+        ``LATE_STEPS``; both wrap at 2**31).
     """
 
     time_s: float
@@ -225,6 +229,8 @@ class VehicleSnapshot:
     errors_comm: int = 0
     errors_count: tuple[int, int, int, int] = (0, 0, 0, 0)
     failsafe_flags: int = 0
+    paced_steps: int = 0
+    late_steps: int = 0
 
 
 # --------------------------------------------------------------------------------------
@@ -390,8 +396,11 @@ def _named_floats(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
 
 
 def _named_ints(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
-    return [mavlink.MAVLink_named_value_int_message(time_boot_ms(s.time_s), b"FAILSAFE",
-                                                    int(s.failsafe_flags))]
+    t = time_boot_ms(s.time_s)
+    return [mavlink.MAVLink_named_value_int_message(t, b"FAILSAFE", int(s.failsafe_flags)),
+            mavlink.MAVLink_named_value_int_message(t, b"STEPS", int(s.paced_steps) % 2**31),
+            mavlink.MAVLink_named_value_int_message(t, b"LATE_STEPS",
+                                                    int(s.late_steps) % 2**31)]
 
 
 def _vfr_hud(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:

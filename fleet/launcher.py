@@ -310,7 +310,14 @@ class FleetLauncher:
         if v is not None:
             return v.port
         if self.base_port is None:
-            return free_udp_port(self.host)
+            # a free port no other vehicle of this launcher holds (the kernel may hand the
+            # same ephemeral port out twice once it is released)
+            taken = {v.port for v in self.vehicles.values()}
+            for _ in range(64):
+                port = free_udp_port(self.host)
+                if port not in taken:
+                    return port
+            raise LaunchError(vid, "no free UDP port found on " + self.host)
         return self.base_port + vid
 
     def argv(self, vid: int, port: int) -> list[str]:

@@ -51,7 +51,8 @@ def _regain(g: GroundStation) -> None:
     g.heartbeats = True
     g.heartbeat()
     g.wait_statustext("GCS heartbeat regained", timeout=3, since=n)
-    g.wait("NAMED_VALUE_INT", lambda m: not m.value & Failsafe.GCS_LOST, timeout=3)
+    g.wait("NAMED_VALUE_INT", lambda m: m.name == "FAILSAFE" and not m.value & Failsafe.GCS_LOST,
+           timeout=3)
 
 
 def test_gcs_loss_at_real_time_fires_within_one_period_and_warns_by_default():
@@ -134,7 +135,8 @@ def test_leaving_the_geofence_aborts_and_clears_when_back(gcs):
     st = gcs.wait("SYS_STATUS", timeout=3)
     assert st.onboard_control_sensors_present & M.MAV_SYS_STATUS_GEOFENCE
     assert not st.onboard_control_sensors_health & M.MAV_SYS_STATUS_GEOFENCE
-    gcs.wait("NAMED_VALUE_INT", lambda m: m.value & Failsafe.GEOFENCE, timeout=3)
+    gcs.wait("NAMED_VALUE_INT", lambda m: m.name == "FAILSAFE" and m.value & Failsafe.GEOFENCE,
+             timeout=3)
     pos = gcs.wait("LOCAL_POSITION_NED", timeout=3)
     assert pos.x ** 2 + pos.y ** 2 > 25.0 ** 2
     n = len(gcs.statustexts)
@@ -162,4 +164,6 @@ def test_thruster_saturation_is_reported_after_its_time_and_cleared(gcs):
     n = len(gcs.statustexts)
     gcs.param_set("PF_K4", 1.0)
     gcs.wait_statustext("Thruster saturation cleared", timeout=10, since=n)
-    gcs.wait("NAMED_VALUE_INT", lambda m: not m.value & Failsafe.THRUST_SATURATION, timeout=3)
+    gcs.wait("NAMED_VALUE_INT",
+             lambda m: m.name == "FAILSAFE" and not m.value & Failsafe.THRUST_SATURATION,
+             timeout=3)

@@ -176,3 +176,42 @@ def test_docs_list_every_parameter_with_its_default_and_every_stream_with_its_ra
         assert line is not None, f"stream {st.name} missing from docs/mavlink.md"
         rate = line.split("|")[2].strip().split()[0]
         assert float(rate) == st.default_hz, st.name
+
+
+def test_paced_loop_counts_the_control_periods_that_start_late():
+    """A 0.5 s stall of the wall clock at t = 0.4 s (step 20 of 50 at 50 Hz): the loop
+    runs behind until it has caught up (max_lag 10 s: no re-anchoring), and every period
+    that starts more than one period (20 ms) after its scheduled instant is counted, then
+    sent as NAMED_VALUE_INT STEPS / LATE_STEPS."""
+    import time
+
+    from comms.mavlink_codec import STREAM_BY_ID
+
+    jump = [0.0]
+
+    def clock():
+        return time.monotonic() + jump[0]
+
+    mission = parse_mission(default_mission(4))
+    setup = build_setup(mission, mission.vehicle(4), has_path=False)
+    s = Sitl(setup, SitlSettings(sysid=4, listen="udpin:127.0.0.1:0", speedup=1.0,
+                                 duration_s=1.0, max_lag_s=10.0), clock=clock)
+    plain_step = s.step
+
+    def step():
+        if s.k == 20:
+            jump[0] = 0.5
+        plain_step()
+
+    s.step = step
+    try:
+        assert s.run_loop() == 0
+    finally:
+        s.endpoint.close()
+    assert s.paced_steps == 50 and s.overruns == 0
+    # the periods at t = 0.40 .. 0.88 s start 500 - (t - 0.40) * 1000 ms late once the
+    # loop sprints (a fraction of a ms each): steps 21 .. ~43 are more than 20 ms late (~23)
+    assert 22 <= s.late_steps <= 27, s.late_steps
+    named = {m.name: m.value for m in
+             STREAM_BY_ID[M.MAVLINK_MSG_ID_NAMED_VALUE_INT].encode(s.snapshot(), None)}
+    assert named == {"FAILSAFE": 0, "STEPS": 50, "LATE_STEPS": s.late_steps}

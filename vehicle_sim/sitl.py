@@ -547,6 +547,8 @@ class Sitl:
         self.unsat_since: float | None = None
         self.overruns = 0
         self.load_permille = 0
+        self.paced_steps = 0      # control periods run by the paced loop (K > 0)
+        self.late_steps = 0       # ... that started more than one period after schedule
         self._stop = threading.Event()
         self._last_meas: VehicleState | None = None
         self.geo = LocalGeo(*settings.home_deg)
@@ -1069,7 +1071,10 @@ class Sitl:
         warm, which is most of the cost of a period at real time. Between the periods of a
         batch, up to 4 waiting datagrams are handled, so that a command arriving during a
         batch is not held until its end. When the loop is more than
-        ``max_lag_s`` late it re-anchors the schedule (``overruns``).
+        ``max_lag_s`` late it re-anchors the schedule (``overruns``). Every paced period
+        is counted (``paced_steps``), and so is every period that started more than one
+        control period (``dt / K`` of wall time) after its scheduled wall instant
+        (``late_steps``); both go out as NAMED_VALUE_INT ``STEPS`` and ``LATE_STEPS``.
         """
         K = self.settings.speedup
         clock = self._clock
@@ -1089,6 +1094,11 @@ class Sitl:
                     quantum, horizon = 0.0, self.t + 10 * self.dt
                 n = 0
                 while True:
+                    if K > 0:
+                        # late: started more than one control period after its instant
+                        self.paced_steps += 1
+                        if clock() - (wall0 + self.t / K) > self.dt / K:
+                            self.late_steps += 1
                     self.step()
                     n += 1
                     if dur is not None and self.t >= dur - 1e-9:
@@ -1205,7 +1215,8 @@ class Sitl:
             mission_mode=1 if in_mission else (2 if plan.path is not None else 0),
             sensors_present=present, sensors_enabled=enabled, sensors_health=health,
             load_permille=self.load_permille, errors_comm=cnt.errors_comm,
-            errors_count=cnt.errors_count(), failsafe_flags=int(self.flags))
+            errors_count=cnt.errors_count(), failsafe_flags=int(self.flags),
+            paced_steps=self.paced_steps, late_steps=self.late_steps)
 
 
 # --------------------------------------------------------------------------------------
