@@ -22,7 +22,8 @@
    on arrival at the supervisor, ``lateness = wall - (w0 + t_sim / K)``, ``w0`` the
    earliest ``wall - t_sim / K`` of that vehicle (its pacing anchor). Also reported: the
    99th percentile of that arrival lateness, the vehicles the supervisor marked lost.
-   The largest N with fewer than 1 % late control steps is the figure.
+   The largest N with fewer than 1 % late control steps and no vehicle marked lost by
+   the supervisor is the figure.
 2. **Speed-up.** ``examples/fleet_survey8.toml`` (eight coordinated INFANTE AUVs) at
    ``--fast-speedup`` for ``--fast-duration`` s of mission time: the achieved mission
    seconds per wall second, the late share as above, and the final formation error.
@@ -226,12 +227,12 @@ def bench_realtime(sizes: list[int], duration: float) -> None:
               f"{100 * r['cpu_run']:.1f} % ({100 * r['cpu_children_s'] / n / r['wall_s']:.1f} %) | "
               f"{100 * r['cpu_supervisor_s'] / r['wall_s']:.1f} % | "
               f"{r['wall_s']:.1f} | {r['load'][0]:.2f}, {r['load'][1]:.2f} |{note}", flush=True)
-        if r["error"] is None and share < 0.01:
+        if r["error"] is None and share < 0.01 and not r["lost"]:
             best = n
         elif best is not None:
             break
     print(f"\nlargest fleet at real time with < 1 % late control steps (the vehicles' own "
-          f"count): {best}\n")
+          f"count) and no vehicle marked lost: {best}\n")
 
 
 def bench_fast(n: int, speedup: float, duration: float) -> None:

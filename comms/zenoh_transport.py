@@ -32,7 +32,8 @@ here assumes one host.
 
 Receiving: the subscriptions are ``fleet/*/*/coord`` and ``fleet/*/frp`` (other fleets
 too, as an acoustic modem hears every fleet in range) or only this fleet's keys with
-``hear_other_fleets=False``. Own publications are not looped back
+``hear_other_fleets=False``, or only some vehicles' (``senders``: a vehicle's graph
+neighbours). Own publications are not looped back
 (``allowed_origin=REMOTE``). Every sample is classified (:class:`Reject`): a payload
 that does not decode (:class:`comms.coordination.RecordError`) is ``MALFORMED``, another
 fleet's key ``FOREIGN_FLEET``, a key whose vehicle segment is not an id ``BAD_KEY``, a
@@ -267,6 +268,12 @@ class CoordTransport:
     hear_other_fleets : bool
         Subscribe to every fleet's keys (and count the others' as FOREIGN_FLEET), as a
         shared acoustic medium would; False subscribes to this fleet's keys only.
+    senders : iterable of int, optional
+        Subscribe to the records of these vehicles of this fleet only (one subscription
+        each, ``fleet/<fleet>/<id>/coord``; plus the FRP), e.g. a vehicle's neighbours in
+        the communication graph. zenoh then routes nobody else's records to this session,
+        which keeps a large fleet's traffic at N x degree instead of N x N. None (default):
+        every vehicle's, as ``hear_other_fleets`` says.
     gossip, scouting_delay_ms
         See :func:`make_config`.
 
@@ -278,9 +285,12 @@ class CoordTransport:
                  connect: Sequence[str] = (), *, mode: ZenohMode = ZenohMode.PEER,
                  on_record: Callable[[Received], None] | None = None,
                  queue_size: int = 1024, hear_other_fleets: bool = True,
-                 gossip: bool = True, scouting_delay_ms: int = 100) -> None:
+                 gossip: bool = True, scouting_delay_ms: int = 100,
+                 senders: Iterable[int] | None = None) -> None:
         self.fleet = _check_fleet(fleet)
         self.vehicle_id = _check_id("vehicle_id", vehicle_id)
+        if senders is not None:
+            senders = sorted({_check_id("senders", j) for j in senders})
         if isinstance(queue_size, bool) or not isinstance(queue_size, int) or queue_size < 1:
             raise ValueError(f"queue_size = {queue_size!r}: expected an integer >= 1")
         if on_record is not None and not callable(on_record):
@@ -304,13 +314,13 @@ class CoordTransport:
         try:
             self._pub = self._session.declare_publisher(
                 self.key, congestion_control=zenoh.CongestionControl.DROP, express=True)
-            scope = "*" if hear_other_fleets else self.fleet
+            scope = "*" if hear_other_fleets and senders is None else self.fleet
+            keys = ([f"fleet/{scope}/*/coord"] if senders is None else
+                    [coord_key(self.fleet, j) for j in senders if j != self.vehicle_id])
             self._subs = [
-                self._session.declare_subscriber(f"fleet/{scope}/*/coord", self._on_sample,
-                                                 allowed_origin=zenoh.Locality.REMOTE),
-                self._session.declare_subscriber(f"fleet/{scope}/frp", self._on_sample,
-                                                 allowed_origin=zenoh.Locality.REMOTE),
-            ]
+                self._session.declare_subscriber(k, self._on_sample,
+                                                 allowed_origin=zenoh.Locality.REMOTE)
+                for k in keys + [f"fleet/{scope}/frp"]]
         except BaseException:
             self._session.close()
             raise

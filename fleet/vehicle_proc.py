@@ -46,7 +46,10 @@ in-process.
 
 Zenoh: one session per vehicle (peer mode, multicast scouting off, loopback endpoints),
 connected to the supervisor's listening endpoint; unicast gossip introduces the vehicles
-to each other (:mod:`comms.zenoh_transport`).
+to each other (:mod:`comms.zenoh_transport`). A vehicle subscribes to its graph
+neighbours' records only (and the FRP), so zenoh routes each record to the neighbours
+(and the supervisor), not to the whole fleet; records from anyone else would be dropped
+on arrival anyway.
 """
 from __future__ import annotations
 
@@ -333,7 +336,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         transport = CoordTransport(fleet_key(mission.name), args.id, listen=args.zenoh_listen,
                                    connect=args.zenoh_connect, on_record=on_record,
-                                   hear_other_fleets=False)
+                                   hear_other_fleets=False,
+                                   senders=mission.coordination.graph.neighbours(args.id))
     except Exception as exc:  # noqa: BLE001 - zenoh refuses the endpoints
         print(f"fleet.vehicle_proc: cannot open the zenoh session: {exc}", file=sys.stderr)
         return 1

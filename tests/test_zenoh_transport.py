@@ -303,6 +303,39 @@ def test_in_process_queue_overflow_scope_and_frp():
     rx.close()  # idempotent
 
 
+def test_senders_subscribes_to_the_given_vehicles_only():
+    """A vehicle subscribed to its neighbours (senders=[2]) gets 2's records and the FRP;
+    3's records (same fleet) are not routed to it at all: nothing arrives, nothing is
+    rejected."""
+    port = free_port()
+    with CoordTransport("nb", 1, [ep(port)], senders=[2, 1]) as rx, \
+            CoordTransport("nb", 2, connect=[ep(port)]) as two, \
+            CoordTransport("nb", 3, connect=[ep(port)]) as three:
+        assert rx.wait_for_peers(2, DEADLINE_S)
+        got = []
+
+        def heard_two():
+            two.publish(CoordRecord.at(2, 0, 0.0, 2.0))
+            three.publish(CoordRecord.at(3, 0, 0.0, 3.0))
+            two.publish_frp(CoordRecord.at(2, 0, 0.0, 7.0))
+            got.extend(rx.drain())
+            return {(r.kind, r.record.sender) for r in got} >= {
+                (RecordKind.COORD, 2), (RecordKind.FRP, 2)}
+
+        assert poll_until(heard_two), got
+        for k in range(1, 6):
+            three.publish(CoordRecord.at(3, k, float(k), 3.0))
+            two.publish(CoordRecord.at(2, k, float(k), 2.0))
+        assert poll_until(lambda: (got.extend(rx.drain()),
+                                   any(r.record.seq == 5 for r in got))[1])
+        time.sleep(0.1)
+        got.extend(rx.drain())
+        assert {r.record.sender for r in got} == {2}
+        assert rx.stats().rejected_total == 0
+    with pytest.raises(ValueError, match=r"senders = 0: expected a MAVLink system id"):
+        CoordTransport("nb", 1, senders=[0])
+
+
 @pytest.mark.parametrize("make,msg", [
     (lambda: coord_key("a/b", 1), r"fleet = 'a/b': expected 1\.\.64 characters"),
     (lambda: coord_key("a*", 1), r"fleet = 'a\*'"),
