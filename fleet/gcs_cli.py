@@ -707,13 +707,10 @@ def _cmd_launch(args) -> int:
     zenoh_ep = None
     extra = None
     if coordinated:
-        from .launcher import free_tcp_port
-
-        zenoh_ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+        from .launcher import VEHICLE_ZENOH_LISTEN
 
         def extra(vid: int) -> list[str]:
-            return ["--zenoh-connect", zenoh_ep, "--zenoh-listen",
-                    f"tcp/127.0.0.1:{free_tcp_port()}"]
+            return ["--zenoh-connect", zenoh_ep, "--zenoh-listen", VEHICLE_ZENOH_LISTEN]
     stop = threading.Event()
     why = {"sig": None}
 
@@ -727,13 +724,10 @@ def _cmd_launch(args) -> int:
     try:
         with contextlib.ExitStack() as stack:
             if coordinated:         # the rendezvous of the vehicles' zenoh peers
-                from comms.zenoh_transport import CoordTransport
+                from .launcher import open_rendezvous
 
-                from .vehicle_proc import fleet_key
-
-                stack.enter_context(CoordTransport(
-                    fleet_key(mission.name), max(set(range(1, 251)) - set(ids)),
-                    listen=[zenoh_ep], hear_other_fleets=False))
+                zt, zenoh_ep = open_rendezvous(mission.name, ids)
+                stack.enter_context(zt)
             fl = stack.enter_context(FleetLauncher(
                 mission.file, ids, speedup=args.speedup, base_port=args.base_port,
                 extra_args=extra, module="fleet.vehicle_proc" if coordinated else "vehicle_sim"))

@@ -46,6 +46,8 @@ __all__ = [
     "port_free",
     "free_udp_port",
     "free_tcp_port",
+    "open_rendezvous",
+    "VEHICLE_ZENOH_LISTEN",
     "sitl_supports",
 ]
 
@@ -102,6 +104,34 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 def free_tcp_port(host: str = "127.0.0.1") -> int:
     """A TCP port that was free a moment ago (zenoh endpoints)."""
     return _free_port(socket.SOCK_STREAM, host)
+
+
+#: what a coordinated vehicle listens on for zenoh: port 0, the kernel's choice at bind
+#: time (peers learn it by gossip). A port picked in advance can be taken meanwhile by
+#: one of the fleet's own outgoing TCP connections (a 32-vehicle mesh holds ~500).
+VEHICLE_ZENOH_LISTEN = "tcp/127.0.0.1:0"
+
+
+def open_rendezvous(fleet_name: str, ids: Iterable[int], *, on_record=None,
+                    host: str = "127.0.0.1", attempts: int = 5):
+    """The fleet's zenoh rendezvous: a :class:`comms.zenoh_transport.CoordTransport`
+    listening on a free loopback TCP port, under an id none of ``ids`` uses. Returns
+    ``(transport, endpoint)``; a port taken between the pick and the bind is retried
+    with another (``attempts`` in all; the last failure is raised)."""
+    from comms.zenoh_transport import CoordTransport
+
+    from .vehicle_proc import fleet_key
+
+    own = max(set(range(1, 251)) - set(ids))
+    for k in range(attempts):
+        endpoint = f"tcp/{host}:{free_tcp_port(host)}"
+        try:
+            return (CoordTransport(fleet_key(fleet_name), own, listen=[endpoint],
+                                   on_record=on_record, hear_other_fleets=False), endpoint)
+        except Exception:  # noqa: BLE001 - zenoh's bind error; try another port
+            if k == attempts - 1:
+                raise
+    raise AssertionError("unreachable")
 
 
 def sitl_supports(option: str) -> bool:

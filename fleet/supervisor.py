@@ -61,7 +61,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 import shutil
 import signal
 import sys
@@ -72,7 +71,7 @@ import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -80,7 +79,7 @@ from autopilot.loop import Mode
 from comms.gcs import (GcsError, GroundStation, LinkState, Timing, UnreachableError)
 from pymavlink.dialects.v20 import common as mavlink
 
-from .launcher import FleetLauncher, LaunchError, free_tcp_port, free_udp_port
+from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
 
 __all__ = [
     "RunOptions",
@@ -606,21 +605,15 @@ class Supervisor:
         args = ["--gcs", f"udpout:127.0.0.1:{self.gcs.address[1]}"]
         if self.coordination is not None:
             args += ["--zenoh-connect", self.zenoh_endpoint,
-                     "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"]
+                     "--zenoh-listen", VEHICLE_ZENOH_LISTEN]
         return args
 
     def _launch(self, stack: contextlib.ExitStack) -> None:
         mission = self.mission
         if self.coordination is not None:
-            from comms.zenoh_transport import CoordTransport
-
-            from .vehicle_proc import fleet_key
-
-            self.zenoh_endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-            own = max(set(range(1, 251)) - set(self.ids))
-            self.zenoh = stack.enter_context(CoordTransport(
-                fleet_key(mission.name), own, listen=[self.zenoh_endpoint],
-                on_record=self._on_record, hear_other_fleets=False))
+            zt, self.zenoh_endpoint = open_rendezvous(mission.name, self.ids,
+                                                      on_record=self._on_record)
+            self.zenoh = stack.enter_context(zt)
         period = 1.0 / self.opt.speedup          # vehicle heartbeat: 1 Hz of sim time
         self.gcs = stack.enter_context(GroundStation(
             self.ids, heartbeat_hz=max(1.0, self.opt.speedup),
@@ -987,7 +980,7 @@ class Supervisor:
         KeyboardInterrupt
             After a Ctrl-C (everything stopped first).
         """
-        mission, opt = self.mission, self.opt
+        opt = self.opt
         old_term = None
         old_int = None
         if threading.current_thread() is threading.main_thread():
@@ -1278,7 +1271,7 @@ class Supervisor:
         (disagreement and formation error on the log grid; messages as heard by the
         supervisor's zenoh session)."""
         spec = self.coordination
-        t_all, ids = tel["t"], tel["id"]
+        t_all = tel["t"]
         grid = np.unique(t_all)
         dis, fe_max = [], []
         for t in grid:
