@@ -50,7 +50,10 @@ ArduPilot does.
 Telemetry (:data:`comms.mavlink_codec.STREAMS`) is scheduled in simulation time:
 :meth:`VehicleEndpoint.send_due` is called by the vehicle's loop with its sim time;
 intervals are changed by MAV_CMD_SET_MESSAGE_INTERVAL (``param2``: interval in us of sim
-time, 0 = default, -1 = off).
+time, 0 = default, -1 = off). The frames due in one control period leave together, in one
+datagram (several if they exceed :attr:`VehicleEndpoint.MAX_TX_DATAGRAM_BYTES`), as
+ArduPilot's SITL sends them: one wake-up and one system call at each end instead of one
+per frame.
 """
 from __future__ import annotations
 
@@ -204,6 +207,7 @@ class LinkCounters:
     rx_bytes: int = 0
     rx_frames: int = 0
     tx_frames: int = 0
+    tx_datagrams: int = 0
     tx_bytes: int = 0
     tx_errors: int = 0
     ignored: int = 0
@@ -259,6 +263,9 @@ class VehicleEndpoint:
     """
 
     MAX_PEERS = 32
+    #: Telemetry due in one control period is sent as one datagram of up to this many
+    #: bytes (the UDP payload of a 1500-byte Ethernet MTU: never fragmented), or several.
+    MAX_TX_DATAGRAM_BYTES = 1472
     MAX_DATAGRAMS_PER_POLL = 256
     MIN_DATAGRAMS_LATE = 16
     #: Longer datagrams are dropped unparsed (one bad frame): 16 frames of the longest
@@ -363,11 +370,13 @@ class VehicleEndpoint:
         tx.seq = (tx.seq + 1) & 0xFF
         return buf
 
-    def _sendto(self, buf: bytes, addr) -> None:
+    def _sendto(self, buf: bytes, addr, frames: int = 1) -> None:
         try:
             self.sock.sendto(buf, addr)
-            self.counters.tx_frames += 1
-            self.counters.tx_bytes += len(buf)
+            c = self.counters
+            c.tx_frames += frames
+            c.tx_datagrams += 1
+            c.tx_bytes += len(buf)
         except OSError:
             self.counters.tx_errors += 1   # e.g. ECONNREFUSED from a closed peer port
 
@@ -416,12 +425,26 @@ class VehicleEndpoint:
                 need_nav=mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT in due)
         else:
             snap = self.handler.snapshot()
-        n = 0
-        for mid in due:
-            for m in STREAM_BY_ID[mid].encode(snap, self.geo):
-                self.broadcast(m, peers)
-                n += 1
-        return n
+        # the frames of one period go out together, as few datagrams as fit
+        # MAX_TX_DATAGRAM_BYTES (one, at the default rates): MAVLink over UDP is a byte
+        # stream cut into datagrams, and every ground station parses several frames per
+        # datagram (ArduPilot's SITL sends them so too)
+        bufs = [self._pack(m) for mid in due for m in STREAM_BY_ID[mid].encode(snap, self.geo)]
+        limit = self.MAX_TX_DATAGRAM_BYTES
+        start, size = 0, 0
+        for k, b in enumerate(bufs):
+            if size and size + len(b) > limit:
+                self._send_joined(bufs, start, k, peers)
+                start, size = k, 0
+            size += len(b)
+        if bufs:
+            self._send_joined(bufs, start, len(bufs), peers)
+        return len(bufs)
+
+    def _send_joined(self, bufs: list, i: int, j: int, peers) -> None:
+        data = bufs[i] if j - i == 1 else b"".join(bufs[i:j])
+        for p in peers:
+            self._sendto(data, p, j - i)
 
     def _update_next_any(self) -> None:
         nxt = [self._next_due[m] for m, iv in self.interval_s.items() if iv is not None]

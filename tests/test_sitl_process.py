@@ -108,6 +108,55 @@ def test_gcs_udpout_is_pushed_to_without_speaking_first():
             assert ack.result == mavlink.MAV_RESULT_ACCEPTED
 
 
+def test_telemetry_of_one_period_shares_a_datagram_and_pymavlink_mavutil_reads_it():
+    """A plain socket sees the frames of one period in one datagram (<= 1472 bytes);
+    pymavlink's own UDP link (``mavutil``, what MAVProxy uses) reads every frame of them:
+    over 2 s of sim time at speed-up 5, ATTITUDE and LOCAL_POSITION_NED at 10 Hz."""
+    import socket
+    from collections import Counter
+
+    from pymavlink import mavutil
+
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.bind(("127.0.0.1", 0))
+    raw.settimeout(5.0)
+    mport = free_udp_port()
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{mport}", source_system=255)
+    try:
+        with SitlProcess(12, "--gcs", f"udpout:127.0.0.1:{raw.getsockname()[1]}",
+                         "--gcs", f"udpout:127.0.0.1:{mport}", speedup=5.0):
+            parser = mavlink.MAVLink(None)
+            sizes, per = [], []
+            while len(sizes) < 30:
+                data = raw.recv(65535)
+                msgs = parser.parse_buffer(data) or []
+                sizes.append(len(data))
+                per.append(len(msgs))
+            assert max(sizes) <= 1472
+            assert max(per) >= 5, per        # a 10 Hz period: ATTITUDE, LPN, GPI, NCO, ...
+            counts, t0, t1 = Counter(), None, None
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                m = conn.recv_match(blocking=True, timeout=1.0)
+                if m is None or m.get_srcSystem() != 12:
+                    continue
+                if m.get_type() == "SYSTEM_TIME":
+                    if t0 is None:
+                        t0 = m.time_boot_ms
+                        continue
+                    if m.time_boot_ms >= t0 + 2000:
+                        t1 = m.time_boot_ms
+                        break
+                if t0 is not None:
+                    counts[m.get_type()] += 1
+            assert t1 is not None, counts
+            assert 19 <= counts["ATTITUDE"] <= 21 and 19 <= counts["LOCAL_POSITION_NED"] <= 21, \
+                counts
+    finally:
+        raw.close()
+        conn.close()
+
+
 def _run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vehicle_sim", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=30)
