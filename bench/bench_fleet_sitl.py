@@ -26,7 +26,11 @@
    the supervisor is the figure.
 2. **Speed-up.** ``examples/fleet_survey8.toml`` (eight coordinated INFANTE AUVs) at
    ``--fast-speedup`` for ``--fast-duration`` s of mission time: the achieved mission
-   seconds per wall second, the late share as above, and the final formation error.
+   seconds per wall second (each vehicle's simulated seconds over the wall seconds
+   between its first and last in-mission samples; the slowest vehicle is the figure),
+   the fleet's (the mission's duration over the wall time from the supervisor's
+   MISSION_START burst to the instant the last vehicle reached the mission's end), the
+   late shares as above, and the final formation error.
 3. **Intake.** The supervisor's ground-station socket (``comms.gcs.GroundStation``) fed
    by a separate blaster process sending LOCAL_POSITION_NED frames from 32 system ids as
    fast as it can for ``--intake-seconds``: frames parsed and dispatched per second (and
@@ -183,16 +187,33 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
                 own_steps += c1[0] - steps0[vid][0]
                 own_late += c1[1] - steps0[vid][1]
         lost = sorted({e["vehicle"] for e in sup.events if e["kind"] == "lost"})
-        # mission seconds per wall second between the start burst and the last sample
-        ends = [sup.log.series(v).sync[-1][1] for v in sup.ids if sup.log.series(v).sync]
-        rate = (mission.duration_s / (max(ends) - sup.w0_wall)
-                if ends and sup.w0_wall is not None and max(ends) > sup.w0_wall else math.nan)
+        # mission seconds per wall second: each vehicle's sim time over the wall time of
+        # arrival of its samples within the mission (start to duration), the slowest
+        # vehicle's; and the fleet's, from the start burst to the last vehicle's last
+        # in-mission sample
+        rates, ends = [], []
+        for vid in sup.ids:
+            s = sup.log.series(vid)
+            if not s.start or not s.sync:
+                continue
+            t_start = s.start[0][0]
+            inside = [(t, w) for t, w in s.sync
+                      if t_start <= t <= t_start + mission.duration_s + 1e-6]
+            if len(inside) >= 2 and inside[-1][1] > inside[0][1]:
+                rates.append((inside[-1][0] - inside[0][0]) / (inside[-1][1] - inside[0][1]))
+                ends.append(inside[-1][1] - (t_start + mission.duration_s - inside[-1][0])
+                            / speedup)
+        rate = min(rates) if rates else math.nan
+        rate_fleet = (mission.duration_s / (max(ends) - sup.w0_wall)
+                      if ends and sup.w0_wall is not None and max(ends) > sup.w0_wall
+                      else math.nan)
         out = {"wall_s": wall, "late": late, "samples": int(lat.size),
                "late_share": late / lat.size if lat.size else math.nan,
                "p99_ms": float(np.percentile(lat, 99)) * 1e3 if lat.size else math.nan,
                "lost": lost, "error": err, "load": (load0, load1),
                "frames": sup.gcs.rx_frames if sup.gcs is not None else 0,
                "t_run": None, "fe": None, "cpu_children_s": cpu_children, "rate": rate,
+               "rate_fleet": rate_fleet,
                "dt_wall_ms": 1e3 * mission.sim.control_dt_s / speedup,
                "cpu_supervisor_s": cpu_self, "n": len(sup.ids), "cpu_run": cpu_run,
                "own_steps": own_steps, "own_late": own_late,
@@ -245,13 +266,14 @@ def bench_fast(n: int, speedup: float, duration: float) -> None:
     if n != 8:
         text = _mission(n, duration)
     r = run_fleet(text, speedup, "fast")
-    print("| vehicles | speed-up asked | achieved (mission s per wall s) | start-up + run wall s | "
+    print("| vehicles | speed-up asked | achieved (mission s per wall s; slowest vehicle) | "
+          "fleet (mission s over wall s from the start burst) | start-up + run wall s | "
           "late control steps (vehicles' own count) | p99 arrival lateness | samples > 1 "
           "control period late on arrival | CPU per vehicle while running "
           "(with start-up) | supervisor CPU | MAVLink frames/s in | final formation error |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     fe = f"{r['fe']:.3f} m" if r["fe"] is not None else "-"
-    print(f"| {n} | {speedup:g} | {r['rate']:.2f} | {r['wall_s']:.1f} | "
+    print(f"| {n} | {speedup:g} | {r['rate']:.2f} | {r['rate_fleet']:.2f} | {r['wall_s']:.1f} | "
           f"{100 * r['own_share']:.2f} % of {r['own_steps']:.0f} | {r['p99_ms']:.1f} ms "
           f"({r['p99_ms'] / r['dt_wall_ms']:.1f} periods of {r['dt_wall_ms']:.0f} ms) | "
           f"{100 * r['late_share']:.1f} % of {r['samples']} | "
