@@ -4,8 +4,8 @@
 ::
 
     python bench/bench_fleet_sitl.py                       # all three
-    python bench/bench_fleet_sitl.py --only realtime --sizes 8,16,24,32,40 --duration 20
-    python bench/bench_fleet_sitl.py --only fast --fast-n 8 --fast-speedup 10 --fast-duration 120
+    python bench/bench_fleet_sitl.py --only realtime --sizes 8,16,24,32,40,48 --duration 20
+    python bench/bench_fleet_sitl.py --only fast --fast-n 8 --fast-speedups 10,15,20 --fast-wall 12
     python bench/bench_fleet_sitl.py --only intake --intake-seconds 3
 
 1. **Real time.** ``fleet run`` (``fleet.supervisor.Supervisor``) of N coordinated INFANTE
@@ -25,7 +25,7 @@
    The largest N with fewer than 1 % late control steps and no vehicle marked lost by
    the supervisor is the figure.
 2. **Speed-up.** ``examples/fleet_survey8.toml`` (eight coordinated INFANTE AUVs) at
-   ``--fast-speedup`` for ``--fast-duration`` s of mission time: the achieved mission
+   each of ``--fast-speedups`` for ``--fast-wall`` s of wall time: the achieved mission
    seconds per wall second (each vehicle's simulated seconds over the wall seconds
    between its first and last in-mission samples; the slowest vehicle is the figure),
    the fleet's (the mission's duration over the wall time from the supervisor's
@@ -33,8 +33,9 @@
    late shares as above, and the final formation error.
 3. **Intake.** The supervisor's ground-station socket (``comms.gcs.GroundStation``) fed
    by a separate blaster process sending LOCAL_POSITION_NED frames from 32 system ids as
-   fast as it can for ``--intake-seconds``: frames parsed and dispatched per second (and
-   the share the kernel dropped); plus the parse-and-dispatch rate without a socket.
+   fast as it can for ``--intake-seconds``, one frame per datagram and then eight (as a
+   SITL sends one period's telemetry): frames parsed and dispatched per second (and the
+   share the kernel dropped); plus the parse-and-dispatch rate without a socket.
 """
 from __future__ import annotations
 
@@ -229,7 +230,7 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
         return out
 
 
-def bench_realtime(sizes: list[int], duration: float) -> None:
+def bench_realtime(sizes: list[int], duration: float, pause: float) -> None:
     print(f"## Real time: N coordinated INFANTE AUVs at speed-up 1, {duration:g} s each")
     print(f"`python bench/bench_fleet_sitl.py --only realtime --sizes "
           f"{','.join(map(str, sizes))} --duration {duration:g}`\n")
@@ -238,7 +239,9 @@ def bench_realtime(sizes: list[int], duration: float) -> None:
           "(with start-up) | supervisor CPU | wall s | load 1 min (before, after) |")
     print("|---|---|---|---|---|---|---|---|---|")
     best = None
-    for n in sizes:
+    for i, n in enumerate(sizes):
+        if i:
+            time.sleep(pause)
         r = run_fleet(_mission(n, duration), 1.0, f"rt{n}")
         share = r["own_share"]
         lost = ",".join(map(str, r["lost"])) or "-"
@@ -256,47 +259,58 @@ def bench_realtime(sizes: list[int], duration: float) -> None:
           f"count) and no vehicle marked lost: {best}\n")
 
 
-def bench_fast(n: int, speedup: float, duration: float) -> None:
-    print(f"## Speed-up: examples/fleet_survey8.toml at speed-up {speedup:g}, "
-          f"{duration:g} s of mission time")
-    print(f"`python bench/bench_fleet_sitl.py --only fast --fast-n {n} --fast-speedup "
-          f"{speedup:g} --fast-duration {duration:g}`\n")
-    text = (ROOT / "examples" / "fleet_survey8.toml").read_text()
-    text = text.replace("duration_s = 1500.0", f"duration_s = {duration}")
-    if n != 8:
-        text = _mission(n, duration)
-    r = run_fleet(text, speedup, "fast")
+def bench_fast(n: int, speedups: list[float], wall: float, pause: float) -> None:
+    print(f"## Speed-up: examples/fleet_survey8.toml at speed-ups "
+          f"{', '.join(f'{k:g}' for k in speedups)}, {wall:g} s of wall time each "
+          "(mission duration = speed-up x that)")
+    print(f"`python bench/bench_fleet_sitl.py --only fast --fast-n {n} --fast-speedups "
+          f"{','.join(f'{k:g}' for k in speedups)} --fast-wall {wall:g}`\n")
     print("| vehicles | speed-up asked | achieved (mission s per wall s; slowest vehicle) | "
           "fleet (mission s over wall s from the start burst) | start-up + run wall s | "
           "late control steps (vehicles' own count) | p99 arrival lateness | samples > 1 "
           "control period late on arrival | CPU per vehicle while running "
-          "(with start-up) | supervisor CPU | MAVLink frames/s in | final formation error |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    fe = f"{r['fe']:.3f} m" if r["fe"] is not None else "-"
-    print(f"| {n} | {speedup:g} | {r['rate']:.2f} | {r['rate_fleet']:.2f} | {r['wall_s']:.1f} | "
-          f"{100 * r['own_share']:.2f} % of {r['own_steps']:.0f} | {r['p99_ms']:.1f} ms "
-          f"({r['p99_ms'] / r['dt_wall_ms']:.1f} periods of {r['dt_wall_ms']:.0f} ms) | "
-          f"{100 * r['late_share']:.1f} % of {r['samples']} | "
-          f"{100 * r['cpu_run']:.1f} % ({100 * r['cpu_children_s'] / n / r['wall_s']:.1f} %) | "
-          f"{100 * r['cpu_supervisor_s'] / r['wall_s']:.1f} % | "
-          f"{r['frames'] / r['wall_s']:.0f} | {fe} |" + (f" {r['error']}" if r["error"] else ""))
-    print("\n(lateness is timed on arrival at the supervisor, so it includes the supervisor's "
-          "own reception jitter of a few ms: at speed-up 10 a control period is 2 ms of wall "
-          "time, below what this measures; the achieved rate is the figure)")
-    print(f"\n(load 1 min before, after: {r['load'][0]:.2f}, {r['load'][1]:.2f})\n")
+          "(with start-up) | supervisor CPU | MAVLink frames/s in | final formation error | "
+          "load 1 min (before, after) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for i, speedup in enumerate(speedups):
+        if i:
+            time.sleep(pause)
+        duration = wall * speedup
+        text = (ROOT / "examples" / "fleet_survey8.toml").read_text()
+        text = text.replace("duration_s = 1500.0", f"duration_s = {duration}")
+        if n != 8:
+            text = _mission(n, duration)
+        r = run_fleet(text, speedup, "fast")
+        fe = f"{r['fe']:.3f} m" if r["fe"] is not None else "-"
+        print(f"| {n} | {speedup:g} | {r['rate']:.2f} | {r['rate_fleet']:.2f} | "
+              f"{r['wall_s']:.1f} | "
+              f"{100 * r['own_share']:.2f} % of {r['own_steps']:.0f} | {r['p99_ms']:.1f} ms "
+              f"({r['p99_ms'] / r['dt_wall_ms']:.1f} periods of {r['dt_wall_ms']:.1f} ms) | "
+              f"{100 * r['late_share']:.1f} % of {r['samples']} | "
+              f"{100 * r['cpu_run']:.1f} % ({100 * r['cpu_children_s'] / n / r['wall_s']:.1f} %) | "
+              f"{100 * r['cpu_supervisor_s'] / r['wall_s']:.1f} % | "
+              f"{r['frames'] / r['wall_s']:.0f} | {fe} | {r['load'][0]:.2f}, {r['load'][1]:.2f} |"
+              + (f" {r['error']}" if r["error"] else ""), flush=True)
+    print("\n(arrival lateness is timed on arrival at the supervisor, so it includes the "
+          "supervisor's own reception jitter of a few ms: at speed-up 10 a control period is "
+          "2 ms of wall time, below what it measures; the vehicles' own count and the "
+          "achieved rate are the figures)\n")
 
 
 _BLASTER = r"""
 import socket, sys, time
 sys.path.insert(0, {root!r})
 from pymavlink.dialects.v20 import common as m
-port, seconds = int(sys.argv[1]), float(sys.argv[2])
+port, seconds, per = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
 frames = []
 for sid in range(1, 33):
     mav = m.MAVLink(None, srcSystem=sid, srcComponent=1)
+    group = []
     for k in range(8):
-        frames.append(m.MAVLink_local_position_ned_message(k * 100, 1.0, 2.0, 0, 1, 0, 0).pack(mav))
+        group.append(m.MAVLink_local_position_ned_message(k * 100, 1.0, 2.0, 0, 1, 0, 0).pack(mav))
         mav.seq = (mav.seq + 1) & 255
+    # `per` frames of one vehicle per datagram, as a SITL sends one period's telemetry
+    frames.extend(b"".join(group[i:i + per]) for i in range(0, 8, per))
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 addr = ("127.0.0.1", port)
 n = 0
@@ -304,7 +318,7 @@ end = time.monotonic() + seconds
 while time.monotonic() < end:
     for f in frames:
         s.sendto(f, addr)
-    n += len(frames)
+    n += 8 * 32
 print(n)
 """
 
@@ -314,7 +328,7 @@ def bench_intake(seconds: float) -> None:
 
     from comms.gcs import GroundStation
 
-    print(f"## Supervisor MAVLink intake")
+    print("## Supervisor MAVLink intake")
     print(f"`python bench/bench_fleet_sitl.py --only intake --intake-seconds {seconds:g}`\n")
     # parse and dispatch without a socket
     bufs = []
@@ -329,50 +343,53 @@ def bench_intake(seconds: float) -> None:
             for b in bufs:
                 g.handle_datagram(b)
         direct = 3 * len(bufs) / (time.perf_counter() - t)
-    # through the socket, from another process
-    with GroundStation(range(1, 33), heartbeat_hz=1.0) as g:
-        port = g.address[1]
-        code = _BLASTER.format(root=str(ROOT))
-        t0 = time.monotonic()
-        n0 = g.rx_frames
-        p = subprocess.run([sys.executable, "-c", code, str(port), str(seconds)],
-                           capture_output=True, text=True, timeout=seconds + 60)
-        # let the receive thread finish what is queued
-        deadline = time.monotonic() + 2.0
-        last = -1
-        while g.rx_frames != last and time.monotonic() < deadline:
-            last = g.rx_frames
-            time.sleep(0.05)
-        wall = time.monotonic() - t0
-        got = g.rx_frames - n0
-    sent = int(p.stdout.strip() or 0)
     print("| path | messages/s | note |")
     print("|---|---|---|")
     print(f"| parse + dispatch (`GroundStation.handle_datagram`, no socket) | {direct:,.0f} | "
-          "32 system ids, LOCAL_POSITION_NED |")
-    print(f"| UDP socket, receive thread, from a blaster process | {got / seconds:,.0f} | "
-          f"{sent:,} sent in {seconds:g} s, {got:,} handled ({100 * (1 - got / max(sent, 1)):.0f} % "
-          "dropped by the kernel when the sender outruns the receiver) |")
+          "32 system ids, LOCAL_POSITION_NED, one frame per datagram |")
+    # through the socket, from another process
+    for per in (1, 8):
+        with GroundStation(range(1, 33), heartbeat_hz=1.0) as g:
+            port = g.address[1]
+            code = _BLASTER.format(root=str(ROOT))
+            n0 = g.rx_frames
+            p = subprocess.run([sys.executable, "-c", code, str(port), str(seconds), str(per)],
+                               capture_output=True, text=True, timeout=seconds + 60)
+            # let the receive thread finish what is queued
+            deadline = time.monotonic() + 2.0
+            last = -1
+            while g.rx_frames != last and time.monotonic() < deadline:
+                last = g.rx_frames
+                time.sleep(0.05)
+            got = g.rx_frames - n0
+        sent = int(p.stdout.strip() or 0)
+        print(f"| UDP socket, receive thread, from a blaster process, {per} frame(s) per "
+              f"datagram | {got / seconds:,.0f} | {sent:,} sent in {seconds:g} s, {got:,} "
+              f"handled ({100 * (1 - got / max(sent, 1)):.0f} % dropped by the kernel when the "
+              "sender outruns the receiver) |")
     print()
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=("realtime", "fast", "intake"))
-    ap.add_argument("--sizes", default="8,16,24,32,40")
+    ap.add_argument("--sizes", default="8,16,24,32,40,48")
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--fast-n", type=int, default=8)
-    ap.add_argument("--fast-speedup", type=float, default=10.0)
-    ap.add_argument("--fast-duration", type=float, default=120.0)
+    ap.add_argument("--fast-speedups", default="10,15,20")
+    ap.add_argument("--fast-wall", type=float, default=12.0)
+    ap.add_argument("--pause", type=float, default=10.0,
+                    help="seconds of rest between two fleets (their teardown settles)")
     ap.add_argument("--intake-seconds", type=float, default=3.0)
     a = ap.parse_args(argv)
     print(f"(load average at start: {os.getloadavg()[0]:.2f}; {os.cpu_count()} cores)\n")
     if a.only in (None, "intake"):
         bench_intake(a.intake_seconds)
     if a.only in (None, "fast"):
-        bench_fast(a.fast_n, a.fast_speedup, a.fast_duration)
+        bench_fast(a.fast_n, [float(x) for x in a.fast_speedups.split(",")], a.fast_wall,
+                   a.pause)
     if a.only in (None, "realtime"):
-        bench_realtime([int(x) for x in a.sizes.split(",")], a.duration)
+        bench_realtime([int(x) for x in a.sizes.split(",")], a.duration, a.pause)
     return 0
 
 
