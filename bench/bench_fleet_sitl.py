@@ -26,8 +26,8 @@
    the supervisor is the figure.
 2. **Speed-up.** ``examples/fleet_survey8.toml`` (eight coordinated INFANTE AUVs) at
    each of ``--fast-speedups`` for ``--fast-wall`` s of wall time: the achieved mission
-   seconds per wall second (each vehicle's simulated seconds over the wall seconds
-   between its first and last in-mission samples; the slowest vehicle is the figure),
+   seconds per wall second (the least-squares slope of each vehicle's simulated time
+   over the arrival time of its in-mission samples; the slowest vehicle is the figure),
    the fleet's (the mission's duration over the wall time from the supervisor's
    MISSION_START burst to the instant the last vehicle reached the mission's end), the
    late shares as above, and the final formation error.
@@ -200,8 +200,10 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
             t_start = s.start[0][0]
             inside = [(t, w) for t, w in s.sync
                       if t_start <= t <= t_start + mission.duration_s + 1e-6]
-            if len(inside) >= 2 and inside[-1][1] > inside[0][1]:
-                rates.append((inside[-1][0] - inside[0][0]) / (inside[-1][1] - inside[0][1]))
+            if len(inside) >= 3 and inside[-1][1] > inside[0][1]:
+                # least-squares slope: the arrival jitter of single samples averages out
+                tt, ww = np.array(inside).T
+                rates.append(float(np.polyfit(ww - ww[0], tt - tt[0], 1)[0]))
                 ends.append(inside[-1][1] - (t_start + mission.duration_s - inside[-1][0])
                             / speedup)
         rate = min(rates) if rates else math.nan

@@ -292,7 +292,14 @@ def test_frozen_vehicle_lost_and_the_run_ends_cleanly(tmp_path, unicycles):
     lost = [e for e in _events(s, "lost") if e["vehicle"] == 1]
     assert len(lost) == 1 and not [e for e in _events(s, "regained") if e["vehicle"] == 1]
     assert lost[0]["silence_s"] <= 2.0 * lost[0]["period_s"], lost[0]
-    assert s["vehicles"]["1"]["t_end_s"] < 10.0
+    # frozen (SIGSTOP) when the fleet clock passed 8 s: its last sample is at most the
+    # paced loop's lead (0.1 s of wall = 1 s of mission at 10x) and a log period after
+    # the mission time it had reported then (on a starved machine the supervisor's tick
+    # itself can come late: seen 13.2 s under busy loops on both cores)
+    fault = _events(s, "fault")[0]
+    assert fault["vehicle"] == 1 and fault["t_mission_s"] >= 6.0, fault
+    assert s["vehicles"]["1"]["t_end_s"] <= fault["t_mission_s"] + 1.5, fault
+    assert s["vehicles"]["1"]["t_end_s"] < 15.0
     assert s["vehicles"]["2"]["t_end_s"] >= 20.0 - 1e-6
     assert all(_gone(p) for p in _all_pids(s))         # the frozen one was killed too
 
