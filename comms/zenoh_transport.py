@@ -55,8 +55,10 @@ import argparse
 import enum
 import json
 import logging
+import math
 import queue
 import re
+import struct
 import sys
 import threading
 import time
@@ -133,6 +135,11 @@ class Received:
         The raw 16 bytes (to pass through a channel model).
     t_wall : float
         ``time.monotonic()`` at reception, s.
+    truth_xy : (float, float) or None
+        The sender's true position when it sent (x north, y east, m) if the sender is a
+        simulated vehicle that attached it (:meth:`CoordTransport.publish`
+        ``truth_xy``): simulation plumbing for the receiver's channel model (range),
+        not part of the record nor of its byte budget. None otherwise.
     """
 
     kind: RecordKind
@@ -140,6 +147,11 @@ class Received:
     key: str
     payload: bytes
     t_wall: float
+    truth_xy: tuple[float, float] | None = None
+
+
+#: The truth attachment: the sender's true (x, y) at send time, two float64 LE.
+_TRUTH = struct.Struct("<2d")
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,7 +159,9 @@ class TransportStats:
     """Counters of one transport (a snapshot).
 
     ``received`` counts valid records (handed on), ``rejected`` the dropped samples by
-    cause, ``overflow`` valid records pushed out of a full receive queue (oldest first).
+    cause, ``overflow`` valid records pushed out of a full receive queue (oldest first),
+    ``bad_truth`` records whose truth attachment was not two finite float64 (handed on
+    with ``truth_xy = None``).
     """
 
     published: int
@@ -158,6 +172,7 @@ class TransportStats:
     rejected_bytes: int
     overflow: int
     callback_errors: int
+    bad_truth: int = 0
 
     @property
     def rejected_total(self) -> int:
@@ -169,7 +184,7 @@ class TransportStats:
             "received": self.received, "received_bytes": self.received_bytes,
             "rejected": {r.value: n for r, n in self.rejected.items()},
             "rejected_bytes": self.rejected_bytes, "overflow": self.overflow,
-            "callback_errors": self.callback_errors,
+            "callback_errors": self.callback_errors, "bad_truth": self.bad_truth,
         }
 
 
@@ -306,6 +321,7 @@ class CoordTransport:
         self._rejected_bytes = 0
         self._overflow = 0
         self._callback_errors = 0
+        self._bad_truth = 0
         self._closed = False
         self._frp_pub = None
         config = make_config(mode, listen, connect, gossip=gossip,
@@ -353,13 +369,21 @@ class CoordTransport:
 
     # ------------------------------------------------------------------ sending
 
-    def publish(self, rec: CoordRecord) -> int:
+    def publish(self, rec: CoordRecord, *,
+                truth_xy: tuple[float, float] | None = None) -> int:
         """Publish this vehicle's record on its coord key; return the payload size (16).
+
+        ``truth_xy``: a simulated vehicle's true position at send time (m), attached to
+        the sample (zenoh attachment, 16 bytes) for the receivers' channel model, which
+        needs the true sender-receiver distance for its range limit, as the in-process
+        runner supplies it. It is simulation truth, never read by a control law, and not
+        counted in the record's bytes.
 
         Raises
         ------
         ValueError
-            If ``rec.sender`` is not this transport's vehicle id.
+            If ``rec.sender`` is not this transport's vehicle id, or ``truth_xy`` is not
+            two finite numbers.
         RecordError
             If the record cannot be encoded.
         """
@@ -367,7 +391,13 @@ class CoordTransport:
             raise ValueError(f"record sender {rec.sender} is not this transport's vehicle id "
                              f"{self.vehicle_id}")
         data = encode(rec)
-        self._pub.put(data)
+        if truth_xy is None:
+            self._pub.put(data)
+        else:
+            x, y = (float(v) for v in truth_xy)
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError(f"truth_xy = {truth_xy!r}: expected two finite numbers (m)")
+            self._pub.put(data, attachment=_TRUTH.pack(x, y))
         with self._lock:
             self._published += 1
             self._published_bytes += len(data)
@@ -432,7 +462,18 @@ class CoordTransport:
         if kind is RecordKind.COORD and rec.sender == self.vehicle_id:
             self._reject(Reject.OWN_ID, n)
             return
-        item = Received(kind, rec, key, data, time.monotonic())
+        truth = None
+        att = sample.attachment
+        if att is not None and kind is RecordKind.COORD:
+            raw = att.to_bytes()
+            if len(raw) == _TRUTH.size:
+                x, y = _TRUTH.unpack(raw)
+                if math.isfinite(x) and math.isfinite(y):
+                    truth = (x, y)
+            if truth is None:
+                with self._lock:
+                    self._bad_truth += 1
+        item = Received(kind, rec, key, data, time.monotonic(), truth)
         with self._lock:
             self._received += 1
             self._received_bytes += n
@@ -477,7 +518,8 @@ class CoordTransport:
         with self._lock:
             return TransportStats(self._published, self._published_bytes, self._received,
                                   self._received_bytes, dict(self._rejected),
-                                  self._rejected_bytes, self._overflow, self._callback_errors)
+                                  self._rejected_bytes, self._overflow, self._callback_errors,
+                                  self._bad_truth)
 
     # ------------------------------------------------------------------ network state
 

@@ -1005,12 +1005,6 @@ class Supervisor:
                 for vid, r in sorted(res.items()):
                     if isinstance(r, Exception):
                         raise RunError(f"configuration: {r}", vid)
-                if self.coordination is not None and math.isfinite(
-                        self.coordination.channel.link.range_m):
-                    self._event("note", None, "the channel's range limit "
-                                f"({self.coordination.channel.link.range_m:g} m) is not "
-                                "applied across processes (a receiver does not know the "
-                                "sender's position); loss, delay and the rate budget are")
                 self._start(self.ids)
                 self._start_frp(stack)
                 self._event("started", None, f"mission started on {len(self.ids)} "

@@ -39,10 +39,12 @@ Differences from in-process, by construction: a record crosses zenoh in well und
 millisecond of wall time but is processed at the receiver's next control period, so it is
 one control period old where the in-process runner's is fresh (the prediction at the
 reference rate covers that); the vehicles' clocks start within a control period of each
-other (the supervisor sends every MISSION_START in one tight loop); the channel's range limit is not
-applied (a receiver does not know the sender's true position; loss, delay, jitter and the
-rate budget are); the rate budget and the Gilbert-Elliott state are per link as
-in-process.
+other (the supervisor sends every MISSION_START in one tight loop); the channel's range
+limit uses the sender's true position at send time (attached to the zenoh sample as
+simulation truth, :meth:`comms.zenoh_transport.CoordTransport.publish`) and the
+receiver's at the period it processes the record, one control period later than
+in-process (a record without the attachment, from a foreign publisher, is in range); the
+rate budget and the Gilbert-Elliott state are per link as in-process.
 
 Zenoh: one session per vehicle (peer mode, multicast scouting off, loopback endpoints),
 connected to the supervisor's listening endpoint; unicast gossip introduces the vehicles
@@ -187,7 +189,7 @@ class OnboardCoordination:
         self.k = int(round(tm / dtc))
 
     def control(self, t: float, dt: float) -> None:
-        from comms.coordination import CoordRecord, RecordError, decode, encode, next_seq
+        from comms.coordination import CoordRecord, RecordError, decode, next_seq
 
         from .coordinated import _aux_clip, coordinate_and_control
 
@@ -219,7 +221,8 @@ class OnboardCoordination:
                                          _aux_clip(v.aux))
                     v.seq = next_seq(v.seq)
                     v.broadcasts += 1
-                    self.transport.publish(rec)
+                    x0, y0 = run.world.state[:2]      # truth, for the receivers' range
+                    self.transport.publish(rec, truth_xy=(x0, y0))
                     self.sent += 1
                 except Exception as exc:  # noqa: BLE001 - never stop the vehicle's loop
                     self.send_errors += 1
@@ -229,6 +232,8 @@ class OnboardCoordination:
         # 2. what zenoh brought, through the channel model at this receiver
         with self._lock:
             inbox, self._inbox = self._inbox, []
+        if inbox:
+            xi, yi = run.world.state[:2]
         for item in inbox:
             rec = item.record
             j = rec.sender
@@ -238,7 +243,11 @@ class OnboardCoordination:
             # is delivered when this vehicle's clock gets there (never from its future)
             t_send = max(rec.t_ms * 1e-3, self._last_offer.get(j, -math.inf))
             self._last_offer[j] = t_send
-            self.channel.offer(t_send, j, self.vid, item.payload, 0.0)
+            # the true distance: the sender's position when it sent (attached) to this
+            # vehicle's now, one control period after the in-process runner's instant
+            tr = item.truth_xy
+            dist = 0.0 if tr is None else math.hypot(tr[0] - xi, tr[1] - yi)
+            self.channel.offer(t_send, j, self.vid, item.payload, dist)
         for d in self.channel.deliver(tm + 1e-9):
             try:
                 rec = decode(d.payload)

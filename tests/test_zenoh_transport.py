@@ -3,6 +3,7 @@ scouting off); malformed and foreign records are dropped and counted, never deli
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import socket
@@ -334,6 +335,38 @@ def test_senders_subscribes_to_the_given_vehicles_only():
         assert rx.stats().rejected_total == 0
     with pytest.raises(ValueError, match=r"senders = 0: expected a MAVLink system id"):
         CoordTransport("nb", 1, senders=[0])
+
+
+def test_truth_attachment_carries_the_senders_position_outside_the_record():
+    """publish(rec, truth_xy=...) attaches the true position (16 bytes, not counted in the
+    record's bytes); a record without it, or with a bad one, arrives with truth None
+    (the bad one counted)."""
+    port = free_port()
+    with CoordTransport("tr", 1, [ep(port)]) as rx, \
+            CoordTransport("tr", 2, connect=[ep(port)]) as tx:
+        assert rx.wait_for_peers(1, DEADLINE_S) and tx.wait_for_subscribers(DEADLINE_S)
+        got = []
+        assert poll_until(lambda: (tx.publish(CoordRecord.at(2, 0, 0.0, 1.0)),
+                                   got.extend(rx.drain()), bool(got))[2])
+        assert got[0].truth_xy is None
+        base = rx.stats()
+        assert tx.publish(CoordRecord.at(2, 1, 1.0, 1.0), truth_xy=(12.5, -3.25)) == 16
+        with zenoh.open(make_config(ZenohMode.PEER, [], [ep(port)], gossip=False)) as inj:
+            time.sleep(0.2)
+            inj.put(coord_key("tr", 2), encode(CoordRecord.at(2, 2, 2.0, 1.0)),
+                    attachment=b"short")
+        items = []
+        assert poll_until(lambda: (items.extend(rx.drain()), len(items) >= 2)[1]), items
+        by_seq = {r.record.seq: r for r in items}
+        assert by_seq[1].truth_xy == (12.5, -3.25)
+        assert by_seq[2].truth_xy is None
+        st = rx.stats()
+        assert st.bad_truth - base.bad_truth == 1
+        # the attachment is not in the record's bytes: 16 per record, each way
+        assert st.received_bytes == 16 * st.received
+        assert tx.stats().published_bytes == 16 * tx.stats().published
+        with pytest.raises(ValueError, match=r"truth_xy = \(nan, 0.0\): expected two finite"):
+            tx.publish(CoordRecord.at(2, 3, 3.0, 1.0), truth_xy=(math.nan, 0.0))
 
 
 @pytest.mark.parametrize("make,msg", [
