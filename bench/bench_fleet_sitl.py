@@ -31,6 +31,9 @@
    the fleet's (the mission's duration over the wall time from the supervisor's
    MISSION_START burst to the instant the last vehicle reached the mission's end), the
    late shares as above, and the final formation error.
+4. **Memory.** The supervisor's telemetry store (``fleet.supervisor.TelemetryLog``) fed
+   ``--memory-ticks`` 10 Hz ticks of one vehicle's frames: bytes per vehicle tick
+   (tracemalloc), and what 32 vehicles for an hour would hold.
 3. **Intake.** The supervisor's ground-station socket (``comms.gcs.GroundStation``) fed
    by a separate blaster process sending LOCAL_POSITION_NED frames from 32 system ids as
    fast as it can for ``--intake-seconds``, one frame per datagram and then eight (as a
@@ -372,9 +375,54 @@ def bench_intake(seconds: float) -> None:
     print()
 
 
+def bench_memory(ticks: int) -> None:
+    """Supervisor memory per vehicle log tick: TelemetryLog fed one 10 Hz tick's frames
+    (LOCAL_POSITION_NED, ATTITUDE, NAV_CONTROLLER_OUTPUT, three NAMED_VALUE_FLOAT,
+    SERVO_OUTPUT_RAW; a HEARTBEAT every tenth tick), measured with tracemalloc."""
+    import tracemalloc
+
+    from pymavlink.dialects.v20 import common as m
+
+    from fleet.supervisor import TelemetryLog
+
+    print("## Supervisor memory for telemetry")
+    print(f"`python bench/bench_fleet_sitl.py --only memory --memory-ticks {ticks}`\n")
+    mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def frame(msg):
+        return mav.decode(bytearray(msg.pack(mav)))
+
+    hb = frame(m.MAVLink_heartbeat_message(12, 0, 129, 5, 4, 3))
+    log = TelemetryLog(1.0)
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    for k in range(ticks):
+        tb = 100 * k
+        msgs = [frame(m.MAVLink_local_position_ned_message(tb, 1.0 + k, 2.0, 0, 0.5, 0.1, 0)),
+                frame(m.MAVLink_attitude_message(tb, 0, 0, 0.3, 0, 0, 0.01)),
+                frame(m.MAVLink_nav_controller_output_message(0, 0, 0, 0, 0, 0, 0, 0.2)),
+                frame(m.MAVLink_servo_output_raw_message(tb * 1000, 0, *([1500] * 8),
+                                                         *([0] * 8))),
+                *(frame(m.MAVLink_named_value_float_message(tb, n, 0.5))
+                  for n in (b"PATH_TAU", b"BETA", b"COORD_ERR"))]
+        if k % 10 == 0:
+            msgs.insert(0, hb)
+        for msg in msgs:
+            log(1, msg, 0.1 * k)
+    used = tracemalloc.get_traced_memory()[0] - base
+    tracemalloc.stop()
+    per = used / ticks
+    hour = per * 10 * 3600 * 32 / 1e9
+    print("| what | bytes per vehicle log tick | 32 vehicles, 1 h at 10 Hz |")
+    print("|---|---|---|")
+    print(f"| `fleet.supervisor.TelemetryLog`, {ticks} ticks of one vehicle | {per:.0f} | "
+          f"{hour:.2f} GB |\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", choices=("realtime", "fast", "intake"))
+    ap.add_argument("--only", choices=("realtime", "fast", "intake", "memory"))
+    ap.add_argument("--memory-ticks", type=int, default=20000)
     ap.add_argument("--sizes", default="8,16,24,32,40,48")
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--fast-n", type=int, default=8)
@@ -387,6 +435,8 @@ def main(argv=None) -> int:
     print(f"(load average at start: {os.getloadavg()[0]:.2f}; {os.cpu_count()} cores)\n")
     if a.only in (None, "intake"):
         bench_intake(a.intake_seconds)
+    if a.only in (None, "memory"):
+        bench_memory(a.memory_ticks)
     if a.only in (None, "fast"):
         bench_fast(a.fast_n, [float(x) for x in a.fast_speedups.split(",")], a.fast_wall,
                    a.pause)

@@ -69,6 +69,7 @@ import threading
 import time
 import tomllib
 import warnings
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -234,21 +235,67 @@ def toml_dumps(data: dict) -> str:
 # --------------------------------------------------------------------------------------
 # Telemetry from MAVLink
 # --------------------------------------------------------------------------------------
+class _Rows:
+    """Samples of a fixed width kept in one ``array('d')``: 8 bytes a value, 305 bytes
+    per vehicle log tick instead of 1388 as lists of tuples (32 vehicles for an hour at
+    10 Hz: 0.35 GB instead of 1.6 GB; ``bench/bench_fleet_sitl.py --only memory``). ``append`` takes a row tuple (a ``None`` time is kept as NaN);
+    indexing and iteration give the rows back as tuples. ``servo`` rows are
+    ``(t, (pwm1, ..., pwm16))``."""
+
+    __slots__ = ("w", "a", "servo")
+
+    def __init__(self, width: int, servo: bool = False) -> None:
+        self.w = width
+        self.a = array("d")
+        self.servo = servo
+
+    def append(self, row: tuple) -> None:
+        a = self.a
+        t = row[0]
+        a.append(math.nan if t is None else t)
+        if self.servo:
+            a.extend(row[1])
+        else:
+            a.extend(row[1:])
+
+    def __len__(self) -> int:
+        return len(self.a) // self.w
+
+    def __bool__(self) -> bool:
+        return len(self.a) > 0
+
+    def __getitem__(self, i: int) -> tuple:
+        n = len(self)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError("sample index out of range")
+        b = i * self.w
+        r = self.a[b:b + self.w]
+        if self.servo:
+            return (r[0], tuple(int(v) for v in r[1:]))
+        return tuple(r)
+
+    def __iter__(self):
+        for i in range(len(self)):
+            yield self[i]
+
+
 class _Series:
     __slots__ = ("pos", "att", "named", "nav", "servo", "mode", "start", "last_t", "pending",
                  "sync", "segments")
 
     def __init__(self) -> None:
-        self.pos: list[tuple] = []      # t, x, y, vn, ve
-        self.att: list[tuple] = []      # t, psi, r
-        self.named: dict[str, list[tuple]] = {}
-        self.nav: list[tuple] = []      # t, xtrack
-        self.servo: list[tuple] = []    # t, pwm tuple
-        self.mode: list[tuple] = []     # t, custom mode, armed
+        self.pos = _Rows(5)             # t, x, y, vn, ve
+        self.att = _Rows(3)             # t, psi, r
+        self.named: dict[str, _Rows] = {}   # name -> (t, value)
+        self.nav = _Rows(2)             # t, xtrack
+        self.servo = _Rows(17, servo=True)  # t, pwm tuple
+        self.mode = _Rows(3)            # t, custom mode, armed
         self.start: list[tuple] = []    # (t_sim of start, mission time at start)
         self.last_t: float | None = None
         self.pending: tuple | None = None   # a HEARTBEAT's mode, until the next timed message
-        self.sync: list[tuple] = []     # (t_sim, wall at reception) of LOCAL_POSITION_NED
+        self.sync = _Rows(2)            # (t_sim, wall at reception) of LOCAL_POSITION_NED
         self.segments = 0               # process restarts seen (sim time went back)
 
 
@@ -292,7 +339,11 @@ class TelemetryLog:
             s.att.append((t, m.yaw, m.yawspeed))
         elif mt == "NAMED_VALUE_FLOAT":
             name = m.name if isinstance(m.name, str) else m.name.decode("ascii", "replace")
-            s.named.setdefault(name.split("\0", 1)[0], []).append((t, m.value))
+            name = name.split("\0", 1)[0]
+            rows = s.named.get(name)
+            if rows is None:
+                rows = s.named[name] = _Rows(2)
+            rows.append((t, m.value))
         elif mt == "NAV_CONTROLLER_OUTPUT" and t is not None:
             s.nav.append((t, m.xtrack_error))
         elif mt == "SERVO_OUTPUT_RAW":
@@ -328,7 +379,7 @@ class TelemetryLog:
         pieces: list[list[tuple]] = [[]]
         last = -math.inf
         for smp in samples:
-            if smp[0] is None:
+            if smp[0] is None or smp[0] != smp[0]:     # no time yet (NaN in _Rows)
                 continue
             if smp[0] < last - 1e-6:
                 pieces.append([])
