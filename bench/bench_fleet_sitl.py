@@ -31,14 +31,14 @@
    the fleet's (the mission's duration over the wall time from the supervisor's
    MISSION_START burst to the instant the last vehicle reached the mission's end), the
    late shares as above, and the final formation error.
-4. **Memory.** The supervisor's telemetry store (``fleet.supervisor.TelemetryLog``) fed
-   ``--memory-ticks`` 10 Hz ticks of one vehicle's frames: bytes per vehicle tick
-   (tracemalloc), and what 32 vehicles for an hour would hold.
 3. **Intake.** The supervisor's ground-station socket (``comms.gcs.GroundStation``) fed
    by a separate blaster process sending LOCAL_POSITION_NED frames from 32 system ids as
    fast as it can for ``--intake-seconds``, one frame per datagram and then eight (as a
    SITL sends one period's telemetry): frames parsed and dispatched per second (and the
    share the kernel dropped); plus the parse-and-dispatch rate without a socket.
+4. **Memory.** The supervisor's telemetry store (``fleet.supervisor.TelemetryLog``) fed
+   ``--memory-ticks`` 10 Hz ticks of one vehicle's frames: bytes per vehicle tick
+   (tracemalloc), and what 32 vehicles for an hour would hold.
 """
 from __future__ import annotations
 
