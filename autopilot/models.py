@@ -233,6 +233,22 @@ class AUVParams:
         rdot = (tau_r + self.m_uv * u * v - self.d_r(r) * r) / self.m_r
         return udot, vdot, rdot
 
+    def scalar_nu_dot(self):
+        """:meth:`nu_dot` for Python floats only, as a closure over the model's constants:
+        the same operations in the same order (the same IEEE results), without numpy's
+        per-call overhead on scalars or the properties' recomputation (the plant calls it
+        8 times per control period)."""
+        mu, mv, mr, muv = self.m_u, self.m_v, self.m_r, self.m_uv
+        nXu, Xuu = -self.X_u, self.X_uu
+        nYv, Yvv = -self.Y_v, self.Y_vv
+        nNr, Nrr = -self.N_r, self.N_rr
+
+        def nu_dot(u, v, r, tau_u, tau_v, tau_r):
+            return ((tau_u + mv * v * r - (nXu - Xuu * abs(u)) * u) / mu,
+                    (tau_v - mu * u * r - (nYv - Yvv * abs(v)) * v) / mv,
+                    (tau_r + muv * u * v - (nNr - Nrr * abs(r)) * r) / mr)
+        return nu_dot
+
     @property
     def mass_ratio(self) -> float:
         """m_u / m_v; below 1 the vehicle is stern-dominant."""

@@ -184,7 +184,8 @@ class SimVehicle:
         self.physics_dt_s = h
         self._cx = _check_finite("current_m_s[0]", current_m_s[0])
         self._cy = _check_finite("current_m_s[1]", current_m_s[1])
-        self._nu_dot = model.nu_dot
+        fast = getattr(model, "scalar_nu_dot", None)
+        self._nu_dot = fast() if fast is not None else model.nu_dot
         if thrusters is not None:
             self._gf = thrusters.table.generalized_force
             self._tc = thrusters.time_constant_s
