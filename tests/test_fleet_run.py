@@ -14,10 +14,8 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
-import textwrap
 import threading
 import time
 from pathlib import Path
@@ -28,28 +26,13 @@ import pytest
 pytest.importorskip("pymavlink")
 pytest.importorskip("zenoh")
 
-from fleet import cli  # noqa: E402
 from fleet.launcher import port_free  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-EXAMPLES = ROOT / "examples"
+from _support import (EXAMPLES, ROOT, free_udp_port, gone, kinematic_mission,  # noqa: E402
+                      run_cli, taken_udp_port, write_mission)
 
-UNICYCLES = textwrap.dedent("""
-    [mission]
-    name = "uni-coord"
-    duration_s = 50.0
-    [sim]
-    physics_dt_s = 0.02
-    control_rate_hz = 25
-    log_rate_hz = 5
-    plant = "kinematic"
-    [path]
-    type = "line"
-    [defaults]
-    model = "unicycle-ch4"
-    controller = "unicycle-pf"
-    [defaults.reference]
-    speed_m_s = 1.0
+UNICYCLES = kinematic_mission(
+    "uni-coord", 50.0, [(1, 0.0, -4.0), (2, -5.0, 0.0), (3, 5.0, 4.0)], extra="""
     [formation]
     law = "decentralized-pf"
     pattern = "in-line"
@@ -60,38 +43,7 @@ UNICYCLES = textwrap.dedent("""
     u_max_m_s = 1.5
     [graph]
     topology = "line"
-    [[vehicle]]
-    id = 1
-    start = { x = 0.0, y = -4.0 }
-    [[vehicle]]
-    id = 2
-    start = { x = -5.0, y = 0.0 }
-    [[vehicle]]
-    id = 3
-    start = { x = 5.0, y = 4.0 }
 """)
-
-
-def run_cli(*argv: str) -> tuple[int, str, str]:
-    import contextlib
-    import io
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = cli.main(list(argv))
-    return code, out.getvalue(), err.getvalue()
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().split(")")[-1].split()[0] == "Z"
-    except OSError:
-        return True
 
 
 def _summary(d: Path) -> dict:
@@ -108,9 +60,7 @@ def _all_pids(summary: dict) -> list[int]:
 
 @pytest.fixture
 def unicycles(tmp_path):
-    p = tmp_path / "uni.toml"
-    p.write_text(UNICYCLES)
-    return p
+    return write_mission(tmp_path / "uni.toml", UNICYCLES)
 
 
 # --------------------------------------------------------------------------------------
@@ -170,40 +120,15 @@ def test_pipeline_fleet_run_agrees_with_fleet_sim(tmp_path):
             n_hb += m.get_srcSystem() == vid
         conn.close()
         assert n_hb >= 130, n_hb           # 1 Hz of simulation time
-    assert all(_gone(p) for p in _all_pids(run))
+    assert all(gone(p) for p in _all_pids(run))
 
 
-INDEPENDENT = textwrap.dedent("""
-    [mission]
-    name = "three-lines"
-    duration_s = 20.0
-    [sim]
-    physics_dt_s = 0.02
-    control_rate_hz = 25
-    log_rate_hz = 5
-    plant = "kinematic"
-    [path]
-    type = "line"
-    [defaults]
-    model = "unicycle-ch4"
-    controller = "unicycle-pf"
-    [defaults.reference]
-    speed_m_s = 1.0
-    [[vehicle]]
-    id = 1
-    start = { x = 0.0, y = -2.0 }
-    [[vehicle]]
-    id = 2
-    start = { x = 0.0, y = 0.5 }
-    [[vehicle]]
-    id = 3
-    start = { x = 0.0, y = 2.0 }
-""")
+INDEPENDENT = kinematic_mission("three-lines", 20.0,
+                                [(1, 0.0, -2.0), (2, 0.0, 0.5), (3, 0.0, 2.0)])
 
 
 def test_independent_vehicles_match_fleet_sim_sample_by_sample(tmp_path):
-    mission = tmp_path / "lines.toml"
-    mission.write_text(INDEPENDENT)
+    mission = write_mission(tmp_path / "lines.toml", INDEPENDENT)
     code, _, err = run_cli("run", str(mission), "--out", str(tmp_path / "run"), "--speedup",
                            "10", "--base-port", "auto", "--quiet")
     assert code == 0, err
@@ -260,7 +185,7 @@ def test_killed_vehicle_lost_within_two_periods_others_keep_formation(tmp_path, 
     assert sorted(last["id"].tolist()) == [1, 2]
     assert np.max(last["formation_error"]) < 0.1, last["formation_error"]
     assert abs(last["path_param"][0] - last["path_param"][1]) < 0.1
-    assert all(_gone(p) for p in _all_pids(s))
+    assert all(gone(p) for p in _all_pids(s))
 
 
 def test_restarted_vehicle_rejoins_the_formation(tmp_path, unicycles):
@@ -279,7 +204,7 @@ def test_restarted_vehicle_rejoins_the_formation(tmp_path, unicycles):
     # the supervisor's FRP records)
     assert s["fleet"]["coordination"]["final_formation_error_m"] < 0.1
     pids = s["vehicles"]["2"]["pids"]
-    assert len(pids) == 2 and all(_gone(p) for p in _all_pids(s))
+    assert len(pids) == 2 and all(gone(p) for p in _all_pids(s))
 
 
 def test_frozen_vehicle_lost_and_the_run_ends_cleanly(tmp_path, unicycles):
@@ -301,7 +226,7 @@ def test_frozen_vehicle_lost_and_the_run_ends_cleanly(tmp_path, unicycles):
     assert s["vehicles"]["1"]["t_end_s"] <= fault["t_mission_s"] + 1.5, fault
     assert s["vehicles"]["1"]["t_end_s"] < 15.0
     assert s["vehicles"]["2"]["t_end_s"] >= 20.0 - 1e-6
-    assert all(_gone(p) for p in _all_pids(s))         # the frozen one was killed too
+    assert all(gone(p) for p in _all_pids(s))         # the frozen one was killed too
 
 
 # --------------------------------------------------------------------------------------
@@ -340,7 +265,7 @@ def test_ctrl_c_leaves_no_process_and_no_port(tmp_path, unicycles):
     th.join(5)
     assert code == 130, "".join(lines)
     assert "interrupted" in "".join(lines)
-    assert all(_gone(p) for p in pids), pids
+    assert all(gone(p) for p in pids), pids
     assert all(port_free(p) for p in ports), ports
     assert not out.exists()
 
@@ -356,24 +281,17 @@ def test_bad_mission_is_a_clear_error(tmp_path):
 
 
 def test_port_taken_names_the_vehicle(tmp_path, unicycles):
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    base = s.getsockname()[1] - 2
-    try:
+    with taken_udp_port() as taken:
+        base = taken - 2
         code, _, err = run_cli("run", str(unicycles), "--out", str(tmp_path / "o"),
                                "--base-port", str(base), "--speedup", "5")
-    finally:
-        s.close()
     assert code == 1
     assert "vehicle 2" in err and str(base + 2) in err and "in use" in err
     assert not (tmp_path / "o").exists()
 
 
 def test_unreachable_vehicle_is_named():
-    port = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    port.bind(("127.0.0.1", 0))
-    p = port.getsockname()[1]
-    port.close()
+    p = free_udp_port()
     code, out, err = run_cli("status", "--vehicles", f"9=127.0.0.1:{p}", "--timeout", "0.5")
     assert code == 1
     assert f"vehicle 9: UNREACHABLE" in err and f"127.0.0.1:{p}" in err

@@ -29,6 +29,8 @@ from comms.mavlink_codec import VehicleSnapshot  # noqa: E402
 from comms.mavlink_mission import MissionItem  # noqa: E402
 from comms.mavlink_params import ParamSpec, ParamTable, ParamType  # noqa: E402
 
+from _support import heartbeat_period  # noqa: E402
+
 FAST = Timing(command_timeout_s=0.15, command_retries=3, param_timeout_s=0.2, param_retries=3,
               mission_timeout_s=0.3, mission_item_timeout_s=0.1, mission_retries=5,
               statustext_grace_s=0.2)
@@ -180,10 +182,7 @@ def test_heartbeat_state_and_telemetry(fleet):
     m = gcs.wait_message(1, "NAMED_VALUE_FLOAT", 2.0, lambda m: m.name == "PATH_TAU")
     assert m.value == pytest.approx(3.0)
     # heartbeats at 1 Hz of sim time at speed-up 10: a wall period near 0.1 s
-    deadline = time.monotonic() + 3.0
-    while len(link._hb_intervals) < 4 and time.monotonic() < deadline:
-        gcs.wait_message(1, "HEARTBEAT", 1.0)
-    assert 0.05 < link.heartbeat_period_s() < 0.2
+    assert 0.05 < heartbeat_period(gcs, 1, intervals=4, timeout_s=3.0) < 0.2
     assert link.link_quality() == pytest.approx(1.0, abs=0.02)
 
 
@@ -309,10 +308,7 @@ def test_frozen_vehicle_lost_within_two_periods_and_regained(fleet):
         ev.set()
 
     gcs.on_link_change(on_change)
-    deadline = time.monotonic() + 3.0
-    while len(link._hb_intervals) < 5 and time.monotonic() < deadline:
-        gcs.wait_message(2, "HEARTBEAT", 1.0)
-    period = link.heartbeat_period_s()
+    period = heartbeat_period(gcs, 2, intervals=5, timeout_s=3.0)
     vs[1].running.clear()                       # freeze
     assert ev.wait(5.0)
     sysid, state, t_lost = events[0]

@@ -4,70 +4,30 @@ tracked and a failure names the vehicle and why. ``fleet launch`` runs as a real
 (SIGINT stops it: every vehicle process ends, the registry is removed)."""
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 import re
 import signal
 import subprocess
 import sys
-import textwrap
 import threading
-from pathlib import Path
 
 import pytest
 
 pytest.importorskip("pymavlink")
 
-from fleet import cli  # noqa: E402
 from fleet.gcs_cli import parse_mode  # noqa: E402
 from fleet.launcher import port_free  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+from _support import ROOT, gone, kinematic_mission, run_cli, write_mission  # noqa: E402
 
-MISSION = textwrap.dedent("""
-    [mission]
-    name = "cli-fleet"
-    duration_s = 600.0
-    [sim]
-    physics_dt_s = 0.02
-    control_rate_hz = 25
-    log_rate_hz = 5
-    plant = "kinematic"
-    [path]
-    type = "line"
-    [defaults]
-    model = "unicycle-ch4"
-    controller = "unicycle-pf"
-    [defaults.reference]
-    speed_m_s = 1.0
-    [[vehicle]]
-    id = 1
-    start = { x = 0.0, y = -3.0 }
-    [[vehicle]]
-    id = 2
-    start = { x = 0.0, y = 3.0 }
-""")
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().split(")")[-1].split()[0] == "Z"
-    except OSError:
-        return True
+MISSION = kinematic_mission("cli-fleet", 600.0, [(1, 0.0, -3.0), (2, 0.0, 3.0)])
 
 
 @pytest.fixture(scope="module")
 def launched(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli")
-    mission = d / "m.toml"
-    mission.write_text(MISSION)
+    mission = write_mission(d / "m.toml", MISSION)
     runtime = d / "runtime"
     env = dict(os.environ, PYTHONPATH=str(ROOT), AUV_FLEET_RUNTIME_DIR=str(runtime))
     proc = subprocess.Popen([sys.executable, "-m", "fleet", "launch", str(mission),
@@ -99,13 +59,6 @@ def launched(tmp_path_factory):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-
-
-def run_cli(*argv: str) -> tuple[int, str, str]:
-    o, e = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(o), contextlib.redirect_stderr(e):
-        code = cli.main(list(argv))
-    return code, o.getvalue(), e.getvalue()
 
 
 def test_launch_prints_endpoints_and_writes_registry(launched):
@@ -204,7 +157,7 @@ def test_sigint_stops_the_fleet(launched):
     ports = [v["port"] for v in reg["vehicles"].values()]
     proc.send_signal(signal.SIGINT)
     assert proc.wait(30) == 0
-    assert all(_gone(p) for p in pids)
+    assert all(gone(p) for p in pids)
     assert all(port_free(p) for p in ports)
     assert not (launched["runtime"] / "cli-fleet.json").exists()
     code, _, err = run_cli("status")

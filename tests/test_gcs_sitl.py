@@ -6,7 +6,6 @@ socket for both; every wait has a deadline, every process is stopped on every ex
 from __future__ import annotations
 
 import signal
-import textwrap
 import threading
 import time
 
@@ -21,39 +20,22 @@ from comms.gcs import (CommandError, GroundStation, LinkState, ParamError,  # no
                        waypoint_items)
 from vehicle_sim.sitl import SitlProcess  # noqa: E402
 
-MISSION = textwrap.dedent("""
-    [mission]
-    name = "gcs-sitl"
-    duration_s = 60.0
-    [sim]
-    physics_dt_s = 0.02
-    control_rate_hz = 25
-    log_rate_hz = 5
-    plant = "kinematic"
-    [path]
-    type = "line"
-    start_m = [0.0, 0.0]
-    heading_rad = 0.0
-    [defaults]
-    model = "unicycle-ch4"
-    controller = "unicycle-pf"
-    [defaults.reference]
-    speed_m_s = 1.0
-    [[vehicle]]
-    id = 1
-    start = { x = 0.0, y = -3.0, psi = 0.0, u = 1.0 }
-    [[vehicle]]
-    id = 2
-    start = { x = 0.0, y = 3.0, psi = 0.0, u = 1.0 }
-""")
+from _support import heartbeat_period, kinematic_mission, write_mission  # noqa: E402
+
+MISSION = kinematic_mission("gcs-sitl", 60.0,
+                            [(1, 0.0, -3.0, {"psi": 0.0, "u": 1.0}),
+                             (2, 0.0, 3.0, {"psi": 0.0, "u": 1.0})],
+                            path="""
+                                start_m = [0.0, 0.0]
+                                heading_rad = 0.0
+                            """)
 
 SPEEDUP = 10.0
 
 
 @pytest.fixture(scope="module")
 def sitls(tmp_path_factory):
-    path = tmp_path_factory.mktemp("gcs_sitl") / "m.toml"
-    path.write_text(MISSION)
+    path = write_mission(tmp_path_factory.mktemp("gcs_sitl") / "m.toml", MISSION)
     procs = [SitlProcess(i, "--mission", str(path), speedup=SPEEDUP) for i in (1, 2)]
     try:
         for p in procs:
@@ -131,10 +113,7 @@ def test_killed_vehicle_lost_within_two_periods(sitls):
             got.set()
 
     gcs.on_link_change(on_change)
-    deadline = time.monotonic() + 5.0
-    while len(link._hb_intervals) < 8 and time.monotonic() < deadline:
-        gcs.wait_message(2, "HEARTBEAT", 1.0)
-    period = link.heartbeat_period_s()
+    period = heartbeat_period(gcs, 2, intervals=8, timeout_s=5.0)
     assert period == pytest.approx(1.0 / SPEEDUP, rel=0.3)
     procs[1].proc.send_signal(signal.SIGKILL)
     assert got.wait(5.0)

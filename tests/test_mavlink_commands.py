@@ -16,6 +16,8 @@ from comms.mavlink_codec import MSG_ID_PROTOCOL_VERSION
 from comms.mavlink_gcs import GroundStation, mavlink
 from vehicle_sim.sitl import SitlProcess
 
+from _support import sitl_gcs
+
 VID = 21
 M = mavlink
 
@@ -28,10 +30,7 @@ def vehicle():
 
 @pytest.fixture
 def gcs(vehicle):
-    with GroundStation(vehicle.addr, VID, heartbeat_period_s=0.2) as g:
-        g.wait("HEARTBEAT", timeout=5)
-        yield g
-        g.arm(False)
+    yield from sitl_gcs(vehicle)
 
 
 def _marker(g: GroundStation) -> list:

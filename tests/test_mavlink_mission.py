@@ -10,9 +10,11 @@ import math
 import pytest
 
 from comms.mavlink_codec import LocalGeo
-from comms.mavlink_gcs import GroundStation, mavlink, waypoint_items
+from comms.mavlink_gcs import mavlink, waypoint_items
 from comms.mavlink_mission import MissionItem
 from vehicle_sim.sitl import PlanKind, SitlProcess, build_plan
+
+from _support import sitl_gcs
 
 M = mavlink
 VID = 23
@@ -88,10 +90,7 @@ def vehicle():
 
 @pytest.fixture
 def gcs(vehicle):
-    with GroundStation(vehicle.addr, VID, heartbeat_period_s=0.2) as g:
-        g.wait("HEARTBEAT", timeout=5)
-        yield g
-        g.arm(False)
+    yield from sitl_gcs(vehicle)
 
 
 def _download_fields(g):
