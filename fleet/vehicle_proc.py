@@ -127,9 +127,7 @@ class OnboardCoordination:
         self._inbox: list = []
         self.speedup = speedup
         self._frp: tuple[float, float] | None = None     # (record time s, wall at receipt)
-        from collections import deque
-
-        self._cs: deque = deque(maxlen=32)
+        self._best = -math.inf      # max of F_rec - K wall_rec over the FRP records
         self._c: float | None = None
         self._w0 = math.inf
         self._last_offer: dict[int, float] = {}
@@ -153,13 +151,19 @@ class OnboardCoordination:
         the instant the fleet's MISSION_START burst left). This period's scheduled wall
         instant is ``w0 + t / K`` (``w0``: the wall instant of sim time 0, the minimum of
         ``wall - t / K`` over the periods so far), so its mission time is
-        ``t + c`` with ``c = F_rec + K (w0 - wall_rec)``; transport delay only lowers a
-        sample of ``c``, so the largest of the last 32 is kept.
+        ``t + c`` with ``c = (F_rec - K wall_rec) + K w0``. Transport and scheduling
+        delay only lower ``F_rec - K wall_rec`` (the record was stamped before it was
+        read), so its largest value over every FRP record so far is kept: the least
+        delayed one of the run. (A window of the last 32 records, 1.6 s of wall time at
+        K = 10, would forget it: on a machine loaded for that long every record in the
+        window is late, and two vehicles' clocks then differ by K times the delays.)
         """
         frp, self._frp = self._frp, None
-        if frp is not None and self.speedup > 0 and math.isfinite(self._w0):
-            self._cs.append(frp[0] + self.speedup * (self._w0 - frp[1]))
-            self._c = max(self._cs)
+        K = self.speedup
+        if frp is not None and K > 0:
+            self._best = max(self._best, frp[0] - K * frp[1])
+        if self._best > -math.inf and math.isfinite(self._w0):
+            self._c = self._best + K * self._w0
         return None if self._c is None else t + self._c
 
     def _start(self, tm: float) -> None:
