@@ -92,13 +92,17 @@ def main(argv=None) -> int:
     ap.add_argument("--control-hz", type=float, default=10.0)
     ap.add_argument("--example-duration", type=float, default=60.0)
     ap.add_argument("--quick", action="store_true", help="20 simulated s, no examples")
+    ap.add_argument("--repeat", type=int, default=5, help="fleet runs (median reported)")
     args = ap.parse_args(argv)
     dur = 20.0 if args.quick else args.duration
-    r = bench_fleet(args.vehicles, dur, args.control_hz)
+    runs = [bench_fleet(args.vehicles, dur, args.control_hz) for _ in range(max(1, args.repeat))]
+    rates = sorted(x["sim_s_per_wall_s"] for x in runs)
+    r = sorted(runs, key=lambda x: x["sim_s_per_wall_s"])[len(runs) // 2]
     print(f"fleet: {r['vehicles']} unicycles, decentralized PT (6.48) on a ring, kinematic, "
           f"control {r['control_hz']:g} Hz, one record / 2 s / vehicle, 1 s delay")
-    print(f"  {r['duration_s']:g} simulated s in {r['wall_s']:.2f} s wall ({r['cpu_s']:.2f} s CPU): "
-          f"{r['sim_s_per_wall_s']:.1f} sim s per wall s, {r['sim_s_per_cpu_s']:.1f} per CPU s "
+    print(f"  {r['duration_s']:g} simulated s, median of {len(runs)} runs: {r['wall_s']:.2f} s "
+          f"wall ({r['cpu_s']:.2f} s CPU): {r['sim_s_per_wall_s']:.1f} sim s per wall s "
+          f"[{rates[0]:.1f} .. {rates[-1]:.1f}], {r['sim_s_per_cpu_s']:.1f} per CPU s "
           f"(target >= 20)")
     print(f"  traffic {r['bytes_per_message']} B/message, {r['bytes_per_s_per_vehicle']:.2f} B/s "
           f"per vehicle; final disagreement {r['final_disagreement']:.2e}")
