@@ -266,6 +266,8 @@ def status_rows(gcs, ids: Sequence[int], log=None, fleet_mean: bool = False) -> 
                                     and math.isfinite(tau)) else None
         q = v.link_quality()
         ago = v.last_heard_ago_s(now)
+        steps, late = v.named.get("STEPS"), v.named.get("LATE_STEPS")
+        late_share = late / steps if steps and late is not None else None
         t_mission = log.mission_time(vid) if log is not None else None
         rows.append({
             "id": vid,
@@ -279,6 +281,7 @@ def status_rows(gcs, ids: Sequence[int], log=None, fleet_mean: bool = False) -> 
             "coord_error": cerr if cerr is not None and math.isfinite(cerr) else None,
             "link_quality": q,
             "last_heard_s": ago,
+            "late_steps_share": late_share,
             "sim_time_s": v.sim_time_s,
             "t_mission_s": t_mission,
         })
@@ -298,17 +301,20 @@ def _c(v, fmt: str, width: int) -> str:
 def format_status(rows: list[dict]) -> str:
     """The table ``fleet status`` and ``fleet watch`` print."""
     head = (f"{'id':>3} {'link':>7} {'mode':>19} {'armed':>5} {'x m':>9} {'y m':>9} "
-            f"{'xtrack m':>9} {'tau':>9} {'coord err':>9} {'quality':>7} {'heard':>7}")
+            f"{'xtrack m':>9} {'tau':>9} {'coord err':>9} {'quality':>7} {'heard':>7} "
+            f"{'late':>6}")
     lines = [head]
     for r in rows:
         q = r["link_quality"]
         ago = r["last_heard_s"]
+        ls = r.get("late_steps_share")
         lines.append(
             f"{r['id']:>3} {r['link']:>7} {r['mode']:>19} {_c(r['armed'], '', 5)} "
             f"{_c(r['x_m'], '.2f', 9)} {_c(r['y_m'], '.2f', 9)} {_c(r['xtrack_m'], '.3f', 9)} "
             f"{_c(r['path_param'], '.3f', 9)} {_c(r['coord_error'], '.3f', 9)} "
             f"{_c(None if q is None else 100 * q, '.0f', 6)}{'%' if q is not None else ' '} "
-            f"{_c(None if ago is None else ago, '.1f', 6)}{'s' if ago is not None else ' '}")
+            f"{_c(None if ago is None else ago, '.1f', 6)}{'s' if ago is not None else ' '} "
+            f"{_c(None if ls is None else 100 * ls, '.1f', 5)}{'%' if ls is not None else ' '}")
     return "\n".join(lines)
 
 
@@ -413,6 +419,9 @@ def _cmd_status(args) -> int:
             for t in ("LOCAL_POSITION_NED", "NAV_CONTROLLER_OUTPUT", "NAMED_VALUE_FLOAT"):
                 if gcs.vehicle(vid).get(t) is None:
                     gcs.wait_message(vid, t, max(0.0, deadline - time.monotonic()))
+            if "LATE_STEPS" not in gcs.vehicle(vid).named:     # 1 Hz
+                gcs.wait_message(vid, "NAMED_VALUE_INT", max(0.0, deadline - time.monotonic()),
+                                 lambda m: m.name == "LATE_STEPS")
         rows = status_rows(gcs, sorted(ok) + sorted(missing))
     finally:
         gcs.close()

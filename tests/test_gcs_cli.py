@@ -77,9 +77,13 @@ def test_status_one_row_per_vehicle(launched):
     for r in rows:
         assert r["link"] == "ok" and r["mode"] == "PATH_FOLLOWING" and r["armed"] is False
         assert r["link_quality"] > 0.9 and r["last_heard_s"] < 2.0
+        # the vehicle's own LATE_STEPS / STEPS: idle vehicles at real time keep pace
+        assert 0.0 <= r["late_steps_share"] < 0.1, r
     assert rows[0]["y_m"] == pytest.approx(-3.0, abs=0.01)
     code, out, _ = run_cli("status")
-    assert code == 0 and out.splitlines()[0].split()[:3] == ["id", "link", "mode"]
+    head = out.splitlines()[0].split()
+    assert code == 0 and head[:3] == ["id", "link", "mode"] and head[-1] == "late"
+    assert re.search(r"\d+\.\d%$", out.splitlines()[1]), out
     assert len(out.splitlines()) == 3
 
 
