@@ -17,9 +17,10 @@ HEARTBEAT, then ``OK``; it becomes ``LOST`` when no HEARTBEAT has arrived for
 The heartbeat period is measured: the median of the last 16 intervals between the
 vehicle's heartbeats (wall clock; a SITL at speed-up K sends 1 Hz of *simulation* time,
 K Hz of wall time), or ``heartbeat_period_s`` when given, or 1 s before two heartbeats
-have arrived. The watchdog runs every twentieth of a period, so a vehicle that stops
-(killed, frozen) is marked lost at most ``lost_periods + 0.05`` periods after its last
-heartbeat: within two heartbeat periods. Link quality is the share of the vehicle's
+have arrived. The watchdog runs every twentieth of a period and at the instant the next
+vehicle would be lost, so a vehicle that stops (killed, frozen) is marked lost
+``lost_periods`` periods after its last heartbeat, plus the receive thread's scheduling
+delay (a few ms; tens on a loaded machine): within two heartbeat periods. Link quality is the share of the vehicle's
 frames that arrived over its last 200 frames, from the gaps in the MAVLink sequence
 number (frames the vehicle addressed to another ground station count as lost here: the
 figure is a lower bound when several ground stations are connected).
@@ -862,12 +863,15 @@ class GroundStation:
             for vid, v in self._vehicles.items():
                 period = v.heartbeat_period_s()
                 tick = min(tick, period / 20.0)
-                if v.state is LinkState.OK and v.last_heartbeat_wall is not None \
-                        and now - v.last_heartbeat_wall > self.lost_periods * period:
-                    v.state = LinkState.LOST
-                    v.lost_count += 1
-                    v.lost_since_wall = now
-                    changes.append(vid)
+                if v.state is LinkState.OK and v.last_heartbeat_wall is not None:
+                    due = v.last_heartbeat_wall + self.lost_periods * period
+                    if now > due:
+                        v.state = LinkState.LOST
+                        v.lost_count += 1
+                        v.lost_since_wall = now
+                        changes.append(vid)
+                    else:       # wake right at the instant it would be lost
+                        tick = min(tick, due - now + 1e-4)
         for vid in changes:
             self._notify_link(vid, LinkState.OK, LinkState.LOST)
         return max(tick, 0.002)

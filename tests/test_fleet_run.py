@@ -162,9 +162,12 @@ def test_independent_vehicles_match_fleet_sim_sample_by_sample(tmp_path):
 # --------------------------------------------------------------------------------------
 # Faults
 # --------------------------------------------------------------------------------------
+# The two fault tests run at speed-up 5: a heartbeat period is then 200 ms of wall time and
+# "lost within two periods" leaves the receive thread 40 ms of scheduling slack after the
+# 1.8-period threshold (at 10x it was 20 ms, and CI once measured 2.07 periods).
 def test_killed_vehicle_lost_within_two_periods_others_keep_formation(tmp_path, unicycles):
     out = tmp_path / "run"
-    code, _, err = run_cli("run", str(unicycles), "--out", str(out), "--speedup", "10",
+    code, _, err = run_cli("run", str(unicycles), "--out", str(out), "--speedup", "5",
                            "--base-port", "auto", "--fault", "15:3:kill", "--no-plots",
                            "--quiet")
     assert code == 0, err
@@ -209,7 +212,7 @@ def test_restarted_vehicle_rejoins_the_formation(tmp_path, unicycles):
 
 def test_frozen_vehicle_lost_and_the_run_ends_cleanly(tmp_path, unicycles):
     out = tmp_path / "run"
-    code, _, err = run_cli("run", str(unicycles), "--out", str(out), "--speedup", "10",
+    code, _, err = run_cli("run", str(unicycles), "--out", str(out), "--speedup", "5",
                            "--base-port", "auto", "--fault", "8:1:freeze", "--duration", "20",
                            "--no-plots", "--quiet")
     assert code == 0, err
@@ -218,7 +221,7 @@ def test_frozen_vehicle_lost_and_the_run_ends_cleanly(tmp_path, unicycles):
     assert len(lost) == 1 and not [e for e in _events(s, "regained") if e["vehicle"] == 1]
     assert lost[0]["silence_s"] <= 2.0 * lost[0]["period_s"], lost[0]
     # frozen (SIGSTOP) when the fleet clock passed 8 s: its last sample is at most the
-    # paced loop's lead (0.1 s of wall = 1 s of mission at 10x) and a log period after
+    # paced loop's lead (0.1 s of wall = 0.5 s of mission at 5x) and a log period after
     # the mission time it had reported then (on a starved machine the supervisor's tick
     # itself can come late: seen 13.2 s under busy loops on both cores)
     fault = _events(s, "fault")[0]
