@@ -64,7 +64,6 @@ cannot be told apart and are not supported.
 from __future__ import annotations
 
 import enum
-import errno
 import math
 import os
 import select
@@ -81,6 +80,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from .mavlink import recv_datagrams
 from .mavlink_mission import MissionItem
 
 __all__ = [
@@ -734,19 +734,7 @@ class GroundStation:
                 self._drain()
 
     def _drain(self, limit: int = 512) -> int:
-        n = 0
-        while n < limit:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError as exc:
-                if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
-                    continue
-                break
-            n += 1
-            self.handle_datagram(data, addr)
-        return n
+        return recv_datagrams(self.sock, self.handle_datagram, limit)
 
     def handle_datagram(self, data: bytes, addr=None, t_wall: float | None = None) -> int:
         """Parse one datagram and handle its frames (the receive thread's work; public

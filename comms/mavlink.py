@@ -65,7 +65,7 @@ import socket
 import struct
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -85,7 +85,31 @@ __all__ = [
     "VehicleHandler",
     "LinkCounters",
     "VehicleEndpoint",
+    "recv_datagrams",
 ]
+
+def recv_datagrams(sock: socket.socket, handle: Callable[[bytes, Any], Any], limit: int,
+                   until: Callable[[], bool] | None = None) -> int:
+    """Hand the datagrams waiting on the non-blocking UDP ``sock`` to ``handle(data,
+    addr)``: at most ``limit``, and no more once ``until()`` is true (checked from the
+    second one on). The ICMP errors of a closed peer port (ECONNREFUSED, ECONNRESET) are
+    skipped; any other error ends the batch. Returns the datagrams handled."""
+    n = 0
+    while n < limit:
+        if until is not None and n and until():
+            break
+        try:
+            data, addr = sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            break
+        except OSError as exc:
+            if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                continue
+            break
+        n += 1
+        handle(data, addr)
+    return n
+
 
 #: Our component id (MAV_COMP_ID_AUTOPILOT1).
 COMPONENT_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -505,23 +529,10 @@ class VehicleEndpoint:
     def poll_input(self, max_datagrams: int | None = None, deadline: float | None = None) -> int:
         """Handle the datagrams waiting now: at most ``max_datagrams``, and none after the
         wall-clock ``deadline``."""
-        n = 0
         limit = self.MAX_DATAGRAMS_PER_POLL if max_datagrams is None else max_datagrams
         clock = self._clock
-        while n < limit:
-            if deadline is not None and n and clock() >= deadline:
-                break
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError as exc:
-                if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
-                    continue
-                break
-            n += 1
-            self.handle_datagram(data, addr)
-        return n
+        until = None if deadline is None else (lambda: clock() >= deadline)
+        return recv_datagrams(self.sock, self.handle_datagram, limit, until)
 
     def _reject(self, kind: str) -> None:
         self.counters.rejected[kind] += 1
