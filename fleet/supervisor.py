@@ -238,8 +238,9 @@ def toml_dumps(data: dict) -> str:
 class _Rows:
     """Samples of a fixed width kept in one ``array('d')``: 8 bytes a value, 305 bytes
     per vehicle log tick instead of 1388 as lists of tuples (32 vehicles for an hour at
-    10 Hz: 0.35 GB instead of 1.6 GB; ``bench/bench_fleet_sitl.py --only memory``). ``append`` takes a row tuple (a ``None`` time is kept as NaN);
-    indexing and iteration give the rows back as tuples. ``servo`` rows are
+    10 Hz: 0.35 GB instead of 1.6 GB; ``bench/bench_fleet_sitl.py --only memory``).
+    ``append`` takes a row tuple (a ``None`` time is kept as NaN); indexing and iteration
+    give the rows back as tuples. ``servo`` rows are
     ``(t, (pwm1, ..., pwm16))``."""
 
     __slots__ = ("w", "a", "servo")
