@@ -131,7 +131,7 @@ from .types import ControlOutput, Reference
 
 __all__ = [
     "SpeedReference",
-    "CoordinationLaw",
+    "CoordinationKind",
     "Neighbour",
     "OwnState",
     "CoordOutput",
@@ -149,6 +149,9 @@ __all__ = [
     "tau_weight",
     "path_scale",
     "formation_error_weight",
+    "PredictMode",
+    "LAW_GAINS",
+    "AUX_IS_RATE",
 ]
 
 _TWO_OVER_PI = 2.0 / math.pi
@@ -167,7 +170,7 @@ class SpeedReference(Enum):
     SURGE = "surge"
 
 
-class CoordinationLaw(Enum):
+class CoordinationKind(Enum):
     """The coordination laws of chapter 6 (``[formation] law`` in a mission file)."""
 
     LEADER_FOLLOWER_PF = "leader-follower-pf"  #: (6.6-6.10)
@@ -178,12 +181,12 @@ class CoordinationLaw(Enum):
 
     @property
     def is_pf(self) -> bool:
-        return self in (CoordinationLaw.LEADER_FOLLOWER_PF, CoordinationLaw.DECENTRALIZED_PF)
+        return self in (CoordinationKind.LEADER_FOLLOWER_PF, CoordinationKind.DECENTRALIZED_PF)
 
     @property
     def needs_complete_graph(self) -> bool:
         """Centralized laws with global formation feedback (Assumption 6.2.2)."""
-        return self in (CoordinationLaw.FRP_PT, CoordinationLaw.INDIVIDUAL_PT)
+        return self in (CoordinationKind.FRP_PT, CoordinationKind.INDIVIDUAL_PT)
 
 
 # --------------------------------------------------------------------------------------
@@ -761,3 +764,28 @@ class DecentralizedPT:
     def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
         """Broadcast the target's rate."""
         return own_tau_dot
+
+
+# --------------------------------------------------------------------------------------
+# Registry
+# --------------------------------------------------------------------------------------
+class PredictMode(Enum):
+    """How a receiver carries a neighbour's value forward between records."""
+
+    REFERENCE = "reference"   #: at the law's common reference rate (the issue's choice)
+    SENDER = "sender-rate"    #: at the rate the sender put in aux (rate-carrying laws)
+    HOLD = "hold"             #: the last value as received
+
+
+#: The gains class of each law (``[formation.gains]``).
+LAW_GAINS = {
+    CoordinationKind.LEADER_FOLLOWER_PF: LeaderFollowerPFGains,
+    CoordinationKind.DECENTRALIZED_PF: DecentralizedPFGains,
+    CoordinationKind.FRP_PT: FRPGains,
+    CoordinationKind.INDIVIDUAL_PT: IndividualPTGains,
+    CoordinationKind.DECENTRALIZED_PT: DecentralizedPTGains,
+}
+
+#: Laws whose aux value is the target's rate (sender-rate prediction possible).
+AUX_IS_RATE = (CoordinationKind.LEADER_FOLLOWER_PF, CoordinationKind.DECENTRALIZED_PF,
+                CoordinationKind.DECENTRALIZED_PT)

@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         tgt = f"  (target <= {target:.0f} us)" if target else ""
         print(f"{name:55s} median {med:7.1f} us  [{lo:.1f} .. {hi:.1f}]{tgt}")
 
-    from fleet.mission import parse_mission
+    from vehicle_sim.mission import parse_mission
     from fleet.sim import run_mission
 
     mission = parse_mission(sim_mission(args.sim_duration), file="<bench>")

@@ -21,7 +21,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from fleet.mission import load_mission, parse_mission  # noqa: E402
+from vehicle_sim.mission import load_mission, parse_mission  # noqa: E402
 from fleet.sim import run_mission  # noqa: E402
 
 

@@ -115,7 +115,7 @@ def _lateness(sup, K: float, dt: float) -> tuple[np.ndarray, int]:
 
 
 def run_fleet(mission_text: str, speedup: float, tag: str):
-    from fleet.mission import load_mission
+    from vehicle_sim.mission import load_mission
     from fleet.supervisor import RunOptions, Supervisor
 
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as d:

@@ -27,7 +27,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, "..")
 sys.path.insert(0, ROOT)
 
-from fleet.mission import parse_mission  # noqa: E402
+from vehicle_sim.mission import parse_mission  # noqa: E402
 from fleet.sim import run_mission  # noqa: E402
 
 CASES = {

@@ -22,7 +22,7 @@ import sys
 import traceback
 from typing import Sequence
 
-from .mission import Mission, MissionError, load_mission
+from vehicle_sim.mission import Mission, MissionError, load_mission
 from .progress import Progress
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_INVALID"]

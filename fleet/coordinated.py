@@ -23,7 +23,7 @@ deterministic for a seed):
    (``"hold"``). The coordination law (``autopilot.coordination``) turns that and the
    vehicle's own state into the reference of the vehicle's own law.
 4. **Control.** The vehicle's PF/PT law runs on its formation path frozen at ``t``
-   (``fleet.formation``), then the actuation chain of :mod:`fleet.sim` (kinematic
+   (``autopilot.formation``), then the actuation chain of :mod:`fleet.sim` (kinematic
    command, thruster allocation or ideal force) and the world's RK4 steps.
 
 With the defaults (message every control period, no loss, no delay) a record sent at
@@ -49,126 +49,21 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from autopilot.coordination import (CoordinationLaw, CoordMemory, DecentralizedPF,
-                                    DecentralizedPFGains, DecentralizedPT, DecentralizedPTGains,
-                                    FRPFormationPT, FRPGains, IndividualFormationPT,
-                                    IndividualPTGains, LeaderFollowerPF, LeaderFollowerPFGains,
-                                    Neighbour, OwnState, tau_weight)
+from autopilot.coordination import Neighbour, OwnState, PredictMode
 from autopilot.loop import Mode
 from autopilot.types import Reference
-from comms.channel import AcousticChannel, ChannelConfig, DropCause, LinkConfig
+from comms.channel import AcousticChannel, ChannelConfig, DropCause
 from comms.coordination import (AUX_MAX, RECORD_SIZE, Admission, CoordRecord, NeighbourTable,
                                 RecordError, decode, encode, next_seq)
 
-from .formation import Formation
-from .graph import Graph
+from vehicle_sim.mission import CoordinationSpec
+
+from .sim import SimResult, VehicleRun, rows_to_columns, run_figures
 
 __all__ = [
-    "PredictMode",
-    "ChannelSpec",
-    "CoordinationSpec",
-    "LAW_GAINS",
     "run_coordinated",
     "coordination_summary",
 ]
-
-
-class PredictMode(enum.Enum):
-    """How a receiver carries a neighbour's value forward between records."""
-
-    REFERENCE = "reference"   #: at the law's common reference rate (the issue's choice)
-    SENDER = "sender-rate"    #: at the rate the sender put in aux (rate-carrying laws)
-    HOLD = "hold"             #: the last value as received
-
-
-#: The gains class of each law (``[formation.gains]``).
-LAW_GAINS = {
-    CoordinationLaw.LEADER_FOLLOWER_PF: LeaderFollowerPFGains,
-    CoordinationLaw.DECENTRALIZED_PF: DecentralizedPFGains,
-    CoordinationLaw.FRP_PT: FRPGains,
-    CoordinationLaw.INDIVIDUAL_PT: IndividualPTGains,
-    CoordinationLaw.DECENTRALIZED_PT: DecentralizedPTGains,
-}
-
-#: Laws whose aux value is the target's rate (sender-rate prediction possible).
-_AUX_IS_RATE = (CoordinationLaw.LEADER_FOLLOWER_PF, CoordinationLaw.DECENTRALIZED_PF,
-                CoordinationLaw.DECENTRALIZED_PT)
-
-
-@dataclass(frozen=True)
-class ChannelSpec:
-    """``[channel]``: the link model and the messaging schedule.
-
-    Attributes
-    ----------
-    link : comms.channel.LinkConfig
-        Loss, delay, jitter, range, rate budget of every link.
-    message_period_s : float or None
-        Interval between a vehicle's records, s; None: every control period.
-    stagger : bool
-        Spread the vehicles' send phases evenly over the period.
-    silence_s : float
-        A neighbour not heard for longer is left out; with none left the vehicle runs
-        nominally (s, > 0, inf: never).
-    predict : PredictMode
-    outages : tuple of (t_start_s, t_end_s)
-        Windows in which no vehicle transmits (a modem switched off, a noisy period):
-        records due then are not sent (counted per vehicle as ``outage_skipped``).
-    """
-
-    link: LinkConfig = field(default_factory=LinkConfig)
-    message_period_s: float | None = None
-    stagger: bool = True
-    silence_s: float = 10.0
-    predict: PredictMode = PredictMode.REFERENCE
-    outages: tuple[tuple[float, float], ...] = ()
-
-
-@dataclass(frozen=True)
-class CoordinationSpec:
-    """A mission's coordination: the law, its gains, the graph, the formation, the channel.
-
-    Attributes
-    ----------
-    law : CoordinationLaw
-    gains : mapping
-        Keyword arguments of the law's gains class (:data:`LAW_GAINS`), validated.
-    graph : Graph
-    formation : Formation
-    channel : ChannelSpec
-    leader : int or None
-        Leader id (leader-follower).
-    tau0 : float
-        Initial parameter of the formation reference point (PT laws).
-    transient_s : float
-        Formation-error figures of the summary are taken after this time, s.
-    """
-
-    law: CoordinationLaw
-    gains: Mapping[str, Any]
-    graph: Graph
-    formation: Formation
-    channel: ChannelSpec = field(default_factory=ChannelSpec)
-    leader: int | None = None
-    tau0: float = 0.0
-    transient_s: float = 0.0
-
-    def gains_obj(self):
-        return LAW_GAINS[self.law](**self.gains)
-
-    def build_law(self, vid: int, controller):
-        """The coordination law object for vehicle ``vid`` running ``controller``."""
-        g = self.gains_obj()
-        base = self.formation.baseline
-        if self.law is CoordinationLaw.LEADER_FOLLOWER_PF:
-            return LeaderFollowerPF(leader=int(self.leader), vehicle=vid, baseline=base, gains=g)
-        if self.law is CoordinationLaw.DECENTRALIZED_PF:
-            return DecentralizedPF(baseline=base, gains=g)
-        if self.law is CoordinationLaw.FRP_PT:
-            return FRPFormationPT(gains=g)
-        if self.law is CoordinationLaw.INDIVIDUAL_PT:
-            return IndividualFormationPT(k_tau_eff=tau_weight(controller), gains=g)
-        return DecentralizedPT(k_tau_eff=tau_weight(controller), gains=g)
 
 
 # --------------------------------------------------------------------------------------
@@ -275,8 +170,6 @@ def run_coordinated(mission, progress: Callable[[float], Any] | Any | None = Non
         Telemetry (contract columns plus the coordination columns) and the summary's
         extra figures (``coordination_summary``).
     """
-    from .sim import SimResult, VehicleRun, rows_to_columns, run_figures
-
     spec: CoordinationSpec = mission.coordination
     dt = mission.sim.control_dt_s
     n_steps = int(round(mission.duration_s / dt))

@@ -174,7 +174,7 @@ def _targets(args) -> dict[int, tuple[str, int]]:
             else:
                 chosen[vid] = ("127.0.0.1", args.base_port + vid)
     elif args.mission:
-        from .mission import MissionError, load_mission
+        from vehicle_sim.mission import MissionError, load_mission
 
         try:
             mission = load_mission(args.mission)
@@ -491,7 +491,7 @@ def read_waypoint_file(path: str) -> tuple[list, float | None]:
             items.append(MissionItem(len(items), frame, cmd, 0, auto, p1, p2, p3, p4,
                                      int(round(x * scale)), int(round(y * scale)), z))
         return items, None
-    from .mission import MissionError, PathType, load_mission
+    from vehicle_sim.mission import MissionError, PathType, load_mission
 
     try:
         mission = load_mission(p)
@@ -704,7 +704,7 @@ def _cmd_launch(args) -> int:
     from comms.gcs import GroundStation, LinkState, UnreachableError
 
     from .launcher import FleetLauncher, LaunchError
-    from .mission import MissionError, load_mission
+    from vehicle_sim.mission import MissionError, load_mission
 
     try:
         mission = load_mission(args.mission)
@@ -830,7 +830,7 @@ def _fault(text: str):
 
 
 def _cmd_run(args) -> int:
-    from .mission import MissionError, load_mission
+    from vehicle_sim.mission import MissionError, load_mission
     from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
                          merge_extra, write_outputs)
     from .supervisor import RunError, RunOptions, Supervisor

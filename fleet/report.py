@@ -258,7 +258,7 @@ def compute_summary(telemetry: Mapping[str, Any], mission) -> dict[str, Any]:
     ----------
     telemetry : mapping of str to array
         The run's columns (see :data:`TELEMETRY_COLUMNS`).
-    mission : fleet.mission.Mission
+    mission : vehicle_sim.mission.Mission
         For names, tolerances (``[report]``) and the path (distance to the scheduled target
         when the telemetry has no ``dist_target`` column).
 
@@ -534,7 +534,7 @@ def write_outputs(out_dir: str | os.PathLike, mission, telemetry: Mapping[str, A
     ----------
     out_dir : path
         Destination directory (see :func:`check_out_dir`).
-    mission : fleet.mission.Mission
+    mission : vehicle_sim.mission.Mission
     telemetry : mapping of str to array
         Columns (:data:`TELEMETRY_COLUMNS` required).
     summary : mapping

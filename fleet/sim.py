@@ -40,7 +40,7 @@ from autopilot.types import ControlOutput
 from vehicle_sim.thrusters import ThrusterBank
 from vehicle_sim.world import ForceCommand, PlantMode, SimVehicle
 
-from .mission import Mission, PlantKind, VehicleSpec, build_task
+from vehicle_sim.mission import Mission, PlantKind, VehicleSpec, build_task
 
 __all__ = ["SimResult", "VehicleRun", "run_mission"]
 
@@ -159,7 +159,7 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
 
     Parameters
     ----------
-    mission : fleet.mission.Mission
+    mission : vehicle_sim.mission.Mission
     progress : callable or object with ``update(t_s)``, optional
         Called with the mission time after each log tick.
     """

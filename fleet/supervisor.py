@@ -575,7 +575,7 @@ class Supervisor:
 
     Parameters
     ----------
-    mission : fleet.mission.Mission
+    mission : vehicle_sim.mission.Mission
         Validated (its ``file`` must be readable: every process loads it).
     options : RunOptions
     stream : text stream
@@ -770,7 +770,7 @@ class Supervisor:
         return n
 
     def _has_thrusters(self) -> bool:
-        from .mission import PlantKind
+        from vehicle_sim.mission import PlantKind
 
         return bool(self.mission.world.thrusters.enabled
                     and self.mission.sim.plant is PlantKind.DYNAMIC)

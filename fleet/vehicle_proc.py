@@ -22,7 +22,7 @@ what this adds, for a mission with ``[formation]``:
   :class:`comms.coordination.NeighbourTable`, the fresh neighbours are predicted forward,
   the coordination law (``autopilot.coordination``) gives the reference and the vehicle's
   own law runs on its formation path frozen at the current mission time
-  (:meth:`fleet.formation.Formation.path`);
+  (:meth:`autopilot.formation.Formation.path`);
 - mission time, the clock of the records and of the formation, is the fleet's clock:
   the supervisor's formation-reference records (``fleet/<fleet>/frp``, twice per second
   of simulation time: the fleet's mission time and mean path parameter) carry
@@ -96,7 +96,8 @@ class OnboardCoordination:
         from autopilot.loop import Mode
         from comms.channel import AcousticChannel, ChannelConfig
 
-        from .coordinated import PredictMode, _Coordinated
+        from .coordinated import _Coordinated
+        from autopilot.coordination import PredictMode
         from .sim import VehicleRun
 
         self.run = run
@@ -299,7 +300,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from vehicle_sim.__main__ import DEFAULT_PORT_BASE, build_setup
     from vehicle_sim.sitl import Sitl, SitlSettings
 
-    from .mission import MissionError, load_mission
+    from vehicle_sim.mission import MissionError, load_mission
 
     if not args.mission:
         print("fleet.vehicle_proc: --mission is required (a mission with [formation])",

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fleet import cli, report
-from fleet.mission import load_mission
+from vehicle_sim.mission import load_mission
 from fleet.progress import Progress
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -15,7 +15,7 @@ from autopilot.models import INFANTE, UNICYCLE_CH6
 from autopilot.paths import Circle, StraightLine
 from autopilot.types import ControlOutput, VehicleState
 from autopilot.unicycle import TauLaw, UnicyclePT, UnicyclePTGains
-from fleet.formation import FormationPath, Offset
+from autopilot.formation import FormationPath, Offset
 
 BASE = Circle(center_m=(-5.0, 0.0), radius_m=5.0, phase_rad=-math.pi / 2, direction=1)
 R20 = FormationPath(BASE, Offset(0.0, -15.0))     # the 20 m circle of sec. 6.3.1.1

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet.mission import parse_mission
+from vehicle_sim.mission import parse_mission
 from fleet.sim import run_mission
 
 EX = Path(__file__).resolve().parent.parent / "examples"

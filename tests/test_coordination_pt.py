@@ -26,9 +26,9 @@ from autopilot.models import UNICYCLE_CH6
 from autopilot.paths import StraightLine
 from autopilot.types import VehicleState
 from autopilot.unicycle import TauLaw, UnicyclePT, UnicyclePTGains
-from fleet.formation import FormationPath, Offset, Wave
-from fleet.graph import Graph, Topology
-from fleet.mission import parse_mission
+from autopilot.formation import FormationPath, Offset, Wave
+from autopilot.graph import Graph, Topology
+from vehicle_sim.mission import parse_mission
 from fleet.sim import run_mission
 
 EX = Path(__file__).resolve().parent.parent / "examples"

@@ -7,7 +7,7 @@ import pytest
 
 from autopilot.paths import (PIPELINE_TABLE_6_2, Circle, OffsetPath, PolynomialPath,
                              Sinusoid, StraightLine)
-from fleet.formation import (Formation, FormationPath, MovingFormationPath, Offset,
+from autopilot.formation import (Formation, FormationPath, MovingFormationPath, Offset,
                              PatternChange, Piecewise, Wave, circle, in_line, smoothstep,
                              smoothstep_jet, triangle)
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fleet.graph import Graph, GraphError, Topology
+from autopilot.graph import Graph, GraphError, Topology
 
 #: The 4-vehicle Laplacian of sec. 6.3.1.1.
 L4 = [[1, -1, 0, 0], [-1, 3, -1, -1], [0, -1, 2, -1], [0, -1, -1, 2]]

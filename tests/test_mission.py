@@ -9,8 +9,8 @@ import pytest
 
 from autopilot.loop import Mode
 from autopilot.transition import Actuation
-from fleet import mission as M
-from fleet.mission import MissionError, load_mission
+from vehicle_sim import mission as M
+from vehicle_sim.mission import MissionError, load_mission
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLES = sorted(glob.glob(os.path.join(ROOT, "examples", "*.toml")))

@@ -17,7 +17,7 @@ from comms.coordination import CoordRecord, encode  # noqa: E402
 from comms.mavlink import CommandRequest  # noqa: E402
 from comms.mavlink_codec import mavlink as M  # noqa: E402
 from comms.zenoh_transport import Received, RecordKind  # noqa: E402
-from fleet.mission import load_mission  # noqa: E402
+from vehicle_sim.mission import load_mission  # noqa: E402
 from fleet.vehicle_proc import OnboardCoordination  # noqa: E402
 from vehicle_sim.__main__ import build_setup  # noqa: E402
 from vehicle_sim.sitl import Sitl, SitlSettings  # noqa: E402

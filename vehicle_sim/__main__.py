@@ -21,7 +21,7 @@ contributes its first speed as the cruise speed. Without ``--mission`` the vehic
 TT/PF/PT laws, 50 Hz control, starting at home at rest, with no path (upload one).
 
 Layering: ``vehicle_sim`` may import ``autopilot`` and ``comms`` only. The single
-exception is here: :func:`main` (and the helpers it calls) import ``fleet.mission``
+exception is here: :func:`main` (and the helpers it calls) import ``vehicle_sim.mission``
 (the one reader of the mission format) and ``fleet.sim.VehicleRun`` (the one assembly of
 a vehicle from a mission, shared with the in-process runner) lazily, inside the
 functions, so that importing ``vehicle_sim`` never imports ``fleet``.
@@ -125,7 +125,7 @@ def build_setup(mission: Any, spec: Any, *, has_path: bool = True):
     laws registered for its model kind with their default gains (the mission's law keeps
     the mission's gains).
     """
-    from fleet.mission import LAWS
+    from vehicle_sim.mission import LAWS
     from fleet.sim import VehicleRun
 
     from .sitl import PathPlan, PlanKind, VehicleSetup
@@ -172,7 +172,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not 1 <= args.id <= 250:
         print(f"auv-sitl: --id {args.id}: expected a vehicle id in 1..250", file=sys.stderr)
         return 2
-    from fleet.mission import MissionError, load_mission, parse_mission
+    from vehicle_sim.mission import MissionError, load_mission, parse_mission
 
     from comms.mavlink import parse_udp
     from comms.mavlink_signing import load_key

@@ -54,7 +54,14 @@ from autopilot import paths as _paths
 from autopilot.loop import Mode, Schedule, SpeedProfile, Task
 from autopilot.models import PRESETS, AUVParams, UnicycleParams, VehicleKind
 from autopilot.transition import Actuation
+from autopilot import formation as F
+from autopilot.coordination import (LAW_GAINS, CoordinationKind, DecentralizedPF, DecentralizedPT,
+                                    FRPFormationPT, IndividualFormationPT, LeaderFollowerPF,
+                                    PredictMode, tau_weight)
+from autopilot.formation import Formation
+from autopilot.graph import Graph, GraphError, Topology
 from autopilot.types import VehicleState
+from comms.channel import Bernoulli, GilbertElliott, LinkConfig, OverBudget
 
 __all__ = [
     "MissionError",
@@ -455,6 +462,82 @@ class VehicleSpec:
             kwargs["actuation"] = self.actuation
         kwargs.update(self.options)
         return cls(**kwargs)
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """``[channel]``: the link model and the messaging schedule.
+
+    Attributes
+    ----------
+    link : comms.channel.LinkConfig
+        Loss, delay, jitter, range, rate budget of every link.
+    message_period_s : float or None
+        Interval between a vehicle's records, s; None: every control period.
+    stagger : bool
+        Spread the vehicles' send phases evenly over the period.
+    silence_s : float
+        A neighbour not heard for longer is left out; with none left the vehicle runs
+        nominally (s, > 0, inf: never).
+    predict : PredictMode
+    outages : tuple of (t_start_s, t_end_s)
+        Windows in which no vehicle transmits (a modem switched off, a noisy period):
+        records due then are not sent (counted per vehicle as ``outage_skipped``).
+    """
+
+    link: LinkConfig = field(default_factory=LinkConfig)
+    message_period_s: float | None = None
+    stagger: bool = True
+    silence_s: float = 10.0
+    predict: PredictMode = PredictMode.REFERENCE
+    outages: tuple[tuple[float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class CoordinationSpec:
+    """A mission's coordination: the law, its gains, the graph, the formation, the channel.
+
+    Attributes
+    ----------
+    law : CoordinationKind
+    gains : mapping
+        Keyword arguments of the law's gains class (:data:`LAW_GAINS`), validated.
+    graph : Graph
+    formation : Formation
+    channel : ChannelSpec
+    leader : int or None
+        Leader id (leader-follower).
+    tau0 : float
+        Initial parameter of the formation reference point (PT laws).
+    transient_s : float
+        Formation-error figures of the summary are taken after this time, s.
+    """
+
+    law: CoordinationKind
+    gains: Mapping[str, Any]
+    graph: Graph
+    formation: Formation
+    channel: ChannelSpec = field(default_factory=ChannelSpec)
+    leader: int | None = None
+    tau0: float = 0.0
+    transient_s: float = 0.0
+
+    def gains_obj(self):
+        return LAW_GAINS[self.law](**self.gains)
+
+    def build_law(self, vid: int, controller):
+        """The coordination law object for vehicle ``vid`` running ``controller``."""
+        g = self.gains_obj()
+        base = self.formation.baseline
+        if self.law is CoordinationKind.LEADER_FOLLOWER_PF:
+            return LeaderFollowerPF(leader=int(self.leader), vehicle=vid, baseline=base, gains=g)
+        if self.law is CoordinationKind.DECENTRALIZED_PF:
+            return DecentralizedPF(baseline=base, gains=g)
+        if self.law is CoordinationKind.FRP_PT:
+            return FRPFormationPT(gains=g)
+        if self.law is CoordinationKind.INDIVIDUAL_PT:
+            return IndividualFormationPT(k_tau_eff=tau_weight(controller), gains=g)
+        return DecentralizedPT(k_tau_eff=tau_weight(controller), gains=g)
 
 
 @dataclass(frozen=True)
@@ -1311,8 +1394,7 @@ _PATTERNS = ("baseline", "in-line", "triangle", "circle")
 
 
 def _read_pattern(tab: _Table, ids: list[int], default: str | None = None) -> tuple[str, dict]:
-    """A named pattern and its offsets per id (fleet.formation)."""
-    from . import formation as F
+    """A named pattern and its offsets per id (autopilot.formation)."""
 
     pattern = tab.string("pattern", default, choices=list(_PATTERNS))
     if pattern is None:
@@ -1335,7 +1417,6 @@ def _read_pattern(tab: _Table, ids: list[int], default: str | None = None) -> tu
 
 
 def _read_offset(tab: _Table):
-    from . import formation as F
 
     waves = {}
     for name in ("along_waves", "lateral_waves"):
@@ -1384,17 +1465,10 @@ def _read_schedule(tab: _Table, name: str, width: int, unit: str):
 
 def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleSpec],
                        path: _paths.Path, sim: SimSettings, info: MissionInfo):
-    from autopilot.coordination import CoordinationLaw
-    from comms.channel import Bernoulli, GilbertElliott, LinkConfig, OverBudget
-
-    from . import formation as F
-    from .coordinated import LAW_GAINS, ChannelSpec, CoordinationSpec, PredictMode
-    from .graph import Graph, GraphError, Topology
-
     file = root.file
     ids = [v.id for v in vehicles]
     ft = root.table("formation")
-    law = CoordinationLaw(ft.string("law", choices=[c.value for c in CoordinationLaw]))
+    law = CoordinationKind(ft.string("law", choices=[c.value for c in CoordinationKind]))
 
     # --- the law fits the controllers ---------------------------------------------------
     family = _PF_CONTROLLERS if law.is_pf else _PT_CONTROLLERS
@@ -1406,7 +1480,7 @@ def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleS
                            expected="vehicles with controller " + " or ".join(
                                f'"{c.value}"' for c in family))
         tl = v.gains.get("tau_law")
-        if (law in (CoordinationLaw.FRP_PT, CoordinationLaw.INDIVIDUAL_PT)
+        if (law in (CoordinationKind.FRP_PT, CoordinationKind.INDIVIDUAL_PT)
                 and tl is not None and getattr(tl, "value", tl) != "static"):
             raise ft.error("law", f"coordination law '{law.value}' (6.34/6.39) drives the "
                            f"static target update, but vehicle id {v.id} has tau_law = "
@@ -1436,7 +1510,7 @@ def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleS
 
     # --- leader -----------------------------------------------------------------------
     leader = None
-    if law is CoordinationLaw.LEADER_FOLLOWER_PF:
+    if law is CoordinationKind.LEADER_FOLLOWER_PF:
         leader = ft.integer("leader", ids[0], lo=1, hi=MAX_VEHICLE_ID)
         if leader not in ids:
             raise ft.error("leader", "no such vehicle", value=leader,
@@ -1509,7 +1583,7 @@ def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleS
     gtab.has("hub")
     try:
         if not given:
-            if law is CoordinationLaw.LEADER_FOLLOWER_PF:
+            if law is CoordinationKind.LEADER_FOLLOWER_PF:
                 graph = Graph.from_topology(Topology.STAR, ids, hub=leader)
             elif law.needs_complete_graph:
                 graph = Graph.from_topology(Topology.ALL, ids)
@@ -1591,8 +1665,8 @@ def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleS
     except ValueError as exc:
         raise ct.error(None, str(exc)) from None
     predict = PredictMode(ct.string("predict", "reference", choices=[p.value for p in PredictMode]))
-    if predict is PredictMode.SENDER and law in (CoordinationLaw.FRP_PT,
-                                                 CoordinationLaw.INDIVIDUAL_PT):
+    if predict is PredictMode.SENDER and law in (CoordinationKind.FRP_PT,
+                                                 CoordinationKind.INDIVIDUAL_PT):
         raise ct.error("predict", f"coordination law '{law.value}' sends a formation error, "
                        "not a rate, in the record's aux", value=predict.value,
                        expected='"reference" or "hold"')
