@@ -16,8 +16,12 @@ Modes (:class:`Mode`):
 - ``TRAJECTORY_TRACKING``, ``PATH_FOLLOWING``, ``PATH_TRACKING``: the thesis's laws; the
   task says which controller runs in each (for AUVs trajectory tracking is the path
   tracking law with ``k_v = 0``, its limit case 4.44 / 5.53).
-- ``COORDINATED`` and ``ABORT`` are reserved for the fleet and MAVLink layers
-  (coordination updates the schedule; abort surfaces: thrust off).
+- ``COORDINATED``: a fleet member's mode: the coordination law on board gives the
+  reference of the vehicle's own PF/PT law (``task.coordination``,
+  :mod:`autopilot.coordinated`). The onboard vehicle (:class:`autopilot.vehicle.Vehicle`)
+  runs it, since it also needs the records heard from the neighbours; :func:`loop_step`
+  runs the other modes.
+- ``ABORT``: thrust off (the vehicle surfaces).
 
 Entering a path mode re-initializes that law's memory from the current state (its
 virtual target starts where the controller's ``init_memory`` puts it).
@@ -153,6 +157,8 @@ class Task:
     tau0 : float or None
         Initial path parameter of the virtual target when a path mode starts (``None``:
         the law chooses; see each controller's ``init_memory``).
+    coordination : autopilot.coordinated.CoordinationConfig or None
+        The fleet's coordination, for COORDINATED (None: not a fleet member).
     """
 
     controllers: Mapping[Mode, Any]
@@ -162,6 +168,7 @@ class Task:
     schedule: Schedule = field(default_factory=Schedule)
     hold: HoldGains = field(default_factory=HoldGains)
     tau0: float | None = None
+    coordination: Any = None
 
     def can_enter(self, mode: Mode) -> tuple[bool, str]:
         """Whether ``mode`` can run with this task, and why not."""
@@ -171,6 +178,8 @@ class Task:
             return False, f"{mode.name}: no path loaded"
         if mode not in self.controllers:
             return False, f"{mode.name}: no controller configured for this mode"
+        if mode is Mode.COORDINATED and self.coordination is None:
+            return False, "COORDINATED: no coordination configured (a mission without [formation])"
         return True, ""
 
 
@@ -221,12 +230,16 @@ def _hold(task: Task, meas: VehicleState, psi_hold: float) -> tuple[float, float
 
 def loop_step(task: Task, meas: VehicleState, t: float, state: LoopState,
               dt: float) -> tuple[LoopOutput, LoopState]:
-    """One control period of length ``dt`` (s) at mission time ``t`` (s)."""
+    """One control period of length ``dt`` (s) at mission time ``t`` (s), in any mode but
+    COORDINATED (which :meth:`autopilot.vehicle.Vehicle.control` runs)."""
     mode = state.mode
     if mode in (Mode.IDLE, Mode.ABORT):
         return LoopOutput(mode, (0.0, 0.0, 0.0), None, None), state
     if mode is Mode.HOLD:
         return LoopOutput(mode, _hold(task, meas, state.psi_hold), None, None), state
+    if mode is Mode.COORDINATED:
+        raise ValueError("COORDINATED: run by autopilot.vehicle.Vehicle (it needs the "
+                         "neighbours' records), not by loop_step")
     ctrl = task.controllers[mode]
     t_task = t - state.t_mode_start
     ref = task.schedule.reference(t_task, task.speed.value(t_task), t)

@@ -739,7 +739,7 @@ def _cmd_launch(args) -> int:
                 stack.enter_context(zt)
             fl = stack.enter_context(FleetLauncher(
                 mission.file, ids, speedup=args.speedup, base_port=args.base_port,
-                extra_args=extra, module="fleet.vehicle_proc" if coordinated else "vehicle_sim"))
+                extra_args=extra))
             gcs = stack.enter_context(GroundStation(fl.endpoints(),
                                                     heartbeat_hz=max(1.0, args.speedup)))
             try:

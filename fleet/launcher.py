@@ -39,6 +39,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
+from comms.zenoh_transport import CoordTransport
+from vehicle_sim.fleet_link import fleet_key
+
 __all__ = [
     "LaunchError",
     "VehicleProcess",
@@ -48,7 +51,6 @@ __all__ = [
     "free_tcp_port",
     "open_rendezvous",
     "VEHICLE_ZENOH_LISTEN",
-    "sitl_supports",
 ]
 
 _PR_SET_PDEATHSIG = 1
@@ -118,10 +120,6 @@ def open_rendezvous(fleet_name: str, ids: Iterable[int], *, on_record=None,
     listening on a free loopback TCP port, under an id none of ``ids`` uses. Returns
     ``(transport, endpoint)``; a port taken between the pick and the bind is retried
     with another (``attempts`` in all; the last failure is raised)."""
-    from comms.zenoh_transport import CoordTransport
-
-    from .vehicle_proc import fleet_key
-
     own = max(set(range(1, 251)) - set(ids))
     for k in range(attempts):
         endpoint = f"tcp/{host}:{free_tcp_port(host)}"
@@ -132,15 +130,6 @@ def open_rendezvous(fleet_name: str, ids: Iterable[int], *, on_record=None,
             if k == attempts - 1:
                 raise
     raise AssertionError("unreachable")
-
-
-def sitl_supports(option: str) -> bool:
-    """Whether the ``auv-sitl`` command line has ``option`` (e.g. ``"--zenoh-connect"``)."""
-    try:
-        from vehicle_sim.__main__ import build_parser
-    except Exception:  # noqa: BLE001
-        return False
-    return any(option in a.option_strings for a in build_parser()._actions)
 
 
 @dataclass
@@ -282,8 +271,8 @@ class FleetLauncher:
     python : str
         Interpreter for the children.
     module : str
-        The vehicle program, run as ``python -m MODULE`` (``vehicle_sim``, or
-        ``fleet.vehicle_proc`` for a coordinated fleet).
+        The vehicle program, run as ``python -m MODULE`` (``vehicle_sim``: ``auv-sitl``,
+        a fleet member when its extra arguments include ``--zenoh-connect``).
     """
 
     def __init__(self, mission_file: str | os.PathLike, vehicle_ids: Iterable[int], *,

@@ -7,7 +7,7 @@
    :class:`comms.zenoh_transport.CoordTransport`); every vehicle connects to it (and,
    through unicast gossip, to the others). Start one vehicle process per
    ``[[vehicle]]`` (:class:`fleet.launcher.FleetLauncher`): ``python -m vehicle_sim`` for
-   independent vehicles, ``python -m fleet.vehicle_proc`` (the same SITL plus the
+   independent vehicles, ``python -m vehicle_sim --zenoh-connect ...`` (the same SITL plus the
    coordination law on board and its zenoh peer) for a coordinated fleet. Each is told
    to push its MAVLink to the supervisor's ground-station socket (``--gcs udpout:``).
 2. **Wait for every heartbeat** (:meth:`comms.gcs.GroundStation.wait_heartbeats`; a
@@ -674,12 +674,10 @@ class Supervisor:
             timing=Timing(command_timeout_s=max(0.3, min(1.0, 5 * period)))))
         self.gcs.add_listener(self.log)
         self.gcs.on_link_change(self._on_link)
-        module = "fleet.vehicle_proc" if self.coordination is not None else "vehicle_sim"
         self.launcher = FleetLauncher(mission.file, self.ids, speedup=self.opt.speedup,
                                       base_port=self.opt.base_port,
                                       extra_args=self._vehicle_args,
-                                      log_dir=self._tmp / "logs", grace_s=self.opt.grace_s,
-                                      module=module)
+                                      log_dir=self._tmp / "logs", grace_s=self.opt.grace_s)
         stack.callback(self._shutdown)
         self.launcher.__enter__()
         for vid, (host, port) in self.launcher.endpoints().items():

@@ -90,7 +90,7 @@ def test_a_failing_law_aborts_with_a_fault_and_a_mode_change_clears_it(default):
         s.step()
     assert s.mode is Mode.ABORT and Failsafe.FAULT in s.flags
     assert any("Failsafe FAULT" in t and "division by zero" in t for t in s.texts)
-    assert all(math.isfinite(v) for v in s.run.world.state)
+    assert all(math.isfinite(v) for v in s.rig.world.state)
     assert s.snapshot().system_state == M.MAV_STATE_EMERGENCY
     r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 1.0)
     assert r.result == M.MAV_RESULT_ACCEPTED
@@ -119,7 +119,7 @@ def test_a_non_finite_command_is_a_fault(default):
     assert s.mode is Mode.ABORT
     assert any("Failsafe FAULT" in t and "nan" in t for t in s.texts), s.texts
     s.step()
-    assert all(math.isfinite(v) for v in s.run.world.state)
+    assert all(math.isfinite(v) for v in s.rig.world.state)
 
 
 def test_pt_and_tt_run_on_an_uploaded_path_and_the_mission_completes(default):
@@ -133,7 +133,7 @@ def test_pt_and_tt_run_on_an_uploaded_path_and_the_mission_completes(default):
             assert _cmd(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == M.MAV_RESULT_ACCEPTED
         for _ in range(100):
             s.step()
-        assert s.run.loop_state.mode is mode and s.run.last is not None
+        assert s.vehicle.mode is mode and s.vehicle.last is not None
     for _ in range(4000):
         s.step()
         if s.mission_complete:
@@ -147,7 +147,7 @@ def test_disarmed_vehicle_puts_out_no_thrust(default):
     assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 1.0).result == M.MAV_RESULT_ACCEPTED
     for _ in range(5):
         s.step()
-    assert s.run.tau == (0.0, 0.0, 0.0)
+    assert s.vehicle.tau == (0.0, 0.0, 0.0)
     assert set(s.snapshot().servo_pwm) == {1500}
 
 

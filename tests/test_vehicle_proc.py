@@ -1,10 +1,9 @@
-"""The coordinated vehicle's onboard layer in process (``fleet.vehicle_proc``): a
-:class:`vehicle_sim.sitl.Sitl` stepped directly, with a recording transport in place of
-zenoh; what arrives goes through the acoustic channel model at this receiver."""
+"""A coordinated SITL vehicle in process: a :class:`vehicle_sim.sitl.Sitl` with its
+:class:`vehicle_sim.fleet_link.FleetLink` stepped directly, with a recording transport in
+place of zenoh; what arrives goes through the acoustic channel model at this receiver."""
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -18,8 +17,8 @@ from comms.mavlink import CommandRequest  # noqa: E402
 from comms.mavlink_codec import mavlink as M  # noqa: E402
 from comms.zenoh_transport import Received, RecordKind  # noqa: E402
 from vehicle_sim.mission import load_mission  # noqa: E402
-from fleet.vehicle_proc import OnboardCoordination  # noqa: E402
 from vehicle_sim.__main__ import build_setup  # noqa: E402
+from vehicle_sim.fleet_link import FleetLink  # noqa: E402
 from vehicle_sim.sitl import Sitl, SitlSettings  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,12 +41,12 @@ def _vehicle(tmp_path, vid: int, channel: str):
     f.write_text(text)
     mission = load_mission(f)
     spec = mission.vehicle(vid)
-    setup = build_setup(mission, spec, has_path=True)
-    ctrls = dict(setup.controllers)
-    ctrls[Mode.COORDINATED] = ctrls[spec.mode]
-    setup = replace(setup, controllers=ctrls, auto_mode=Mode.COORDINATED)
+    cs = mission.coordination
+    coord = FleetLink(vid, cs.graph.neighbours(vid), cs.channel.link, mission.seed,
+                      speedup=0.0)
     tr = _Transport()
-    coord = OnboardCoordination(setup.run, mission, tr, index=vid - 1, speedup=0.0)
+    coord.transport = tr
+    setup = build_setup(mission, spec, has_path=True, coordinated=True, link=coord)
     s = Sitl(setup, SitlSettings(sysid=vid, listen="udpin:127.0.0.1:0", speedup=0.0))
     s.endpoint.statustext = lambda sev, text: None
     # as the supervisor does: IDLE, arm, MISSION_START (which enters COORDINATED)
@@ -72,7 +71,8 @@ def test_range_limit_uses_the_senders_attached_true_position(tmp_path):
     s, coord, tr = _vehicle(tmp_path, 1, "message_period_s = 2.0\nrange_m = 15.0")
     try:
         s.step()
-        assert coord.v is not None and list(coord.v.neighbour_ids) == [2]
+        v = s.vehicle
+        assert v.coord is not None and v.task.coordination.neighbours == (2,)
         _heard(coord, 2, 1, 0.0, (20.0, -30.0))
         s.step()
         _heard(coord, 2, 2, s.t, (100.0, -30.0))
@@ -83,7 +83,7 @@ def test_range_limit_uses_the_senders_attached_true_position(tmp_path):
         st = coord.channel.totals(receiver=1)
         assert st.sent == 3 and st.dropped[DropCause.RANGE] == 1 and st.delivered == 2, st
         # the table admitted the newest delivered one (seq 3), never the dropped seq 2
-        e = coord.v.table.entry(2)
+        e = v.coord.table.entry(2)
         assert e.seq == 3 and e.accepted == 2 and e.value == 5.0
         # what AUV1 published (period 2 s, phase 0: at t = 0) carries its true position
         assert tr.sent and tr.sent[0][1] is not None

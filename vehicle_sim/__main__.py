@@ -6,6 +6,7 @@
              [--gcs udpout:HOST:PORT] [--speedup K] [--home LAT,LON] [--duration S]
              [--signing-key FILE] [--mission-timeout S] [--mission-retries N]
              [--pace-quantum S] [--print-params]
+             [--zenoh-connect ENDPOINT ...] [--zenoh-listen ENDPOINT ...] [--mission-time T]
 
 The vehicle listens on ``udpin:127.0.0.1:(14560 + N)`` by default and speaks the
 contract of ``docs/mavlink.md``. Exit status: 0 after SIGINT/SIGTERM or ``--duration``,
@@ -35,6 +36,16 @@ import math
 import sys
 import threading
 from typing import Any, Sequence
+
+from comms.mavlink import parse_udp
+from comms.mavlink_signing import load_key
+from comms.zenoh_transport import CoordTransport
+
+from .fleet_link import FLEET_MAX_LAG_S, FleetLink, fleet_key
+from .mission import LAWS, Mission, MissionError, load_mission, parse_mission
+from .rig import build_rig
+from .sitl import PathPlan, PlanKind, Sitl, SitlSettings, VehicleSetup
+from autopilot.loop import Mode
 
 __all__ = ["main", "build_parser", "default_mission", "build_setup", "DEFAULT_PORT_BASE"]
 
@@ -114,24 +125,29 @@ def build_parser() -> argparse.ArgumentParser:
                         "runs ahead of the wall clock by at most this (default 0.1)")
     p.add_argument("--print-params", action="store_true",
                    help="print the parameter table (Markdown) and exit")
+    p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                   help="a fleet member: the zenoh endpoint to connect to (the supervisor's), "
+                        "e.g. tcp/127.0.0.1:7447 (repeatable; needs a mission with [formation])")
+    p.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="zenoh endpoint to listen on (loopback), repeatable")
+    p.add_argument("--mission-time", type=float, default=0.0, metavar="T",
+                   help="a fleet member's mission time at MISSION_START until the first FRP "
+                        "record, s (a restarted vehicle's estimate)")
     return p
 
 
-def build_setup(mission: Any, spec: Any, *, has_path: bool = True):
+def build_setup(mission: Mission, spec: Any, *, has_path: bool = True,
+                coordinated: bool = False, link: Any = None) -> VehicleSetup:
     """The :class:`vehicle_sim.sitl.VehicleSetup` of one mission vehicle.
 
-    The assembly is :class:`fleet.sim.VehicleRun` (imported here, see the module
-    docstring); the controllers of the vehicle's other path modes are built from the
-    laws registered for its model kind with their default gains (the mission's law keeps
-    the mission's gains).
+    The rig is :func:`vehicle_sim.rig.build_rig` (the in-process runner's assembly); the
+    controllers of the vehicle's other path modes are built from the laws registered for
+    its model kind with their default gains (the mission's law keeps the mission's gains).
+    ``coordinated``: a fleet member (the mission's coordination on board, COORDINATED is
+    the mode MISSION_START enters; ``link`` is its :class:`vehicle_sim.fleet_link.FleetLink`).
     """
-    from vehicle_sim.mission import LAWS
-    from fleet.sim import VehicleRun
-
-    from .sitl import PathPlan, PlanKind, VehicleSetup
-
-    run = VehicleRun(mission, spec)
-    controllers = dict(run.task.controllers)
+    rig = build_rig(mission, spec, mode=spec.mode, coordinated=coordinated)
+    controllers = dict(rig.vehicle.task.controllers)
     fixed = {spec.mode: frozenset(LAWS[spec.controller].gains_fixed)}
     kind = spec.model.kind
     for law_kind, info in LAWS.items():
@@ -159,11 +175,12 @@ def build_setup(mission: Any, spec: Any, *, has_path: bool = True):
         tau_end = math.inf if closed else float(path.tau_max)
         plan = PathPlan(PlanKind.FILE, path, tau_end=tau_end,
                         tau_per_speed=(sched.tau_dot / speed) if speed > 0 else 1.0,
-                        schedule_tau0=sched.tau0, target_tau0=run.task.tau0)
-    return VehicleSetup(run=run, control_dt_s=mission.sim.control_dt_s,
-                        controllers=controllers, auto_mode=spec.mode,
+                        schedule_tau0=sched.tau0, target_tau0=rig.vehicle.task.tau0)
+    return VehicleSetup(rig=rig, control_dt_s=mission.sim.control_dt_s,
+                        controllers=controllers,
+                        auto_mode=Mode.COORDINATED if coordinated else spec.mode,
                         cruise_speed_m_s=speed if speed > 0 else 1.0, file_plan=plan,
-                        name=spec.name, fixed_gains=fixed)
+                        name=spec.name, fixed_gains=fixed, link=link)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -172,13 +189,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not 1 <= args.id <= 250:
         print(f"auv-sitl: --id {args.id}: expected a vehicle id in 1..250", file=sys.stderr)
         return 2
-    from vehicle_sim.mission import MissionError, load_mission, parse_mission
-
-    from comms.mavlink import parse_udp
-    from comms.mavlink_signing import load_key
-
-    from .sitl import Sitl, SitlSettings
-
     try:
         if args.mission:
             mission = load_mission(args.mission)
@@ -195,6 +205,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MissionError as exc:
         print(f"auv-sitl: {exc}", file=sys.stderr)
         return 2
+    coordinated = bool(args.zenoh_connect or args.zenoh_listen)
+    if coordinated and not args.mission:
+        print("auv-sitl: --zenoh-connect/--zenoh-listen: a fleet member needs --mission "
+              "(a mission with [formation])", file=sys.stderr)
+        return 2
+    if coordinated and mission.coordination is None:
+        print(f"auv-sitl: {args.mission}: no [formation]: --zenoh-connect/--zenoh-listen are "
+              "for a fleet member (leave them out for a lone vehicle)", file=sys.stderr)
+        return 2
     listen = args.mavlink or f"udpin:127.0.0.1:{DEFAULT_PORT_BASE + args.id}"
     try:
         if parse_udp(listen).kind != "udpin":
@@ -205,33 +224,61 @@ def main(argv: Sequence[str] | None = None) -> int:
         key = load_key(args.signing_key) if args.signing_key else None
         if args.mission_retries < 0:
             raise ValueError(f"--mission-retries {args.mission_retries}: expected >= 0")
+        if not math.isfinite(args.mission_time):
+            raise ValueError(f"--mission-time {args.mission_time!r}: expected a finite time in s")
+        extra = {"max_lag_s": FLEET_MAX_LAG_S} if coordinated else {}
         settings = SitlSettings(sysid=args.id, listen=listen, gcs=tuple(args.gcs),
                                 speedup=args.speedup, home_deg=args.home,
                                 duration_s=args.duration, signing_key=key,
                                 mission_timeout_s=args.mission_timeout,
                                 mission_retries=args.mission_retries,
-                                pace_quantum_s=args.pace_quantum)
+                                pace_quantum_s=args.pace_quantum, **extra)
     except ValueError as exc:
         print(f"auv-sitl: {exc}", file=sys.stderr)
         return 2
-    setup = build_setup(mission, spec, has_path=bool(args.mission))
+    link = None
+    if coordinated:
+        cs = mission.coordination
+        link = FleetLink(args.id, cs.graph.neighbours(args.id), cs.channel.link, mission.seed,
+                         speedup=args.speedup, mission_time0=args.mission_time)
+    setup = build_setup(mission, spec, has_path=bool(args.mission), coordinated=coordinated,
+                        link=link)
     if args.print_params:
         settings = dataclasses.replace(settings, listen="udpin:127.0.0.1:0", gcs=())
+        sitl = Sitl(setup, settings)
+        sitl.endpoint.close()
+        print(sitl.params.markdown())
+        return 0
+    if link is None:
+        return _run(setup, settings, args, listen)
+    try:
+        transport = CoordTransport(fleet_key(mission.name), args.id, listen=args.zenoh_listen,
+                                   connect=args.zenoh_connect, on_record=link.on_record,
+                                   hear_other_fleets=False,
+                                   senders=mission.coordination.graph.neighbours(args.id))
+    except Exception as exc:  # noqa: BLE001 - zenoh refuses the endpoints
+        print(f"auv-sitl: cannot open the zenoh session: {exc}", file=sys.stderr)
+        return 1
+    with transport:
+        link.transport = transport
+        return _run(setup, settings, args, listen,
+                    f", zenoh {args.zenoh_listen or '-'} -> {args.zenoh_connect or '-'}")
+
+
+def _run(setup: VehicleSetup, settings: SitlSettings, args: argparse.Namespace, listen: str,
+         where: str = "") -> int:
+    """Open the vehicle's endpoint and run its loop until stopped; the exit status."""
     try:
         sitl = Sitl(setup, settings)
     except OSError as exc:
         print(f"auv-sitl: {exc}", file=sys.stderr)
         return 1
-    if args.print_params:
-        sitl.endpoint.close()
-        print(sitl.params.markdown())
-        return 0
     sitl.install_signal_handlers()
     # Waypoint paths need scipy.interpolate (about 0.5 s to import): load it beside the
     # running loop rather than stalling the loop on the first mission upload.
     threading.Thread(target=importlib.import_module, args=("scipy.interpolate",),
                      daemon=True).start()
-    print(f"auv-sitl: vehicle {args.id} ({setup.name}) on {listen}, speed-up "
+    print(f"auv-sitl: vehicle {args.id} ({setup.name}) on {listen}{where}, speed-up "
           f"{args.speedup:g}", file=sys.stderr, flush=True)
     return sitl.run_loop()
 

@@ -1,9 +1,10 @@
 """The SITL vehicle: plant + onboard autopilot + MAVLink endpoint, paced by a simulation clock.
 
-One :class:`Sitl` is one simulated vehicle. It is given an assembled onboard vehicle (the
-same assembly as the in-process runner, :class:`fleet.sim.VehicleRun`: the task, the loop
-state, the truth world and the thruster table; see :class:`OnboardVehicle`), the
-controllers it may run in each mode, and :class:`SitlSettings`; it owns a
+One :class:`Sitl` is one simulated vehicle. It is given a :class:`vehicle_sim.rig.Rig` (the
+onboard :class:`autopilot.vehicle.Vehicle` on its truth world, the same assembly as the
+in-process runner), the controllers it may run in each mode, for a fleet member its
+:class:`FleetLink` (zenoh, the fleet clock, the channel model at the receiver), and
+:class:`SitlSettings`; it owns a
 :class:`comms.mavlink.VehicleEndpoint` and implements the endpoint's vehicle interface
 (commands, mission semantics, heartbeats of ground stations, telemetry snapshots).
 This module imports ``autopilot`` and ``comms`` only; turning a mission file into a
@@ -76,14 +77,17 @@ from dataclasses import dataclass, field, replace
 from enum import Enum, IntFlag
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
-from autopilot.loop import PATH_MODES, LoopState, Mode, Schedule, SpeedProfile, Task, set_mode
+from autopilot.loop import PATH_MODES, LoopState, Mode, Schedule, SpeedProfile, Task
 from autopilot.paths import Circle, OffsetPath, Path, WaypointPath
 from autopilot.types import ControlOutput, VehicleState
+from autopilot.vehicle import StepOutput, finite_command
 from comms.mavlink import CommandReply, CommandRequest, VehicleEndpoint
 from comms.mavlink_codec import LocalGeo, NavOutput, VehicleSnapshot, mavlink, thrust_to_pwm
 from comms.mavlink_mission import GLOBAL_FRAMES, MissionItem
 from comms.mavlink_params import ParamSpec, ParamTable, ParamType
 from comms.mavlink_signing import SigningState
+
+from .rig import Rig
 
 __all__ = [
     "FailsafeAction",
@@ -93,7 +97,7 @@ __all__ = [
     "build_plan",
     "MODE_FLAGS",
     "SitlSettings",
-    "OnboardVehicle",
+    "FleetLink",
     "VehicleSetup",
     "Sitl",
     "gain_param_name",
@@ -446,25 +450,22 @@ class SitlSettings:
             raise ValueError(f"duration_s: expected a duration > 0 s, got {self.duration_s!r}")
 
 
-class OnboardVehicle(Protocol):
-    """The assembled vehicle (what :class:`fleet.sim.VehicleRun` provides).
+class FleetLink(Protocol):
+    """What a coordinated vehicle's SITL needs of its fleet (:class:`vehicle_sim.fleet_link.FleetLink`).
 
-    ``control(t, dt)`` runs :func:`autopilot.loop.loop_step` on ``task`` and
-    ``loop_state`` with the world's measurement and sets ``meas``, ``tau``, ``last``
-    (the law's ControlOutput or None), ``allocation`` (or None) and ``command`` (what
-    ``world.step`` takes).
+    ``fleet_time(t, loop_state)`` is the fleet's mission time of the period at the
+    vehicle's own time ``t``; ``receive(t_fleet, xy, coordinating)`` returns the records
+    delivered by then as ``(record, t_received)`` (empty and discarded unless
+    ``coordinating``); ``publish(record, xy)`` sends the vehicle's record (``xy`` its true
+    position, for the receivers' range model).
     """
 
-    task: Task
-    loop_state: LoopState
-    world: Any
-    table: Any
-    kinematic: bool
-    last: ControlOutput | None
-    allocation: Any
-    command: Any
+    def fleet_time(self, t: float, state: LoopState) -> float: ...
 
-    def control(self, t: float, dt: float) -> None: ...
+    def receive(self, t_fleet: float, xy: Sequence[float],
+                coordinating: bool) -> list[tuple[Any, float]]: ...
+
+    def publish(self, record: Any, xy: Sequence[float]) -> None: ...
 
 
 @dataclass
@@ -473,7 +474,8 @@ class VehicleSetup:
 
     Attributes
     ----------
-    run : OnboardVehicle
+    rig : vehicle_sim.rig.Rig
+        The onboard vehicle on its truth world.
     control_dt_s : float
         Control period, s.
     controllers : mapping Mode -> controller
@@ -490,7 +492,7 @@ class VehicleSetup:
         parameters (the AUV trajectory-tracking law is path tracking with ``k_v = 0``).
     """
 
-    run: OnboardVehicle
+    rig: Rig
     control_dt_s: float
     controllers: Mapping[Mode, Any]
     auto_mode: Mode
@@ -498,6 +500,7 @@ class VehicleSetup:
     file_plan: PathPlan = field(default_factory=PathPlan)
     name: str = ""
     fixed_gains: Mapping[Mode, frozenset] = field(default_factory=dict)
+    link: FleetLink | None = None
 
 
 # --------------------------------------------------------------------------------------
@@ -521,17 +524,20 @@ class Sitl:
                  unix_time: Callable[[], float] = time.time) -> None:
         self.setup = setup
         self.settings = settings
-        self.run = setup.run
+        self.rig = setup.rig
+        self.vehicle = setup.rig.vehicle
+        self.link = setup.link
         self.dt = float(setup.control_dt_s)
         self._clock = clock
         self.unix0_us = int(unix_time() * 1e6)
         self.k = 0
         self.t = 0.0
         self.armed = False
-        self.mode: Mode = self.run.loop_state.mode
+        self.mode: Mode = self.vehicle.mode
         self.controllers: dict[Mode, Any] = dict(setup.controllers)
-        self.model = self.run.task.model
-        self.hold = self.run.task.hold
+        self.model = self.vehicle.task.model
+        self.hold = self.vehicle.task.hold
+        self.coordination = self.vehicle.task.coordination
         self.plan: PathPlan = setup.file_plan
         self._plan0: PathPlan = self.plan
         self._task_tau0: float | None = self.plan.target_tau0
@@ -558,8 +564,8 @@ class Sitl:
             settings.sysid, self, self.params, listen=settings.listen, gcs=settings.gcs,
             signing=signing, geo=self.geo, mission_timeout_s=settings.mission_timeout_s,
             mission_retries=settings.mission_retries, clock=clock)
-        self.run.loop_state = LoopState(mode=Mode.IDLE)
         self._refresh_task()
+        self.vehicle.set_mode(Mode.IDLE, self._measure(), 0.0)
 
     # ------------------------------------------------------------------ parameters -----
     def _param_specs(self) -> list[ParamSpec]:
@@ -662,13 +668,14 @@ class Sitl:
         return path
 
     def _refresh_task(self, hold_only: bool = False) -> None:
-        self.run.task = Task(controllers=dict(self.controllers), path=self._active_path(),
-                             model=self.model, speed=SpeedProfile.constant(self.speed),
-                             schedule=self.schedule, hold=self.hold, tau0=self._task_tau0)
+        self.vehicle.set_task(Task(
+            controllers=dict(self.controllers), path=self._active_path(), model=self.model,
+            speed=SpeedProfile.constant(self.speed), schedule=self.schedule, hold=self.hold,
+            tau0=self._task_tau0, coordination=self.coordination))
 
     def _set_speed(self, speed: float) -> None:
         """Change the desired speed; the TT schedule stays continuous."""
-        ls = self.run.loop_state
+        ls = self.vehicle.state
         old = self.schedule
         new_rate = speed * self.plan.tau_per_speed
         t_task = self.t - ls.t_mode_start if ls.mode in PATH_MODES else 0.0
@@ -681,7 +688,7 @@ class Sitl:
 
     def _measure(self) -> VehicleState:
         try:
-            m = self.run.world.measure()
+            m = self.rig.world.measure()
             self._last_meas = m
             return m
         except (ValueError, OverflowError):
@@ -700,7 +707,7 @@ class Sitl:
             self.schedule = Schedule(tau_s, self.speed * self.plan.tau_per_speed)
             self._task_tau0 = self.plan.target_tau0 if tau_start is None else float(tau_start)
             self._refresh_task()
-        self.run.loop_state = set_mode(self.run.task, LoopState(), mode, meas, self.t)
+        self.vehicle.set_mode(mode, meas, self.t)
         if mode in PATH_MODES:
             self.mission_started = True
             self.mission_complete = False
@@ -708,7 +715,7 @@ class Sitl:
     def _select(self, mode: Mode, why: str = "", tau_start: float | None = None) -> str | None:
         """Select a mode (and start it when armed); the reason when refused."""
         if mode in PATH_MODES:
-            ok, reason = self.run.task.can_enter(mode)
+            ok, reason = self.vehicle.task.can_enter(mode)
             if not ok:
                 return reason
         if self.armed:
@@ -743,7 +750,7 @@ class Sitl:
                 return CommandReply(_F.MAV_RESULT_DENIED,
                                     f"SET_MODE: unknown custom mode {p[1]:g} "
                                     f"(0..{max(m.value for m in Mode)})")
-            if mode is self.mode and (not self.armed or self.run.loop_state.mode is mode):
+            if mode is self.mode and (not self.armed or self.vehicle.mode is mode):
                 return CommandReply(_F.MAV_RESULT_ACCEPTED)
             why = self._select(mode, "GCS")
             if why:
@@ -769,7 +776,7 @@ class Sitl:
         if not arm:
             if self.armed:
                 self.armed = False
-                self.run.loop_state = LoopState(mode=Mode.IDLE)
+                self.vehicle.set_mode(Mode.IDLE, self._measure(), self.t)
                 self.endpoint.statustext(_F.MAV_SEVERITY_INFO, "Disarmed")
             return CommandReply(_F.MAV_RESULT_ACCEPTED)
         if self.armed:
@@ -778,7 +785,7 @@ class Sitl:
             return CommandReply(_F.MAV_RESULT_DENIED,
                                 "Arming denied: mode ABORT; select another mode first")
         if self.mode in PATH_MODES:
-            ok, why = self.run.task.can_enter(self.mode)
+            ok, why = self.vehicle.task.can_enter(self.mode)
             if not ok:
                 return CommandReply(_F.MAV_RESULT_DENIED, f"Arming denied: {why}")
         if Failsafe.GEOFENCE in self.flags and not force:
@@ -805,7 +812,7 @@ class Sitl:
             if why:
                 return CommandReply(_F.MAV_RESULT_DENIED, f"MISSION_START: {why}")
         self.cur_wp = 0
-        ok, why = self.run.task.can_enter(mode)
+        ok, why = self.vehicle.task.can_enter(mode)
         if not ok:
             return CommandReply(_F.MAV_RESULT_DENIED, f"MISSION_START: {why}")
         self.mode = mode
@@ -846,7 +853,7 @@ class Sitl:
             self.endpoint.count_non_finite()
         if result != _F.MAV_MISSION_ACCEPTED:
             return result, reason
-        running = self.armed and self.run.loop_state.mode in PATH_MODES
+        running = self.armed and self.vehicle.mode in PATH_MODES
         self.plan = plan if plan is not None else PathPlan()
         self._plan0 = self.plan
         self._task_tau0 = self.plan.target_tau0
@@ -869,7 +876,7 @@ class Sitl:
                 f"loiter R {1.0 / plan.tau_per_speed:g} m")
         self.endpoint.statustext(_F.MAV_SEVERITY_INFO, f"Mission accepted: {what}")
         if running:
-            mode = self.run.loop_state.mode
+            mode = self.vehicle.mode
             try:
                 self._enter(mode)
             except ValueError as exc:
@@ -880,9 +887,9 @@ class Sitl:
         tau, why = self._tau_of_item(seq)
         if why:
             return why
-        if self.armed and self.run.loop_state.mode in PATH_MODES:
+        if self.armed and self.vehicle.mode in PATH_MODES:
             try:
-                self._enter(self.run.loop_state.mode, tau)
+                self._enter(self.vehicle.mode, tau)
             except ValueError as exc:
                 return str(exc)
         else:
@@ -895,8 +902,8 @@ class Sitl:
         return None
 
     def _track_mission(self) -> None:
-        c = self.run.last
-        if c is None or not self.armed or self.run.loop_state.mode not in PATH_MODES:
+        c = self.vehicle.last
+        if c is None or not self.armed or self.vehicle.mode not in PATH_MODES:
             return
         tau = c.path_param
         if not math.isfinite(tau):
@@ -977,7 +984,7 @@ class Sitl:
                                      f"{radius:g} m at t={self.t:.3f} s; action {act}")
 
     def _check_saturation(self) -> None:
-        a = self.run.allocation
+        a = self.vehicle.allocation
         if a is None or not self.params.get("FS_SAT_ENABLE"):
             self.sat_since = None
             return
@@ -990,7 +997,7 @@ class Sitl:
             if Failsafe.THRUST_SATURATION not in self.flags and self.t - self.sat_since >= limit - 1e-9:
                 self.flags |= Failsafe.THRUST_SATURATION
                 dofs = ", ".join(sorted(d.name for d in a.saturated)) or "none cut"
-                names = getattr(self.run.table, "names", ())
+                names = getattr(self.vehicle.table, "names", ())
                 which = ", ".join(n for n, lim in zip(names, a.at_limit) if lim)
                 self.endpoint.statustext(
                     _F.MAV_SEVERITY_WARNING,
@@ -1011,7 +1018,7 @@ class Sitl:
         first = Failsafe.FAULT not in self.flags
         self.flags |= Failsafe.FAULT
         self.mode = Mode.ABORT
-        self.run.loop_state = LoopState(mode=Mode.ABORT)
+        self.vehicle.abort()
         if first:
             self.endpoint.statustext(_F.MAV_SEVERITY_CRITICAL,
                                      f"Failsafe FAULT at t={self.t:.3f} s: {what}; ABORT")
@@ -1019,36 +1026,48 @@ class Sitl:
     # -------------------------------------------------------------- the loop ------------
     def step(self) -> None:
         """One control period at ``self.t``: control, telemetry, physics; t += dt."""
-        run, t, dt = self.run, self.t, self.dt
+        rig, t, dt = self.rig, self.t, self.dt
         meas = self._measure()
         self._check_fence(meas)
         self._check_gcs()
         try:
-            run.control(t, dt)
-            if not all(math.isfinite(v) for v in run.tau) or (
-                    run.kinematic and run.last is not None
-                    and not (math.isfinite(run.last.u_cmd) and math.isfinite(run.last.r_cmd))):
-                raise ValueError(f"non-finite command tau = {tuple(run.tau)}")
+            out = self._control(t, dt)
+            if not finite_command(out, self.vehicle.kinematic):
+                raise ValueError(f"non-finite command tau = {tuple(out.tau)}")
+            if out.record is not None and self.link is not None:
+                self.link.publish(out.record, rig.world.state[:2])
         except Exception as exc:
             self._fault(f"control law failed ({exc})")
             try:
-                run.control(t, dt)
+                self._control(t, dt)
             except Exception:
                 pass
         self._track_mission()
         self._check_saturation()
         self.endpoint.send_due(t)
         try:
-            run.world.step(run.command, dt)
-            x = run.world.state
+            rig.advance(dt)
+            x = rig.world.state
             if not all(math.isfinite(v) for v in x):
                 raise ValueError("non-finite plant state")
         except Exception as exc:
             self._fault(f"plant step failed ({exc})")
             m = self._last_meas or VehicleState(0.0, 0.0, 0.0, 0.0)
-            run.world.reset(VehicleState(m.x, m.y, m.psi, 0.0, 0.0, 0.0), t0_s=t + dt)
+            rig.world.reset(VehicleState(m.x, m.y, m.psi, 0.0, 0.0, 0.0), t0_s=t + dt)
         self.k += 1
         self.t = self.k * dt
+
+    def _control(self, t: float, dt: float) -> StepOutput:
+        """The vehicle's period at ``t``; with a fleet link, on the fleet's clock with the
+        records it brought (COORDINATED)."""
+        link = self.link
+        if link is None:
+            return self.rig.step(t, dt)
+        vehicle = self.vehicle
+        t_fleet = link.fleet_time(t, vehicle.state)
+        heard = link.receive(t_fleet, self.rig.world.state[:2],
+                             vehicle.mode is Mode.COORDINATED)
+        return self.rig.step(t, dt, heard, t_fleet)
 
     def request_stop(self) -> None:
         """Ask the loop to end after the current period (safe from a signal handler)."""
@@ -1132,23 +1151,24 @@ class Sitl:
     def snapshot(self, need_nav: bool = True) -> VehicleSnapshot:
         """The vehicle now (``need_nav = False`` skips the path geometry of
         NAV_CONTROLLER_OUTPUT)."""
-        run = self.run
+        vehicle = self.vehicle
         m = self._measure()
         try:
-            vn, ve = run.world.ground_velocity_ned()
+            vn, ve = self.rig.world.ground_velocity_ned()
         except Exception:
             vn = ve = 0.0
-        ls_mode = run.loop_state.mode
-        c = run.last if (self.armed and ls_mode in PATH_MODES) else None
+        ls_mode = vehicle.mode
+        c = vehicle.last if (self.armed and ls_mode in PATH_MODES) else None
         nav = None
         path_param = side_slip = coord = math.nan
         side_slip = m.beta
-        if c is not None and run.task.path is not None:
+        path = vehicle.active_path
+        if c is not None and path is not None:
             path_param = c.path_param
             coord = c.path_param_ref - c.path_param
-        if need_nav and c is not None and run.task.path is not None:
+        if need_nav and c is not None and path is not None:
             try:
-                pt = run.task.path.point(c.path_param)
+                pt = path.point(c.path_param)
                 xf, yf, psf = float(pt.x), float(pt.y), float(pt.psi)
             except Exception:
                 xf, yf, psf = m.x, m.y, m.psi
@@ -1162,9 +1182,9 @@ class Sitl:
             nav = NavOutput(c.ye, psf, math.atan2(yf - m.y, xf - m.x), wp_dist,
                             c.u_cmd - m.u)
         pwm: tuple[int, ...] = ()
-        table = run.table
+        table = vehicle.table
         if table is not None:
-            a = run.allocation
+            a = vehicle.allocation
             cmds = a.command_n if (a is not None and self.armed) else (0.0,) * table.n
             pwm = tuple(thrust_to_pwm(cv, -th.max_reverse_n, th.max_forward_n)
                         for cv, th in zip(cmds, table.thrusters))
