@@ -417,6 +417,7 @@ class AUVPathFollowing:
         s_dot = k1 * xe + vt_true * cpe
         tau_dot = s_dot / ubar
         cc_dot = cc_t * tau_dot
+        # (5.2)
         xe_dot = -s_dot * (1.0 - cc * ye) + vt_true * cpe
         ye_dot = -cc * s_dot * xe + vt_true * spe
         psie_dot = r + beta_dot - cc * s_dot
@@ -441,6 +442,7 @@ class AUVPathFollowing:
 
         e = psie - psilos
         e_dot = psie_dot - psilos_dot
+        # A of (5.24); minus ye vt S below (LYAPUNOV) it is the course-rate command (5.7)
         omega_d = psilos_dot - k2 * e + cc * s_dot
         omega_d_dot = psilos_ddot - k2 * e_dot + cc_dot * s_dot + cc * s_ddot
         if g.yaw_rate_law is YawRateLaw.LYAPUNOV:
@@ -462,6 +464,7 @@ class AUVPathFollowing:
             omega_d -= ye * vt_true * S
             omega_d_dot -= ye_dot * vt_true * S + ye * vt_dot * S + ye * vt_true * S_dot
 
+        # (5.21) instead of (5.12) with YawRateLaw.CASCADE (omega_d without the cross term)
         r_d = omega_d - beta_dot                          # (5.12) at the measured r
         alpha_r = (omega_d - (beta_dot - b_r * r)) / c_sd  # fixed point r = r_d (5.27)
         z = r - r_d
@@ -470,15 +473,19 @@ class AUVPathFollowing:
         if g.side_slip is SideSlip.MODEL:
             # d/dt of bdot_u = (u vdot_u - v udot)/vt^2, without its rdot term (b_r rdot).
             d_v_dot = float(mdl.d_v_dot(v, vdot))
+            # (5.20), without its rdot term
             vdot_u_dot0 = -(m_u * udot * r + d_v_dot * v + d_v * vdot) / m_v
             n_dot0 = udot * vdot_u + u * vdot_u_dot0 - vdot * udot - v * uddot
+            # (5.19)
             bddot_u0 = (n_dot0 - bdot_u * 2.0 * (u * udot + v * vdot)) / vt2
             bddot_c = -g.k5 * beta_dot                     # (5.36): betad_dot = betad_ddot = 0
             bddot0 = f * bddot_u0 + (1.0 - f) * bddot_c   # blend; no f_dot term (module doc)
+            # (5.14) with B of (5.22) = omega_d_dot - k3 (r - r_d) - e
             rdot = (omega_d_dot - bddot0 - k3 * z - e) / c_sd       # (5.25)
             beta_ddot = bddot0 + b_r * rdot
         else:
             beta_ddot = 0.0
+            # (5.14), beta_ddot = 0
             rdot = omega_d_dot - k3 * z - e
         tau_r = m_r * rdot - m_uv * u * v + d_r * r
 

@@ -282,6 +282,7 @@ def _geometry(path: Path, tau: float):
     """
     x, y, x1, y1, x2, y2, x3, y3 = path.scalar_derivatives(tau)[:8]
     q = x1 * x1 + y1 * y1
+    # (5.45): vbar and wbar
     ub = math.sqrt(q)
     num = x1 * y2 - x2 * y1
     g = x1 * x2 + y1 * y2
@@ -477,6 +478,7 @@ class AUVPathTracking:
         vt_dot = e0 + a1 * A1 + K_vt
         betadot = b0 + b1 * vt_dot
         wW = r + betadot
+        # (5.46)
         xe_dot = wW * ye - vt + vb * taudot * c
         ye_dot = -wW * xe + vb * taudot * s
         psie_dot = wb * taudot - wW
@@ -526,23 +528,30 @@ class AUVPathTracking:
         gu_dot0 = (((-m_u * udot * r - dv_dot * v - d_v * vdot) / m_v
                     - vt_ddot * sb - vt_dot * cb * betadot) / u_s
                    - gu * udot / u_s)
+        # (5.36), beta_d = 0
         betaddot_f = -kb * betadot
         Q = fp * vt_dot * (gu - betadot_f) + f * gu_dot0 + (1.0 - f) * betaddot_f
         r_dot = (wW_dot - Q) / (1.0 - f * ratio)
         betaddot = Q - f * ratio * r_dot
 
         # --- forces (5.58, 5.61, 5.62, 5.32, 5.64) -------------------------------------
+        # (5.30), re-derived from (5.28) (the extracted text is garbled)
         f_vt = ((m_v / m_u - m_u / m_v) * vt * r * sb * cb
                 - (d_u / m_u * cb * cb + d_v / m_v * sb * sb) * vt)
         f_beta = (-(m_v / m_u * sb * sb + m_u / m_v * cb * cb) * r
                   + (d_u / m_u - d_v / m_v) * sb * cb)
+        # (5.31)
         tau_vt = vt_dot - f_vt
         tb_f = betadot_f - f_beta
+        # (5.58)
         tau_u_under = m_u * tau_vt / cb
+        # (5.32), (5.62)
         tau_u_full = m_u * cb * tau_vt - m_u * vt * sb * tb_f
         tau_v_full = m_v * sb * tau_vt + m_v * vt * cb * tb_f
         tau_u = f * tau_u_under + (1.0 - f) * tau_u_full
+        # (5.64), tau_v1 = 0
         tau_v = (1.0 - f) * tau_v_full
+        # (5.61)
         tau_r = m_r * r_dot - m_uv * u * v + d_r * r
         tau_beta = f * (-tau_vt * sb / u_s) + (1.0 - f) * tb_f
 

@@ -314,6 +314,7 @@ def path_scale(own_path: Path, baseline: Path, tau: float) -> tuple[float, float
     pi = own_path.point(tau)
     p0 = baseline.point(tau) if baseline is not own_path else pi
     ub0 = float(p0.ubar)
+    # (6.3) for a lateral offset
     k = float(pi.ubar) / ub0
     kp = (float(pi.ubar_p) * ub0 - float(pi.ubar) * float(p0.ubar_p)) / (ub0 * ub0)
     return k, kp, ub0
@@ -420,10 +421,11 @@ class LeaderFollowerPF:
             return out, memory
         nb = neighbours[self.leader]
         dtau = nb.tau - own.tau
-        ds = ub0 * dtau                                   # Delta_s (6.8), first order
+        ds = ub0 * dtau                                   # Delta_s (6.10), first order
         p0p = float(self.baseline.point(own.tau).ubar_p)
         ds_dot = p0p * own.tau_dot * dtau + ub0 * (nb.aux - own.tau_dot)
         x = g.k_s * ds
+        # (6.8)
         a = u_l + _TWO_OVER_PI * g.k_u * math.atan(x)
         a_dot = _TWO_OVER_PI * g.k_u * g.k_s * ds_dot / (1.0 + x * x)   # (6.9)
         u = kap * a
@@ -532,6 +534,7 @@ class DecentralizedPF:
             s_dot += own.tau_dot - nb.aux
         x = g.k_c * s
         half = (g.u_max_m_s - g.u_min_m_s) / (2.0 * math.pi)
+        # (6.15), normalized by the path scale
         a = g.speed_m_s - half * math.atan(x)
         a_dot = -half * g.k_c * s_dot / (1.0 + x * x)
         ref = _speed_ref(t, kap * a, kap_dot * a + kap * a_dot, own, g.speed_reference)
@@ -609,6 +612,7 @@ class FRPFormationPT:
         for nb in neighbours.values():
             e += nb.aux
             sync += nb.tau - memory.tau0          # neighbours' values are their FRP copies
+        # (6.33)
         tau0_dot = g.omega0 * (1.0 - g.k_f * math.tanh(e))
         if neighbours and g.k_sync:
             tau0_dot += g.k_sync * sync / len(neighbours)
@@ -683,6 +687,7 @@ class IndividualFormationPT:
         for nb in neighbours.values():
             c += nb.aux
         # the law's own k_tau_eff (tau - tau_d) = k_tau_eff (tau - tau_0) + c
+        # (6.39), with the own gradient, through the law's Phi_e
         tau_d = memory.tau0 - c / self.k_tau_eff
         ref = Reference(t=t, tau_d=tau_d, tau_d_dot=w0)
         out = CoordOutput(ref, term=c, nominal=not neighbours, injected=c,
@@ -753,6 +758,7 @@ class DecentralizedPT:
         for nb in neighbours.values():
             s += own.tau - nb.tau
         c = g.k_c * s
+        # (6.47), (6.48): k_c (L T)_i enters the law's Phi_e, v_tau0 = omega0
         ref = Reference(t=t, tau_d=own.tau - c / self.k_tau_eff, tau_d_dot=g.omega0)
         out = CoordOutput(ref, term=c, nominal=not neighbours, injected=c)
         return out, CoordMemory(tau0=memory.tau0 + g.omega0 * dt)

@@ -165,7 +165,7 @@ class Offset:
 
 def _transform(theta: float, s_along: float, s_lateral: float) -> tuple[complex, complex]:
     """``(alpha, beta)`` with ``M z = alpha z + beta conj(z)`` for
-    ``M = R(theta) diag(s_along, s_lateral)``, ``R(theta) = [[c, s], [-s, c]]`` (6.22)."""
+    ``M = R(theta) diag(s_along, s_lateral)`` (6.23), ``R(theta) = [[c, s], [-s, c]]`` (6.22)."""
     e = cmath.exp(-1j * theta)
     return 0.5 * (s_along + s_lateral) * e, 0.5 * (s_along - s_lateral) * e
 
@@ -210,7 +210,8 @@ def _upto3_m(d, m):
 
 
 class FormationPath(Path):
-    """``p_0(tau) + R(psi_0(tau)) M l(tau)`` for a fixed offset and transform (module doc).
+    """``p_0(tau) + R(psi_0(tau)) M l(tau)`` for a fixed offset and transform: (6.16), and
+    (6.21) with ``M`` applied to the offset before ``R(psi_0)`` (module doc).
 
     Parameters
     ----------

@@ -113,11 +113,13 @@ class UnicycleParams:
     def nu_dot(self, u, v, r, tau_u, tau_v, tau_r):
         """Body accelerations ``(udot, vdot, rdot)``; the unicycle has no sway (vdot = 0)."""
         zero = np.zeros_like(np.asarray(u, dtype=float)) if np.ndim(u) else 0.0
+        # (3.15): m udot = F, I rdot = N
         return tau_u / self.mass_kg, zero, tau_r / self.inertia_kg_m2
 
     def wheel_speeds(self, u: float, r: float) -> tuple[float, float]:
         """Wheel angular speeds ``(w_r, w_l)`` in rad/s for body speeds u, r (3.13 inverse)."""
         R, L = self.wheel_radius_m, self.axle_half_length_m
+        # (3.13) inverted: u = R/2 (w_r + w_l), r = R/(2L) (w_r - w_l)
         return (u + L * r) / R, (u - L * r) / R
 
     def check_stern_dominant(self) -> None:  # pragma: no cover - trivial
@@ -228,6 +230,7 @@ class AUVParams:
 
     def nu_dot(self, u, v, r, tau_u, tau_v, tau_r):
         """Body accelerations ``(udot, vdot, rdot)`` of (5.28); works on scalars or arrays."""
+        # (5.28); with tau_v = 0 it is (5.10)
         udot = (tau_u + self.m_v * v * r - self.d_u(u) * u) / self.m_u
         vdot = (tau_v - self.m_u * u * r - self.d_v(v) * v) / self.m_v
         rdot = (tau_r + self.m_uv * u * v - self.d_r(r) * r) / self.m_r
@@ -244,6 +247,7 @@ class AUVParams:
         nNr, Nrr = -self.N_r, self.N_rr
 
         def nu_dot(u, v, r, tau_u, tau_v, tau_r):
+            # (5.28), the same operations as nu_dot
             return ((tau_u + mv * v * r - (nXu - Xuu * abs(u)) * u) / mu,
                     (tau_v - mu * u * r - (nYv - Yvv * abs(v)) * v) / mv,
                     (tau_r + muv * u * v - (nNr - Nrr * abs(r)) * r) / mr)

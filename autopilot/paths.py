@@ -69,6 +69,7 @@ def _point_from(tau, x, y, x1, y1, x2, y2, x3, y3, sqrt=math.sqrt,
     Scalars by default; pass ``sqrt=np.sqrt, atan2=np.arctan2`` for arrays.
     """
     q = x1 * x1 + y1 * y1
+    # (4.17): ubar and wbar
     ubar = sqrt(q)
     num = x1 * y2 - x2 * y1
     wbar = num / q
@@ -474,7 +475,7 @@ class WaypointPath(Path):
 
 
 class OffsetPath(Path):
-    """A baseline shifted by a constant offset in its own Frenet frame (6.1, 6.16).
+    """A baseline shifted by a constant offset in its own Frenet frame (6.1), (6.16).
 
     ``p_i(tau) = p_0(tau) + R(psi_0(tau)) [along_m, lateral_m]``, with ``lateral_m`` > 0 to
     the right of the direction of travel in NED (toward +y when the baseline heads +x).

@@ -233,6 +233,7 @@ def _delta_dual(ye: _D, direction: float, theta_a: float, k_delta: float) -> tup
     The value is :func:`autopilot.guidance.approach_angle`'s; ``delta.d = D ye.d`` and
     ``D.d = (d^2 delta/d ye^2) ye.d``.
     """
+    # (4.8), (4.22)
     delta_v, slope = approach_angle(ye.v, 1.0, direction, theta_a, k_delta)
     th = math.tanh(k_delta * ye.v)
     sgn = -1.0 if direction < 0.0 else 1.0
@@ -339,17 +340,21 @@ class UnicycleTT:
         u, r = state.u, state.r
         cr, sr = math.cos(thr), math.sin(thr)
         dx, dy = state.x - xr, state.y - yr
+        # (4.1)
         xe = cr * dx + sr * dy
         ye = -sr * dx + cr * dy
         the = _wrap(state.psi - thr)
+        # (4.19)
         ur_v, wr_v = ub * tdd, wb * tdd
         UR = _D(ur_v, ub_p * tdd * tdd + ub * tddd)
         WR = _D(wr_v, wb_p * tdd * tdd + wb * tddd)
+        # (4.2), on duals
         XE = _D(xe, wr_v * ye - ur_v + u * math.cos(the))
         YE = _D(ye, -wr_v * xe + u * math.sin(the))
         TH = _D(the, r - wr_v)
         cth, sth = _cos(TH), _sin(TH)
         P = XE * cth + YE * sth
+        # (4.4)
         AU = UR * cth - g.k1 * P
         AW = WR + UR * (XE * sth - YE * cth) * _sinc(TH) - g.k2 * TH
         AU = _clip(AU, g.u_min_m_s, g.u_max_m_s)
@@ -474,10 +479,12 @@ class UnicyclePF:
         m, inertia = self.model.m_u, self.model.m_r
         cf, sf = math.cos(psf), math.sin(psf)
         dx, dy = state.x - xf, state.y - yf
+        # (4.5)
         xe = cf * dx + sf * dy
         ye = -sf * dx + cf * dy
         pse = _wrap(state.psi - psf)
         cpe, spe = math.cos(pse), math.sin(pse)
+        # (4.10), measured u
         sd = u * cpe + g.k_x * xe
         # Surge: alpha_u = u_d (4.11), F (4.13).
         AU = _clip(_D(ref.u_d, ref.u_d_dot), g.u_min_m_s, g.u_max_m_s)
@@ -485,6 +492,7 @@ class UnicyclePF:
         F = m * AU.d - g.k3 * zu
         # Yaw: alpha_r (4.9) on duals; udot = F/m closes alphadot_r.
         U = _D(u, F / m)
+        # (4.6), on duals
         XE = _D(xe, cc * sd * ye - sd + u * cpe)
         YE = _D(ye, -cc * sd * xe + u * spe)
         PSI = _D(pse, r - cc * sd)
@@ -497,6 +505,7 @@ class UnicyclePF:
         zr = r - AR.v
         eh = pse - DEL.v
         N = inertia * AR.d - eh - g.k4 * zr
+        # (4.12), V1 + V2
         v1 = 0.5 * eh * eh
         v2 = 0.5 * (xe * xe + ye * ye)
         tau_dot = sd / ub
@@ -663,6 +672,7 @@ class UnicyclePT:
         tdd = ref.tau_d_dot
         c, s = math.cos(state.psi), math.sin(state.psi)
         dx, dy = xr - state.x, yr - state.y
+        # (4.15)
         xe = c * dx + s * dy
         ye = -s * dx + c * dy
         the = _wrap(thr - state.psi)
@@ -672,10 +682,12 @@ class UnicyclePT:
         phi = xe * ub * cth + ye * ub * sth + (the - delta) * wb / g.gamma + g.k_tau * tau_err
         w = memory.w_tau
         if g.tau_law is TauLaw.STATIC:
+            # (4.28)
             tau_dot = tdd - g.k_v * math.tanh(phi)
             w_dot = 0.0
         else:
             tau_dot = tdd + w
+            # (4.38)
             w_dot = -g.lambda_f * (w + g.mu * phi)
         # Duals seeded with the true rates (4.18), measured u and r.
         XE = _D(xe, r * ye - u + ub * tau_dot * cth)
@@ -699,20 +711,25 @@ class UnicyclePT:
         B = WB * TDD + g.gamma * YE * UB * TDD * _sinc_like(TH, DEL) + g.k_theta * EH
         AW = (B - DS * UB * TD * STH) / CF
         if g.surge_law is SurgeLaw.LINEAR:
+            # (4.31)
             AU = g.k_x * XE + UB * TDD * CTH
         else:
+            # (4.32)
             AU = g.k_x * _tanh(XE) + UB * TDD * CTH
         AU = _clip(AU, g.u_min_m_s, g.u_max_m_s)
         AW = _clip(AW, -g.r_max_rad_s, g.r_max_rad_s)
         zu, zw = u - AU.v, r - AW.v
         eh = EH.v
+        # (4.40), with c = 1 - D xe in N (module doc)
         F = m * AU.d + xe - g.k3 * zu
         N = inertia * AW.d + CF.v * eh / g.gamma - g.k4 * zw
+        # (4.23)
         V = 0.5 * (xe * xe + ye * ye + eh * eh / g.gamma + g.k_tau * tau_err * tau_err)
         if g.tau_law is TauLaw.STATIC:
             lyap = V
             w_new = 0.0
         else:
+            # (4.34)
             lyap = V + w * w / (2.0 * g.lambda_f * g.mu)
             w_new = (w + g.mu * phi) * math.exp(-g.lambda_f * dt) - g.mu * phi
         tau_new = memory.tau + tau_dot * dt

@@ -42,6 +42,7 @@ def derivatives(model, state: np.ndarray, tau: tuple[float, float, float],
     c, s = np.cos(psi), np.sin(psi)
     udot, vdot, rdot = model.nu_dot(u, v, r, tau[0], tau[1], tau[2])
     out = np.empty_like(state, dtype=float)
+    # (3.17), plus the current
     out[0] = u * c - v * s + current_m_s[0]
     out[1] = u * s + v * c + current_m_s[1]
     out[2] = r

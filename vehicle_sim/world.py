@@ -291,12 +291,14 @@ class SimVehicle:
             T = x[6:]
             tu, tv, tr = self._gf(T, u)
             ud, vd, rd = self._nu_dot(u, v, r, tu, tv, tr)
+            # (3.17), plus the current
             out = [u * c - v * s + self._cx, u * s + v * c + self._cy, r,
                    float(ud), float(vd), float(rd)]
             for t, cm, tc in zip(T, self._cmd, self._tc):
                 out.append((cm - t) / tc if tc > 0.0 else 0.0)
             return out
         ud, vd, rd = self._nu_dot(u, v, r, tau[0], tau[1], tau[2])
+        # (3.17), plus the current
         out = [u * c - v * s + self._cx, u * s + v * c + self._cy, r,
                float(ud), float(vd), float(rd)]
         out.extend([0.0] * (len(x) - 6))
@@ -305,6 +307,7 @@ class SimVehicle:
     def _kin(self, x: Sequence[float]) -> list[float]:
         psi, u, v, r = x[2], x[3], x[4], x[5]
         c, s = math.cos(psi), math.sin(psi)
+        # (3.17), plus the current
         out = [u * c - v * s + self._cx, u * s + v * c + self._cy, r, 0.0, 0.0, 0.0]
         out.extend([0.0] * (len(x) - 6))
         return out
