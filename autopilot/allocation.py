@@ -66,7 +66,7 @@ DOF's share freed. The default order is yaw, then surge, then sway:
   laws tolerate by design (the virtual target's law ``s_dot = k_1 x_e + v_t cos psi_e``,
   (5.16), waits for the vehicle), so surge comes second;
 * sway last, since the underactuated laws do not need it at all and the transition law
-  (5.38-5.40) blends it out as speed grows (its authority is fading anyway).
+  (5.38), (5.40) blends it out as speed grows (its authority is fading anyway).
 
 This is ArduPilot's order too (attitude before throttle and the translational axes). It
 is a direction-preserving scaling, not an optimal (QP) allocation: with more thrusters
@@ -540,7 +540,7 @@ def allocate(table: ThrusterTable, tau_u: float, tau_v: float, tau_r: float,
         The mixing table (geometry, limits, fade, priority).
     tau_u, tau_v, tau_r : float
         Demanded surge force (N), sway force (N) and yaw moment (N m), e.g. a control
-        law's output (5.14, 5.15, 5.35-5.40). For an underactuated table, ``tau_v`` is
+        law's output (5.14, 5.15, 5.35, 5.36, 5.38, 5.40). For an underactuated table, ``tau_v`` is
         expected to be 0 (a non-zero one is reported as saturated, not silently dropped).
     u_m_s : float
         Surge speed through the water (m/s) at which the fade is evaluated.

@@ -1,15 +1,15 @@
 """AUV path following with helmsman LOS guidance and model-based side-slip (thesis sec. 5.1).
 
-The law of X. Xiang's thesis, eqs. (5.1)-(5.41), for the horizontal-plane AUV model
+The law of X. Xiang's thesis, eqs. (5.1), (5.2), ... (5.40), for the horizontal-plane AUV model
 (5.10)/(5.28): a virtual target runs along the path (5.16), the course
 ``psi_W = psi + beta`` is steered onto a line-of-sight angle in the target's
-Serret-Frenet frame (5.3)-(5.5), and a backstepping stage turns the kinematic yaw-rate
-command into a surge force and a yaw torque (5.11)-(5.16). The side-slip rate and
-acceleration are computed from the model (5.18)-(5.27), never measured. A sway force is
-added when the vehicle is fully actuated (5.28)-(5.36), and blended in and out with the
-speed (5.37)-(5.40).
+Serret-Frenet frame (5.3), (5.5), and a backstepping stage turns the kinematic yaw-rate
+command into a surge force and a yaw torque (5.11), (5.12), (5.13), (5.14), (5.16). The side-slip rate and
+acceleration are computed from the model (5.18), (5.19), ... (5.27), never measured. A sway force is
+added when the vehicle is fully actuated (5.28), (5.30), ... (5.36), and blended in and out with the
+speed (5.38), (5.40).
 
-Errors and kinematic stage (5.1)-(5.9)
+Errors and kinematic stage (5.1), (5.2), (5.3), (5.5), (5.7)
 --------------------------------------
 ``[xe, ye] = R(psi_F)^T [x - x_F, y - y_F]``, ``psi_e = psi + beta - psi_F`` (5.1), with
 ``(x_F, y_F, psi_F)`` the virtual target on the path. With ``e = psi_e - psi_los`` and the
@@ -23,28 +23,28 @@ where ``S(a, b) = (sin a - sin b)/(a - b)``, evaluated as ``cos((a+b)/2) sinc((a
 so that it is smooth at ``a = b``. The path is parameterized by tau (not arc length): the
 target's parameter obeys ``tau_dot = s_dot / ubar``.
 
-Dynamic stage (5.11)-(5.16)::
+Dynamic stage (5.11), (5.12), (5.13), (5.14), (5.16)::
 
     tau_u = m_u (u_d_dot - k4 (u - u_d)) - m_v v r + d_u u
     rdot  = r_d_dot - k3 (r - r_d) - e                                 (5.14)
     tau_r = m_r rdot - m_uv u v + d_r r
     V2    = (xe^2 + ye^2 + e^2 + (r - r_d)^2) / 2                      (5.13)
-    V2dot = -k1 xe^2 - k2 e^2 - vt ye^2 / sqrt(ye^2 + Delta^2) - k3 (r - r_d)^2   (5.15)
+    V2dot = -k1 xe^2 - k2 e^2 - vt ye^2 / sqrt(ye^2 + Delta^2) - k3 (r - r_d)^2   eq. 5.15
 
-How the implicit side-slip equation is solved (5.21)-(5.27)
+How the implicit side-slip equation is solved (5.21), (5.22), (5.24), (5.25), (5.27)
 ----------------------------------------------------------
 Underactuated, the sway equation gives ``vdot = -(m_u u r + d_v v)/m_v``, hence (5.18)
 ``beta_dot = (u vdot - v udot)/vt^2 = beta_dot_0 - (m_u/m_v) cos^2(beta) r`` depends on
-the yaw rate, and ``beta_ddot`` (5.19)-(5.20) depends on ``rdot`` in the same way. Two
+the yaw rate, and ``beta_ddot`` (5.19), (5.20) depends on ``rdot`` in the same way. Two
 closed forms follow, both with the denominator ``c = 1 - (m_u/m_v) cos^2 beta``:
 
-* ``r_d`` of (5.12) is evaluated at the *measured* r (this keeps (5.15) exact). The yaw
+* ``r_d`` of (5.12) is evaluated at the *measured* r (this keeps eq. 5.15 exact). The yaw
   rate at which ``r = r_d`` holds is the fixed point ``alpha_r = (omega_d - beta_dot_0)/c``
-  (5.23)-(5.24), (5.27). It is the yaw rate the dynamic stage drives r to (``r - r_d =
+  (5.24), (5.27). It is the yaw rate the dynamic stage drives r to (``r - r_d =
   c (r - alpha_r)``), so it is the kinematic command reported as ``r_cmd``: a kinematic
   plant that sets ``r := r_cmd`` has ``r = r_d`` exactly.
 * (5.14) with ``r_d_dot = omega_d_dot - beta_ddot(rdot)`` is linear in rdot and gives
-  ``rdot = [omega_d_dot - beta_ddot_0 - k3 (r - r_d) - e] / c`` (5.25)-(5.26).
+  ``rdot = [omega_d_dot - beta_ddot_0 - k3 (r - r_d) - e] / c`` (5.25).
 
 ``c >= 1 - m_u/m_v > 0`` for a stern-dominant vehicle (checked when the controller is
 built: :meth:`AUVParams.check_stern_dominant`), so nothing divides by zero. But for
@@ -63,22 +63,22 @@ as much yaw acceleration. Measured on the thesis's case 1 (tests/test_auv_pf.py)
 With INFANTE (m_u/m_v = 0.60) both laws run at 50 Hz with moderate commands.
 
 The two yaw-rate laws: (5.12) keeps the cross term ``-ye vt S`` of the Lyapunov design,
-so that V2 decreases exactly as (5.15) says; the thesis's (5.21)-(5.27) drop it (a
+so that V2 decreases exactly as eq. 5.15 says; the thesis's (5.21), (5.22), (5.24), (5.25), (5.27) drop it (a
 cascade / LaSalle argument), which removes a course-rate demand that grows with
-``|ye| vt`` and makes the transient far milder. The thesis's (5.26) also writes
-``k3 (r - alpha_r)`` where ``k3 (r - r_d) = k3 c (r - alpha_r)`` keeps (5.15): the latter
+``|ye| vt`` and makes the transient far milder. The thesis's eq. 5.26 also writes
+``k3 (r - alpha_r)`` where ``k3 (r - r_d) = k3 c (r - alpha_r)`` keeps eq. 5.15: the latter
 is used for both laws.
 
 ``SideSlip.ZERO_BETA_DDOT`` sets ``beta_ddot = 0`` in ``r_d_dot`` (the simplification
 the thesis warns against); ``beta_dot`` is still model-based.
 
-Full actuation and the transition (5.28)-(5.40)
+Full actuation and the transition (5.28), (5.30), ... (5.40)
 -----------------------------------------------
-Fully actuated, beta is commanded to ``beta_d`` (5.33)-(5.34):
+Fully actuated, beta is commanded to ``beta_d`` (5.33):
 ``tau_beta = -f_beta + betad_dot - k5 (beta - beta_d)``, so
 ``beta_dot = betad_dot - k5 (beta - beta_d)`` and ``beta_ddot = betad_ddot + k5^2 (beta -
 beta_d)`` (5.36). ``tau_u`` is the same surge law as underactuated (the total-speed
-variant (5.41) is not used: it would change tau_u between the modes and break the blend),
+variant eq. 5.41 is not used: it would change tau_u between the modes and break the blend),
 and ``tau_v`` follows from (5.31)/(5.32) given tau_u and tau_beta, i.e. (5.35)::
 
     tau_v2 = m_v (vt tau_beta + sin(beta) tau_u / m_u) / cos(beta)
@@ -89,7 +89,7 @@ The desired side-slip is a constant ``beta_d`` (gain, default 0: at low speed th
 points where it goes; the thesis leaves beta_d free), so ``betad_dot = betad_ddot = 0``.
 
 Transition: ``tau_v = f tau_v1 + (1 - f) tau_v2`` with ``tau_v1 = 0`` and
-``f = transition_factor(vt, vt1, vt2, k_vt)`` (5.38)-(5.40). The side-slip rate is then
+``f = transition_factor(vt, vt1, vt2, k_vt)`` (5.38), (5.40). The side-slip rate is then
 exactly the blend ``beta_dot = f beta_dot_under + (1 - f) beta_dot_c``, and the
 ``beta_ddot`` used in ``r_d_dot`` is the same blend of the two accelerations (5.19) and
 (5.36): ``beta_ddot = f d/dt(beta_dot_under) + (1 - f) d/dt(beta_dot_c)``. The implicit
@@ -103,7 +103,7 @@ What the blend leaves out, on purpose: the exact time derivative of beta_dot als
 for k_vt = 1), so that term, and tau_r with it, has an integrable but unbounded spike
 each time the speed enters or leaves the band (measured on a straight-line speed ramp
 at 50 Hz: a 13.5 kN m step of tau_r in one period at vt2 with the term, 0.7 kN m
-without). Without it, (5.15) holds exactly outside the band and, inside it, up to the
+without). Without it, eq. 5.15 holds exactly outside the band and, inside it, up to the
 added term ``+(r - r_d) f_dot (beta_dot_under - beta_dot_c)``. The remaining cusp is of
 square-root type (``1 - f ~ sqrt(vt2 - vt)``), so the per-period change of the commands
 shrinks with the control period instead of staying a jump.
@@ -138,18 +138,18 @@ class YawRateLaw(Enum):
     """Which kinematic yaw-rate command the backstepping stage tracks."""
 
     #: r_d of (5.9)/(5.12), with the cross term ``-ye vt S(psi_e, psi_los)``: the
-    #: Lyapunov derivative (5.15) holds exactly.
+    #: Lyapunov derivative eq. 5.15 holds exactly.
     LYAPUNOV = "lyapunov"
     #: alpha_r of (5.21), which the thesis uses for its side-slip computation
-    #: (5.22)-(5.27): the cross term is dropped (cascade / LaSalle argument of sec.
-    #: 5.1.3), so (5.15) holds only up to the term ``ye vt S e``.
+    #: (5.22), (5.24), (5.25), (5.27): the cross term is dropped (cascade / LaSalle argument of sec.
+    #: 5.1.3), so eq. 5.15 holds only up to the term ``ye vt S e``.
     CASCADE = "cascade"
 
 
 class SideSlip(Enum):
     """How the side-slip acceleration in ``r_d_dot`` is obtained."""
 
-    MODEL = "model"                    #: from the model, (5.19)-(5.27) (or (5.36) when fully actuated)
+    MODEL = "model"                    #: from the model, (5.19), (5.20), ... (5.27) (or (5.36) when fully actuated)
     ZERO_BETA_DDOT = "zero_beta_ddot"  #: beta_ddot = 0 (the simplification of sec. 5.1.3)
 
 
@@ -181,7 +181,7 @@ class AUVPFGains:
         Side-slip gain of the fully actuated law (5.33), 1/s. Not in the thesis; 0.5
         makes beta settle in a few seconds without large sway forces.
     vt1_m_s, vt2_m_s : float
-        Transition speeds of (5.37)-(5.38), m/s, ``0 < vt1 < vt2``: fully actuated below
+        Transition speeds of (5.38), m/s, ``0 < vt1 < vt2``: fully actuated below
         vt1, underactuated above vt2 (k_vt = 1). Not in the thesis; 0.5 and 1.0 m/s
         (lateral tunnel thrusters lose most of their effect near 1 m/s).
     k_vt : float
@@ -194,7 +194,7 @@ class AUVPFGains:
     vt_min_m_s : float
         Floor on the total speed where it divides (beta_dot, vt_dot), m/s.
     yaw_rate_law : YawRateLaw
-        The yaw-rate command: (5.12) (default, V2 of (5.13) decreases as (5.15)) or the
+        The yaw-rate command: (5.12) (default, V2 of (5.13) decreases as eq. 5.15) or the
         thesis's simplified (5.21).
     side_slip : SideSlip
         Model-based beta_ddot (default) or beta_ddot = 0.
@@ -272,7 +272,7 @@ class AUVPathFollowing:
     Raises
     ------
     NotSternDominantError
-        When ``model.m_u / model.m_v >= 1`` (the side-slip computation (5.25)-(5.27) is
+        When ``model.m_u / model.m_v >= 1`` (the side-slip computation (5.25), (5.27) is
         ill-posed).
     TypeError
         When ``model`` is not an :class:`AUVParams` or ``gains`` not :class:`AUVPFGains`.
@@ -413,7 +413,7 @@ class AUVPathFollowing:
         c_sd = 1.0 + b_r                                  # 1 - f (m_u/m_v) cos^2 beta > 0
         vt_dot = (u * udot + v * vdot) / vt
 
-        # --- Kinematic stage (5.3)-(5.9), (5.16) ------------------------------------------
+        # --- Kinematic stage (5.3), (5.5), (5.7), (5.16) ------------------------------------------
         s_dot = k1 * xe + vt_true * cpe
         tau_dot = s_dot / ubar
         cc_dot = cc_t * tau_dot
@@ -465,11 +465,12 @@ class AUVPathFollowing:
             omega_d_dot -= ye_dot * vt_true * S + ye * vt_dot * S + ye * vt_true * S_dot
 
         # (5.21) instead of (5.12) with YawRateLaw.CASCADE (omega_d without the cross term)
+        # (5.9): the kinematic yaw-rate command is the course rate minus beta_dot
         r_d = omega_d - beta_dot                          # (5.12) at the measured r
         alpha_r = (omega_d - (beta_dot - b_r * r)) / c_sd  # fixed point r = r_d (5.27)
         z = r - r_d
 
-        # --- Side-slip acceleration (5.19)-(5.20), (5.36), blended --------------------------
+        # --- Side-slip acceleration (5.19), (5.20), (5.36), blended --------------------------
         if g.side_slip is SideSlip.MODEL:
             # d/dt of bdot_u = (u vdot_u - v udot)/vt^2, without its rdot term (b_r rdot).
             d_v_dot = float(mdl.d_v_dot(v, vdot))

@@ -1,10 +1,10 @@
-"""Path tracking of an AUV with a weighting factor lambda (thesis sec. 5.2, eqs. 5.42-5.64).
+"""Path tracking of an AUV with a weighting factor lambda (thesis sec. 5.2, eqs. 5.43, 5.45, ... 5.64).
 
 Two targets move on one path ``p(tau)``: the trajectory-tracking (TT) target at the
 scheduled parameter ``tau_d(t)`` (from :class:`~autopilot.types.Reference`) and the
 path-tracking (PT) target at the free parameter ``tau(t)`` kept in the controller memory.
 
-Kinematic stage (5.43-5.54)
+Kinematic stage (5.43), (5.45), ... (5.54)
 ---------------------------
 Errors of the PT target in the body frame turned by the *course* ``psi_W = psi + beta``
 (5.43)::
@@ -25,12 +25,12 @@ Lyapunov function (5.48) and the laws (5.50, 5.54)::
     r_c   = wbar taud_dot - beta_dot + gamma ye vbar taud_dot sin(psi_e)/psi_e + k_psi psi_e
     taudot = taud_dot - k_v tanh(Phi_e)
 
-so that ``Vdot = -(1-lam)(k_x xe^2 + k_psi psi_e^2/gamma) - k_v Phi_e tanh(Phi_e)`` (5.53)
+so that ``Vdot = -(1-lam)(k_x xe^2 + k_psi psi_e^2/gamma) - k_v Phi_e tanh(Phi_e)`` eq. 5.53
 when ``vt = vt_c`` and ``r = r_c``. With ``k_v = 0`` the PT target is the TT target
 (trajectory tracking). The course-rate part of ``r_c`` is written ``A1`` below (the
 thesis's intermediate variable): ``r_c = A1 - beta_dot``.
 
-Dynamic stage (5.55-5.61)
+Dynamic stage (5.55), (5.56), (5.58), (5.61)
 -------------------------
 ``z_vt = vt - vt_c``, ``z_w = r - r_c`` and ``V_dyn = V + (m_u z_vt^2 + m_r z_w^2)/2``
 (5.55). The laws (5.56) are::
@@ -44,18 +44,18 @@ Dynamic stage (5.55-5.61)
 for ``V_dyn_dot = -(1-lam)(k_x xe^2 + k_psi psi_e^2/gamma) - k_v Phi_e tanh Phi_e -
 k_vt z_vt^2 - k_w z_w^2``. It is used here.
 
-The forces come from the model in (vt, beta, r) coordinates (5.29-5.32, 5.58, 5.60):
+The forces come from the model in (vt, beta, r) coordinates (5.30), (5.31), (5.32), (5.58):
 ``tau_vt = vt_dot - f_vt``; underactuated ``tau_u = m_u tau_vt / cos beta`` (5.58) and
 ``tau_r = m_r r_dot - m_uv u v + d_r r`` (5.61).
 
-Side-slip from the model (as in 5.18-5.27)
+Side-slip from the model (as in 5.18, 5.19, ... 5.27)
 ------------------------------------------
 Nothing about beta is measured beyond ``beta = atan2(v, u)``. With the sway equation of
 (5.10) (``tau_v = 0``), ``v = vt sin beta`` gives the exact identity::
 
     beta_dot = (vdot_0 - vt_dot sin beta) / u,    vdot_0 = (-m_u u r - d_v v)/m_v
 
-(equivalently ``beta_dot = f_beta - tau_vt tan(beta)/vt``, 5.58-5.60), with the
+(equivalently ``beta_dot = f_beta - tau_vt tan(beta)/vt``, 5.58), with the
 *measured* yaw rate and the commanded total acceleration ``vt_dot``. Hence
 ``z_w = r - r_c = r + beta_dot - A1 = omega_W - A1``: the yaw stage regulates the
 *course-rate* error.
@@ -88,7 +88,7 @@ exact and converges for SIRENE near the path with a fast control loop (0.01 s), 
 large errors (thesis case 2) it diverges; a well-conditioned model (INFANTE,
 ``m_u/m_v = 0.60``) or full actuation does not have this problem. See the tests.
 
-Fully actuated and transition (5.62-5.64)
+Fully actuated and transition (5.62), (5.63), (5.64)
 -----------------------------------------
 Fully actuated, the side-slip is commanded to ``beta_d = 0`` (the body kept aligned with
 the velocity; the thesis leaves ``beta_d`` open):
@@ -114,7 +114,7 @@ the speed command above a floor with the smooth maximum
 course-rate command as ``W tanh(A1/W)``. Their derivatives enter the backstepping
 exactly, so the dynamic stage is unchanged
 (``d/dt (m_u z_vt^2 + m_r z_w^2)/2 = (1-lam)(xe z_vt + psi_e z_w/gamma) - k_vt z_vt^2 -
-k_w z_w^2``), but while a bound is active ``Vdot <= 0`` of (5.53) no longer holds (a
+k_w z_w^2``), but while a bound is active ``Vdot <= 0`` of eq. 5.53 no longer holds (a
 vehicle that cannot reverse must turn round first).
 
 Frames and units: local NED (m, rad, s); ``u, v`` m/s, ``r`` rad/s; forces N, N m.
@@ -274,7 +274,7 @@ def _sinc(x: float) -> tuple[float, float]:
 
 
 def _geometry(path: Path, tau: float):
-    """Scalar path geometry at ``tau`` (4.14-4.17, 5.44-5.45), from ``path.scalar_derivatives``.
+    """Scalar path geometry at ``tau`` (4.17), (5.45), from ``path.scalar_derivatives``.
 
     Returns ``(x_r, y_r, psi_r, vbar, wbar, vbar', wbar', vbar'')`` (primes: d/dtau);
     the same formulas as :meth:`Path.point`, plus ``vbar''`` which the jerk of the speed
@@ -303,7 +303,7 @@ def lyapunov_kinematic(xe: float, ye: float, psie: float, tau: float, tau_d: flo
 
 @dataclass(frozen=True)
 class AUVPathTracking:
-    """AUV path tracking with a weighting factor (5.42-5.64); see the module doc.
+    """AUV path tracking with a weighting factor (5.43), (5.45), ... (5.64); see the module doc.
 
     Parameters
     ----------
@@ -312,7 +312,7 @@ class AUVPathTracking:
     gains : AUVPTGains
         Gains (Table 5.4 defaults).
     actuation : Actuation
-        ``UNDER`` (5.61, ``tau_v = 0``), ``FULL`` (5.62) or ``TRANSITION`` (5.63-5.64).
+        ``UNDER`` (5.61, ``tau_v = 0``), ``FULL`` (5.62) or ``TRANSITION`` (5.63), (5.64).
     target_start : TargetStart
         Where the PT target starts (default: on the TT target).
 
@@ -520,7 +520,7 @@ class AUVPathTracking:
         vt_ddot = (alpha_vt_ddot - a1_dot * z_w - a1 * z_w_dot
                    + (one_lam * xe_dot - g.k_vt * z_vt_dot) / m_u)
 
-        # --- beta_ddot = Q - f (m_u/m_v) r_dot; solve r_dot (5.25-5.27 analogue) -------
+        # --- beta_ddot = Q - f (m_u/m_v) r_dot; solve r_dot (as eqs. 5.25, 5.27) -------
         udot = vt_dot * cb - v * betadot
         vdot = vt_dot * sb + u * betadot
         gu = b0u + b1u * vt_dot

@@ -6,19 +6,19 @@ Every vehicle runs its own path-following (PF) or path-tracking (PT) law on its 
 *reference* that law receives, so path convergence (in space) and coordination (in
 time) stay decoupled, as in the thesis ("divide to conquer", sec. 6.2.1):
 
-- for PF laws the desired speed ``u_d`` (and ``u_d_dot``), (6.5)-(6.15);
+- for PF laws the desired speed ``u_d`` (and ``u_d_dot``), (6.8), (6.9), ... (6.15);
 - for PT laws the target parameter ``tau_d`` and the feed-forward rate ``tau_d_dot``
-  (the common rate ``v_tau`` of the thesis), (6.27)-(6.48).
+  (the common rate ``v_tau`` of the thesis), (6.33), (6.39), (6.47), (6.48).
 
 The coordination variable is the baseline parameter ``tau`` of each vehicle's virtual
 target (what crosses the link, 16 bytes with ``comms.coordination``). Vehicles are in
 formation when their targets have the same ``tau``: every vehicle's path is parameterized
-by the baseline's ``tau`` (6.16), so the curvature correction of (6.2)-(6.4)
+by the baseline's ``tau`` (6.16), so the curvature correction of (6.3)
 (``s_d2 = s_1 + dy int c_c1 s_dot_1 dt``) is built into the parameterization.
 
 The laws
 --------
-:class:`LeaderFollowerPF` (6.6-6.10). The leader runs its PF law at ``u_dL``; a follower
+:class:`LeaderFollowerPF` (6.8), (6.9), (6.10). The leader runs its PF law at ``u_dL``; a follower
 at::
 
     u_dF = kappa_F (u_dL + (2/pi) k_u atan(k_s Delta_s)),
@@ -30,7 +30,7 @@ thesis's remark is part of the follower's path here (an ``along`` offset), so
 ``Delta_s = 0`` is the formation. ``u_dF_dot`` is (6.9) with ``Delta_s_dot`` from the
 leader's rate (carried in the record's ``aux``) and the follower's own.
 
-:class:`DecentralizedPF` (6.11-6.15), with the path-scale normalization::
+:class:`DecentralizedPF` (6.11), (6.14), (6.15), with the path-scale normalization::
 
     u_d_i = kappa_i(tau_i) [u_d0 - ((u_max - u_min)/(2 pi)) atan(k_c sum_{j in N_i} (tau_i - tau_j))]
 
@@ -43,14 +43,14 @@ moves at ``kappa_i u_d0`` and the targets stay abreast. ``k_c`` (per unit tau) s
 the atan's argument; the thesis's (6.15) is ``k_c = 1`` with tau in metres (pipeline) or
 radians (circles).
 
-:class:`FRPFormationPT` (6.33-6.34): the formation reference point's parameter ``tau_0``
+:class:`FRPFormationPT` (6.33): the formation reference point's parameter ``tau_0``
 is integrated on board with the global formation feedback::
 
     tau0_dot = omega_0 (1 - k_f tanh(sum_i Pe_i^T W Pe_i))      (6.33)
 
 and the vehicle's PT law gets ``tau_d = tau_0``, ``tau_d_dot = tau0_dot``; its static
 update ``tau_i_dot = tau0_dot - k_v tanh(Phi_Ei)`` with ``Phi_Ei = ... + k_tau (tau_i -
-tau_0)`` is then (6.34) exactly. Each vehicle broadcasts ``e_i = Pe_i^T W Pe_i`` in
+tau_0)`` is then eq. 6.34 exactly. Each vehicle broadcasts ``e_i = Pe_i^T W Pe_i`` in
 ``aux``; the sum is over itself and every vehicle it hears (Assumption 6.2.2: the graph
 must be complete). Each vehicle integrates its own copy of ``tau_0``: with the same data
 the copies are equal, but loss and delay give each copy different data (its own error is
@@ -62,18 +62,18 @@ needed by 6.34) and each copy moves toward the mean of those it hears,
 ``+ k_sync mean_j (tau0_j - tau0_i)``, which is zero when the copies agree (so ideal
 communication gives 6.33 exactly) and makes them agree otherwise.
 
-:class:`IndividualFormationPT` (6.37-6.39): the formation feedback acts on every
+:class:`IndividualFormationPT` (6.39): the formation feedback acts on every
 vehicle's target instead of on the FRP. (6.39) as printed, ``tau_i_dot = tau0_dot - k_v
 sum_j Phi_Ej``, gives *every* vehicle the same correction, so ``d/dt (tau_i - tau_j) = 0``:
-initial differences between the targets' parameters never decay, and (6.38) only drives
+initial differences between the targets' parameters never decay, and eq. 6.38 only drives
 the *sum* of the ``Phi_Ej`` to zero (measured: the 3-unicycle case of sec. 6.3.2.1 with
 ``tau(0) = (0, 2, 0)`` keeps a disagreement of 1.99 for ever; tests/test_coordination_pt.py).
-The law here adds each vehicle's own gradient (6.31) to the global sum, saturated as the
+The law here adds each vehicle's own gradient eq. 6.31 to the global sum, saturated as the
 other PT updates (4.28, 5.50, 6.34)::
 
     tau_i_dot = omega_0 - k_v tanh(Phi_Ei + S),   S = sum_j Phi_Ej (all vehicles, i included)
 
-``V`` of (6.28) then decreases: ``sum_i Phi_Ei tanh(Phi_Ei + S) = sum_i Phi_Ei (tanh(Phi_Ei
+``V`` of eq. 6.28 then decreases: ``sum_i Phi_Ei tanh(Phi_Ei + S) = sum_i Phi_Ei (tanh(Phi_Ei
 + S) - tanh S) + S tanh S >= 0`` (each term, tanh being increasing), with equality only
 at ``Phi_Ei = 0`` for all i, so every target converges, and the global term still slows
 the whole formation when one vehicle lags. ``own_feedback = false`` gives (6.39) alone
@@ -81,7 +81,7 @@ the whole formation when one vehicle lags. ``own_feedback = false`` gives (6.39)
 broadcasts its own ``Phi_Ei`` in ``aux``; ``S`` is its own last ``Phi_Ei`` plus the
 received ones, injected through ``tau_d`` (below).
 
-:class:`DecentralizedPT` (6.40-6.48): with the Laplacian term in the target's gradient::
+:class:`DecentralizedPT` (6.47), (6.48): with the Laplacian term in the target's gradient::
 
     Phi_i = phi_i + k_c sum_{j in N_i} (tau_i - tau_j),   tau_d_dot = v_tau0 = omega_0
 
@@ -92,7 +92,7 @@ this is the second-order law (6.48) exactly, ``k1_i = lambda_f``, ``k2_i = mu``:
 tau_j) + phi_i)]``. With a **static** update (``UnicyclePT`` ``TauLaw.STATIC`` or
 ``AUVPathTracking``, which has only the static law) it is the first-order law
 ``tau_i_dot = v_tau0 - k_v tanh(phi_i + k_c sum_j (tau_i - tau_j))``, for which
-``V = sum_i V_i + (k_c/2) T^T L T`` has ``V_dot <= 0`` by the argument of (6.29)-(6.32) with
+``V = sum_i V_i + (k_c/2) T^T L T`` has ``V_dot <= 0`` by the argument of eqs. 6.29 to 6.32 with
 ``k_tau (tau_i - tau_0)`` replaced by ``k_c (L T)_i`` (``T^T L 1 = 0``, as in 6.46).
 That is how the AUV case "casts into the same strategy" (sec. 6.2): the AUV's PT law
 (5.50) has the same ``Phi_e`` structure with ``lambda k_tau`` in place of ``k_tau``.
@@ -165,7 +165,7 @@ class SpeedReference(Enum):
     #: (5.16), so this is what keeps the targets abreast when side-slip differs between
     #: vehicles (different curvatures).
     TOTAL = "total"
-    #: The surge speed ``u`` itself, as (6.5)-(6.15) write it: exact for a unicycle and
+    #: The surge speed ``u`` itself, as (6.8), (6.9), ... (6.15) write it: exact for a unicycle and
     #: for AUVs with equal side-slip ("homogeneous AUVs", sec. 6.1.2.2).
     SURGE = "surge"
 
@@ -173,11 +173,11 @@ class SpeedReference(Enum):
 class CoordinationKind(Enum):
     """The coordination laws of chapter 6 (``[formation] law`` in a mission file)."""
 
-    LEADER_FOLLOWER_PF = "leader-follower-pf"  #: (6.6-6.10)
-    DECENTRALIZED_PF = "decentralized-pf"      #: (6.11-6.15)
-    FRP_PT = "frp-pt"                          #: (6.33-6.34)
-    INDIVIDUAL_PT = "individual-pt"            #: (6.37-6.39), saturated
-    DECENTRALIZED_PT = "decentralized-pt"      #: (6.40-6.48)
+    LEADER_FOLLOWER_PF = "leader-follower-pf"  #: (6.8), (6.9), (6.10)
+    DECENTRALIZED_PF = "decentralized-pf"      #: (6.11), (6.14), (6.15)
+    FRP_PT = "frp-pt"                          #: (6.33)
+    INDIVIDUAL_PT = "individual-pt"            #: (6.39), saturated
+    DECENTRALIZED_PT = "decentralized-pt"      #: (6.47), (6.48)
 
     @property
     def is_pf(self) -> bool:
@@ -337,11 +337,11 @@ def _phi_of(out: ControlOutput) -> float:
 
 
 # --------------------------------------------------------------------------------------
-# Leader-follower path following (6.6-6.10)
+# Leader-follower path following (6.8), (6.9), (6.10)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LeaderFollowerPFGains:
-    """Gains of leader-follower speed adaptation (6.8-6.9).
+    """Gains of leader-follower speed adaptation (6.8), (6.9).
 
     Attributes
     ----------
@@ -380,7 +380,7 @@ class LeaderFollowerPFGains:
 
 @dataclass(frozen=True)
 class LeaderFollowerPF:
-    """Leader-follower coordinated path following (6.6-6.10); see the module doc.
+    """Leader-follower coordinated path following (6.8), (6.9), (6.10); see the module doc.
 
     Parameters
     ----------
@@ -460,7 +460,7 @@ def _speed_ref(t: float, v: float, vd: float, own: OwnState, kind: SpeedReferenc
 
 
 # --------------------------------------------------------------------------------------
-# Decentralized path following (6.11-6.15)
+# Decentralized path following (6.11), (6.14), (6.15)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class DecentralizedPFGains:
@@ -504,7 +504,7 @@ class DecentralizedPFGains:
 
 @dataclass(frozen=True)
 class DecentralizedPF:
-    """Decentralized coordinated path following (6.11-6.15); see the module doc.
+    """Decentralized coordinated path following (6.11), (6.14), (6.15); see the module doc.
 
     Parameters
     ----------
@@ -551,7 +551,7 @@ class DecentralizedPF:
 
 
 # --------------------------------------------------------------------------------------
-# Path tracking: FRP with global formation feedback (6.33-6.34)
+# Path tracking: FRP with global formation feedback (6.33)
 # --------------------------------------------------------------------------------------
 def _weights(w) -> tuple[float, float, float]:
     if len(w) != 3:
@@ -593,7 +593,7 @@ class FRPGains:
 @dataclass(frozen=True)
 class FRPFormationPT:
     """Coordinated path tracking around a formation reference point with global formation
-    feedback (6.33-6.34); see the module doc. Drives a static-update PT law.
+    feedback (6.33); see the module doc. Drives a static-update PT law.
     """
 
     gains: FRPGains = field(default_factory=FRPGains)
@@ -622,7 +622,7 @@ class FRPFormationPT:
 
     def value(self, own_tau: float, memory: CoordMemory) -> float:
         """Broadcast the on-board FRP copy ``tau_0`` (what the other copies synchronize to;
-        (6.34) needs no other vehicle's target parameter)."""
+        eq. 6.34 needs no other vehicle's target parameter)."""
         return memory.tau0
 
     def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
@@ -631,7 +631,7 @@ class FRPFormationPT:
 
 
 # --------------------------------------------------------------------------------------
-# Path tracking: individual formation feedback (6.37-6.39), saturated
+# Path tracking: individual formation feedback (6.39), saturated
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class IndividualPTGains:
@@ -643,7 +643,7 @@ class IndividualPTGains:
         The FRP's rate, per s (> 0). The feedback gain is the vehicle law's ``k_v``.
     own_feedback : bool
         True (default): ``tau_i_dot = omega_0 - k_v tanh(Phi_Ei + sum_j Phi_Ej)``, the
-        vehicle's own gradient (6.31) plus the global sum (6.39). False: (6.39) alone,
+        vehicle's own gradient eq. 6.31 plus the global sum (6.39). False: (6.39) alone,
         ``- k_v tanh(sum_j Phi_Ej)``, which gives every vehicle the same correction, so
         the differences ``tau_i - tau_j`` never change (module doc).
     """
@@ -659,7 +659,7 @@ class IndividualPTGains:
 
 @dataclass(frozen=True)
 class IndividualFormationPT:
-    """Individual formation feedback (6.37-6.39, saturated; module doc).
+    """Individual formation feedback ((6.39), saturated; module doc).
 
     Parameters
     ----------
@@ -704,7 +704,7 @@ class IndividualFormationPT:
 
 
 # --------------------------------------------------------------------------------------
-# Path tracking: decentralized (6.40-6.48)
+# Path tracking: decentralized (6.47), (6.48)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class DecentralizedPTGains:
@@ -729,7 +729,7 @@ class DecentralizedPTGains:
 
 @dataclass(frozen=True)
 class DecentralizedPT:
-    """Decentralized coordinated path tracking (6.40-6.48); second order with a filtered
+    """Decentralized coordinated path tracking (6.47), (6.48); second order with a filtered
     PT law (6.48), first order with a static one (module doc).
 
     Parameters

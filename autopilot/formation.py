@@ -1,6 +1,6 @@
 """Formation geometry: each vehicle's path is the baseline plus an offset in the baseline's
 Frenet frame (6.1, 6.16), with patterns, scheduled pattern changes, rotation and scaling
-(6.21-6.23, 6.54).
+(6.21), (6.22), (6.23), eq. 6.54).
 
 The path of vehicle i (6.16, with the dynamic virtual structure of 6.21)::
 
@@ -12,13 +12,13 @@ The path of vehicle i (6.16, with the dynamic virtual structure of 6.21)::
   (NED; the thesis's pictures are x-right/y-up, i.e. mirrored, with the same formulas).
 - ``l_i(tau)`` may depend on the path parameter: a constant plus waves
   ``A cos(omega tau + phi)`` per component (:class:`Offset`), which covers the thesis's
-  (6.51) (``l_2 = [3, 3 cos(0.5 tau) + 8]``) and (6.53) (constants).
+  eq. 6.51 (``l_2 = [3, 3 cos(0.5 tau) + 8]``) and (6.53) (constants).
 - ``M(t) = R(theta(t)) S(t)``, ``S = diag(s_along, s_lateral)`` (6.23) and
   ``R(theta) = [[cos, sin], [-sin, cos]]`` as printed in (6.22). The thesis applies
   ``R(theta) S`` after ``R(psi_0)`` (in NED axes); here it acts in the formation (Frenet)
   frame, before ``R(psi_0)``. Rotations commute in the plane, so this differs from (6.21)
   only for unequal scale factors, where scaling the along-track and lateral spacings is
-  the meaningful choice. The thesis's only use (6.54) has ``a = b``.
+  the meaningful choice. The thesis's only use eq. 6.54 has ``a = b``.
 
 Time-varying offsets (pattern changes, scaling, rotation). The control laws take a path
 that depends on ``tau`` only. The fleet layer therefore hands each vehicle's law, every

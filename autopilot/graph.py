@@ -1,4 +1,4 @@
-"""The communication graph of a fleet: who hears whom, and its Laplacian (6.11-6.12).
+"""The communication graph of a fleet: who hears whom, and its Laplacian (6.11).
 
 Vertices are vehicle ids (MAVLink system ids); an edge ``(i, j)`` is a reciprocal
 (bidirectional) acoustic link, as the thesis assumes (sec. 6.1.3.1: undirected graph, so
@@ -10,7 +10,7 @@ over the fleet's ids in a given order:
 - ``STAR``: every vehicle linked to one hub (default: the first; the leader of
   leader-follower coordination);
 - ``ALL``: every pair (the global information of Assumption 6.2.2, needed by the
-  centralized path-tracking laws 6.33-6.39).
+  centralized path-tracking laws 6.33, 6.39).
 
 Checks (each raises :class:`GraphError`, a ``ValueError``, with the offending item named):
 an edge naming a vehicle that is not in the fleet, a self-loop, a repeated edge, an empty

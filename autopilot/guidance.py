@@ -1,4 +1,4 @@
-"""Guidance: the approach angle (4.8, 4.22) and the helmsman line-of-sight (5.3-5.5).
+"""Guidance: the approach angle (4.8, 4.22) and the helmsman line-of-sight (5.3), (5.5).
 
 Both return the angle and its time derivative (the backstepping laws differentiate the
 kinematic commands), computed from the error rates the caller supplies. Scalar ``math``

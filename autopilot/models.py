@@ -15,7 +15,7 @@ with ``m_u = m - X_udot``, ``m_v = m - Y_vdot``, ``m_r = I_z - N_rdot``,
 The same functions are used by the onboard controller (its internal model) and by the
 truth plant in ``vehicle_sim`` (possibly with other parameters, for mismatch studies).
 
-The unicycle (3.13-3.15) is ``m udot = F``, ``I rdot = N``, ``v = 0``: it is the special
+The unicycle (3.13), (3.15) is ``m udot = F``, ``I rdot = N``, ``v = 0``: it is the special
 case of the same interface with ``tau_u = F``, ``tau_r = N`` and no sway.
 
 What the INFANTE preset keeps: Table 6.1 lists the couplings Y_r, N_v, N_|v|v and X_vv.
@@ -73,7 +73,7 @@ def _check_finite(name: str, value: float) -> None:
 
 @dataclass(frozen=True, slots=True)
 class UnicycleParams:
-    """Unicycle-type robot (3.13-3.15).
+    """Unicycle-type robot (3.13), (3.15).
 
     Parameters
     ----------
@@ -259,7 +259,7 @@ class AUVParams:
         return self.m_u / self.m_v
 
     def check_stern_dominant(self) -> None:
-        """Refuse a model whose side-slip law (5.21-5.27) is ill-posed.
+        """Refuse a model whose side-slip law (5.21), (5.22), (5.24), (5.25), (5.27) is ill-posed.
 
         The model-based side-slip derivative divides by ``1 - (m_u/m_v) cos^2 beta``,
         which vanishes at ``beta = 0`` unless ``m_u / m_v < 1``.

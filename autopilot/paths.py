@@ -1,4 +1,4 @@
-"""Path geometry (4.14-4.17): parameterized planar paths and their differential quantities.
+"""Path geometry (4.17): parameterized planar paths and their differential quantities.
 
 A path is ``p(tau) = (x_r(tau), y_r(tau))`` in local NED metres (x north, y east). With
 primes for d/dtau, :meth:`Path.point` returns, at any ``tau`` (scalar or array):

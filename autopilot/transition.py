@@ -1,4 +1,4 @@
-"""The smooth transition between fully and under-actuated operation (5.37-5.40, 5.63-5.64).
+"""The smooth transition between fully and under-actuated operation (5.38), (5.40), (5.63), (5.64).
 
 ``f(vt) = (pi/2 + asin(clip(k_vt (vt - (vt1 + vt2)/2) / ((vt2 - vt1)/2), -1, 1))) / pi``
 

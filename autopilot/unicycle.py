@@ -3,16 +3,16 @@ following and path tracking, each with its kinematic law and a backstepping stag
 
 Three controllers follow the contract of :mod:`autopilot.types`:
 
-- :class:`UnicycleTT`: trajectory tracking (4.1-4.4) in the frame of the reference
+- :class:`UnicycleTT`: trajectory tracking (4.1), (4.2), (4.4) in the frame of the reference
   vehicle, the point of the path at the scheduled parameter ``tau_d``; the backstepping
   stage is derived here (the thesis gives none for 4.4), following the pattern of 4.13.
-- :class:`UnicyclePF`: path following (4.5-4.13) in the Frenet frame of a free virtual
+- :class:`UnicyclePF`: path following (4.5), (4.6), ... (4.13) in the Frenet frame of a free virtual
   target (``s_dot = u cos psi_e + k_x xe``, 4.10), approach angle (4.8), dynamics (4.13).
-- :class:`UnicyclePT`: path tracking (4.15-4.40) in the body frame, the PT target at a
+- :class:`UnicyclePT`: path tracking (4.15), (4.17), ... (4.40) in the body frame, the PT target at a
   free ``tau`` pulled toward the TT target at ``tau_d`` by the static law (4.28) or the
-  filtered law (4.38); ``k_v = 0`` is trajectory tracking (4.44).
+  filtered law (4.38); ``k_v = 0`` is trajectory tracking eq. 4.44.
 
-The robot (3.13-3.15) is ``xdot = u cos psi``, ``ydot = u sin psi``, ``psidot = r``,
+The robot (3.13), (3.15) is ``xdot = u cos psi``, ``ydot = u sin psi``, ``psidot = r``,
 ``m udot = F``, ``I rdot = N``; ``F`` is returned as ``tau_u`` and ``N`` as ``tau_r``
 (``tau_v = 0``). ``u_cmd``/``r_cmd`` are the kinematic laws' virtual controls
 ``alpha_u``/``alpha_r``: a "kinematic plant" (the thesis's Fig. 4.6 case) sets
@@ -43,7 +43,7 @@ contains the yaw rate ``omega`` that the law is computing. Writing
 ``D = d delta / d ye``, the law ``omega = B - delta_dot`` is therefore implicit; solved,
 ``omega = (B - D ubar taudot sin th_e) / (1 - D xe)``, where ``B`` collects the other
 terms of (4.28). This makes ``delta_dot`` the true derivative along the closed loop,
-as the proof of (4.27) needs. The factor ``c = 1 - D xe`` lies in ``[1 - theta_a
+as the proof of eq. 4.27 needs. The factor ``c = 1 - D xe`` lies in ``[1 - theta_a
 k_delta |xe|, 1 + theta_a k_delta |xe|]``: it can vanish only when the PT target is
 more than ``1/(theta_a k_delta)`` (6.4 m with Table 4.2) behind the vehicle and nearly
 on its track, where the heading error ``th_e - delta`` cannot be steered at all; there
@@ -248,7 +248,7 @@ def _point(path, tau: float):
 
 
 # --------------------------------------------------------------------------------------
-# Trajectory tracking (4.1-4.4)
+# Trajectory tracking (4.1), (4.2), (4.4)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class UnicycleTTGains:
@@ -292,7 +292,7 @@ class UnicycleTTMemory:
 
 @dataclass(frozen=True)
 class UnicycleTT:
-    """Trajectory tracking of the unicycle, reference-frame errors (4.1-4.4).
+    """Trajectory tracking of the unicycle, reference-frame errors (4.1), (4.2), (4.4).
 
     The reference vehicle is the path point at the scheduled parameter ``tau_d``
     (``Reference.tau_d``) with ``u_r = ubar(tau_d) taud_dot``,
@@ -308,7 +308,7 @@ class UnicycleTT:
 
     so that ``V = (xe^2 + ye^2 + th_e^2)/2`` has ``Vdot = -k1 P^2 - k2 th_e^2``.
 
-    Backstepping stage (derived here as in 4.12-4.13; the thesis gives none for 4.4).
+    Backstepping stage (derived here as in 4.12, 4.13; the thesis gives none for 4.4).
     With ``z_u = u - alpha_u``, ``z_w = r - alpha_w`` the kinematic ``Vdot`` gains
     ``z_u P + z_w th_e``; ``V_dyn = V + (m z_u^2 + I z_w^2)/2`` and::
 
@@ -376,7 +376,7 @@ class UnicycleTT:
 
 
 # --------------------------------------------------------------------------------------
-# Path following (4.5-4.13)
+# Path following (4.5), (4.6), ... (4.13)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class UnicyclePFGains:
@@ -424,14 +424,14 @@ class UnicyclePFMemory:
 
 @dataclass(frozen=True)
 class UnicyclePF:
-    """Path following of the unicycle with a free virtual target (4.5-4.13).
+    """Path following of the unicycle with a free virtual target (4.5), (4.6), ... (4.13).
 
     Frenet-frame errors at the virtual target ``P(tau)`` (4.5):
     ``[xe, ye] = R(psi_F)^T [x - x_F, y - y_F]``, ``psi_e = psi - psi_F``, with rates
     (4.6) ``xe_dot = c_c s_dot ye - s_dot + u cos psi_e``,
     ``ye_dot = -c_c s_dot xe + u sin psi_e``, ``psie_dot = r - c_c s_dot``.
 
-    Kinematic law (4.8-4.11)::
+    Kinematic law (4.8), (4.9), (4.10), (4.11)::
 
         delta   = -sign(u) theta_a tanh(k_delta ye)            (4.8)
         s_dot   = u cos psi_e + k_x xe                          (4.10; measured u)
@@ -523,7 +523,7 @@ class UnicyclePF:
 
 
 # --------------------------------------------------------------------------------------
-# Path tracking (4.14-4.44)
+# Path tracking (4.15), (4.17), ... (4.40)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class UnicyclePTGains:
@@ -540,7 +540,7 @@ class UnicyclePTGains:
     k_tau : float
         Weight of ``(tau - tau_d)^2`` in (4.23) (> 0).
     k_v : float
-        Static law gain (4.28), per s (>= 0); 0 is trajectory tracking (4.44).
+        Static law gain (4.28), per s (>= 0); 0 is trajectory tracking eq. 4.44.
     k3, k4 : float
         Backstepping gains (4.40) (> 0).
     theta_a, k_delta : float
@@ -606,7 +606,7 @@ class UnicyclePTMemory:
 @dataclass(frozen=True)
 class UnicyclePT:
     """Path tracking of the unicycle: a PT target at ``tau`` chasing the TT target at
-    ``tau_d`` (4.14-4.44).
+    ``tau_d`` (4.15), (4.17), ... (4.40).
 
     Body-frame errors toward the PT target (4.15):
     ``[xe, ye] = R(theta)^T [x_r(tau) - x, y_r(tau) - y]``, ``th_e = theta_r(tau) - theta``,
@@ -626,12 +626,12 @@ class UnicyclePT:
 
     with ``delta_dot`` the closed-loop derivative (module doc):
     ``alpha_w = (B - D ubar taudot sin th_e)/c``, ``c = max(1 - D xe, c_min)``. Then
-    (4.27) ``Vdot = -k_x xe^2 - k_v Phi_e tanh(Phi_e) + ye ubar taud_dot sin(delta)
+    eq. 4.27 ``Vdot = -k_x xe^2 - k_v Phi_e tanh(Phi_e) + ye ubar taud_dot sin(delta)
     - (k_theta/gamma)(th_e - delta)^2 <= 0`` for
     ``V = (xe^2 + ye^2 + (th_e - delta)^2/gamma + k_tau (tau - tau_d)^2)/2`` (4.23), and
-    for the filtered law (4.37) ``V_F = V + w_tau^2/(2 lambda_f mu)`` (4.34) has
+    for the filtered law eq. 4.37 ``V_F = V + w_tau^2/(2 lambda_f mu)`` (4.34) has
     ``V_F dot = -k_x xe^2 + ye ubar taud_dot sin(delta) - (k_theta/gamma)(th_e - delta)^2
-    - w_tau^2/mu <= 0``. ``k_v = 0`` (static law) is trajectory tracking (4.44).
+    - w_tau^2/mu <= 0``. ``k_v = 0`` (static law) is trajectory tracking eq. 4.44.
 
     Dynamics (4.40) with ``z_u = u - alpha_u``, ``z_w = r - alpha_w``::
 
@@ -639,7 +639,7 @@ class UnicyclePT:
         N = I alphadot_w + c (th_e - delta)/gamma - k4 z_w
 
     (``c`` as above; the thesis's ``c = 1`` keeps ``delta_dot`` as a signal), so
-    ``V_dyn = V + (m z_u^2 + I z_w^2)/2`` decreases as (4.27) minus
+    ``V_dyn = V + (m z_u^2 + I z_w^2)/2`` decreases as eq. 4.27 minus
     ``k3 z_u^2 + k4 z_w^2``.
 
     The target's ``tau`` is integrated over ``dt`` (explicit Euler); the filter state is

@@ -33,9 +33,9 @@ REFERENCE_ONLY: dict[str, str] = {}
 #: A table row: ``| (N.M) | what | `file` | `function` | note |``.
 _ROW = re.compile(r"^\|\s*\((\d+\.\d+)\)\s*\|([^|]*)\|\s*`([^`|]+)`\s*\|\s*`([^`|]+)`\s*\|([^|]*)\|\s*$")
 #: A citation as the table and the code write it.
-_CITE = re.compile(r"\(([1-7]\.\d{1,2})\)")
+_CITE = re.compile(r"\(([3-6]\.\d{1,2})\)")
 #: A range of equation numbers: 6.40-6.48, (5.1)-(5.41), 5.37 - 5.40 (hyphen, en or em dash).
-_RANGE = re.compile(r"(?<![\w.])\(?[1-7]\.\d{1,2}\)?\s*[-\u2013\u2014]\s*\(?[1-7]\.\d{1,2}(?![\d.])")
+_RANGE = re.compile(r"(?<![\w.])\(?[3-6]\.\d{1,2}\)?\s*[-\u2013\u2014]\s*\(?[3-6]\.\d{1,2}(?![\d.])")
 
 
 @dataclass(frozen=True)

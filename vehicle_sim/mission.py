@@ -21,7 +21,7 @@ What is checked here, before anything runs:
   waypoints are refused with the key that makes them degenerate);
 - vehicle ids are integers in 1..250 (the MAVLink system id) and unique;
 - the controller fits the model (AUV laws need an AUV model, unicycle laws a unicycle), and
-  an AUV law gets a stern-dominant model (``m_u/m_v < 1``, needed by 5.21-5.27);
+  an AUV law gets a stern-dominant model (``m_u/m_v < 1``, needed by 5.21, 5.22, 5.24, 5.25, 5.27);
 - gains: known field names, values converted to the gains dataclass's field types
   (strings to its Enums), then the dataclass's own validation. The control-law modules are
   imported lazily; while one is not installed, its gains are kept unchecked and the
