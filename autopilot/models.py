@@ -15,7 +15,7 @@ with ``m_u = m - X_udot``, ``m_v = m - Y_vdot``, ``m_r = I_z - N_rdot``,
 The same functions are used by the onboard controller (its internal model) and by the
 truth plant in ``vehicle_sim`` (possibly with other parameters, for mismatch studies).
 
-The unicycle (3.13-3.15) is ``m udot = F``, ``I rdot = N``, ``v = 0``: it is the special
+The unicycle (3.13), (3.15) is ``m udot = F``, ``I rdot = N``, ``v = 0``: it is the special
 case of the same interface with ``tau_u = F``, ``tau_r = N`` and no sway.
 
 What the INFANTE preset keeps: Table 6.1 lists the couplings Y_r, N_v, N_|v|v and X_vv.
@@ -73,7 +73,7 @@ def _check_finite(name: str, value: float) -> None:
 
 @dataclass(frozen=True, slots=True)
 class UnicycleParams:
-    """Unicycle-type robot (3.13-3.15).
+    """Unicycle-type robot (3.13), (3.15).
 
     Parameters
     ----------
@@ -113,11 +113,13 @@ class UnicycleParams:
     def nu_dot(self, u, v, r, tau_u, tau_v, tau_r):
         """Body accelerations ``(udot, vdot, rdot)``; the unicycle has no sway (vdot = 0)."""
         zero = np.zeros_like(np.asarray(u, dtype=float)) if np.ndim(u) else 0.0
+        # (3.15): m udot = F, I rdot = N
         return tau_u / self.mass_kg, zero, tau_r / self.inertia_kg_m2
 
     def wheel_speeds(self, u: float, r: float) -> tuple[float, float]:
         """Wheel angular speeds ``(w_r, w_l)`` in rad/s for body speeds u, r (3.13 inverse)."""
         R, L = self.wheel_radius_m, self.axle_half_length_m
+        # (3.13) inverted: u = R/2 (w_r + w_l), r = R/(2L) (w_r - w_l)
         return (u + L * r) / R, (u - L * r) / R
 
     def check_stern_dominant(self) -> None:  # pragma: no cover - trivial
@@ -228,6 +230,7 @@ class AUVParams:
 
     def nu_dot(self, u, v, r, tau_u, tau_v, tau_r):
         """Body accelerations ``(udot, vdot, rdot)`` of (5.28); works on scalars or arrays."""
+        # (5.28); with tau_v = 0 it is (5.10)
         udot = (tau_u + self.m_v * v * r - self.d_u(u) * u) / self.m_u
         vdot = (tau_v - self.m_u * u * r - self.d_v(v) * v) / self.m_v
         rdot = (tau_r + self.m_uv * u * v - self.d_r(r) * r) / self.m_r
@@ -244,6 +247,7 @@ class AUVParams:
         nNr, Nrr = -self.N_r, self.N_rr
 
         def nu_dot(u, v, r, tau_u, tau_v, tau_r):
+            # (5.28), the same operations as nu_dot
             return ((tau_u + mv * v * r - (nXu - Xuu * abs(u)) * u) / mu,
                     (tau_v - mu * u * r - (nYv - Yvv * abs(v)) * v) / mv,
                     (tau_r + muv * u * v - (nNr - Nrr * abs(r)) * r) / mr)
@@ -255,7 +259,7 @@ class AUVParams:
         return self.m_u / self.m_v
 
     def check_stern_dominant(self) -> None:
-        """Refuse a model whose side-slip law (5.21-5.27) is ill-posed.
+        """Refuse a model whose side-slip law (5.21), (5.22), (5.24), (5.25), (5.27) is ill-posed.
 
         The model-based side-slip derivative divides by ``1 - (m_u/m_v) cos^2 beta``,
         which vanishes at ``beta = 0`` unless ``m_u / m_v < 1``.

@@ -3,16 +3,16 @@ following and path tracking, each with its kinematic law and a backstepping stag
 
 Three controllers follow the contract of :mod:`autopilot.types`:
 
-- :class:`UnicycleTT`: trajectory tracking (4.1-4.4) in the frame of the reference
+- :class:`UnicycleTT`: trajectory tracking (4.1), (4.2), (4.4) in the frame of the reference
   vehicle, the point of the path at the scheduled parameter ``tau_d``; the backstepping
   stage is derived here (the thesis gives none for 4.4), following the pattern of 4.13.
-- :class:`UnicyclePF`: path following (4.5-4.13) in the Frenet frame of a free virtual
+- :class:`UnicyclePF`: path following (4.5), (4.6), ... (4.13) in the Frenet frame of a free virtual
   target (``s_dot = u cos psi_e + k_x xe``, 4.10), approach angle (4.8), dynamics (4.13).
-- :class:`UnicyclePT`: path tracking (4.15-4.40) in the body frame, the PT target at a
+- :class:`UnicyclePT`: path tracking (4.15), (4.17), ... (4.40) in the body frame, the PT target at a
   free ``tau`` pulled toward the TT target at ``tau_d`` by the static law (4.28) or the
-  filtered law (4.38); ``k_v = 0`` is trajectory tracking (4.44).
+  filtered law (4.38); ``k_v = 0`` is trajectory tracking eq. 4.44.
 
-The robot (3.13-3.15) is ``xdot = u cos psi``, ``ydot = u sin psi``, ``psidot = r``,
+The robot (3.13), (3.15) is ``xdot = u cos psi``, ``ydot = u sin psi``, ``psidot = r``,
 ``m udot = F``, ``I rdot = N``; ``F`` is returned as ``tau_u`` and ``N`` as ``tau_r``
 (``tau_v = 0``). ``u_cmd``/``r_cmd`` are the kinematic laws' virtual controls
 ``alpha_u``/``alpha_r``: a "kinematic plant" (the thesis's Fig. 4.6 case) sets
@@ -43,7 +43,7 @@ contains the yaw rate ``omega`` that the law is computing. Writing
 ``D = d delta / d ye``, the law ``omega = B - delta_dot`` is therefore implicit; solved,
 ``omega = (B - D ubar taudot sin th_e) / (1 - D xe)``, where ``B`` collects the other
 terms of (4.28). This makes ``delta_dot`` the true derivative along the closed loop,
-as the proof of (4.27) needs. The factor ``c = 1 - D xe`` lies in ``[1 - theta_a
+as the proof of eq. 4.27 needs. The factor ``c = 1 - D xe`` lies in ``[1 - theta_a
 k_delta |xe|, 1 + theta_a k_delta |xe|]``: it can vanish only when the PT target is
 more than ``1/(theta_a k_delta)`` (6.4 m with Table 4.2) behind the vehicle and nearly
 on its track, where the heading error ``th_e - delta`` cannot be steered at all; there
@@ -233,6 +233,7 @@ def _delta_dual(ye: _D, direction: float, theta_a: float, k_delta: float) -> tup
     The value is :func:`autopilot.guidance.approach_angle`'s; ``delta.d = D ye.d`` and
     ``D.d = (d^2 delta/d ye^2) ye.d``.
     """
+    # (4.8), (4.22)
     delta_v, slope = approach_angle(ye.v, 1.0, direction, theta_a, k_delta)
     th = math.tanh(k_delta * ye.v)
     sgn = -1.0 if direction < 0.0 else 1.0
@@ -247,7 +248,7 @@ def _point(path, tau: float):
 
 
 # --------------------------------------------------------------------------------------
-# Trajectory tracking (4.1-4.4)
+# Trajectory tracking (4.1), (4.2), (4.4)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class UnicycleTTGains:
@@ -291,7 +292,7 @@ class UnicycleTTMemory:
 
 @dataclass(frozen=True)
 class UnicycleTT:
-    """Trajectory tracking of the unicycle, reference-frame errors (4.1-4.4).
+    """Trajectory tracking of the unicycle, reference-frame errors (4.1), (4.2), (4.4).
 
     The reference vehicle is the path point at the scheduled parameter ``tau_d``
     (``Reference.tau_d``) with ``u_r = ubar(tau_d) taud_dot``,
@@ -307,7 +308,7 @@ class UnicycleTT:
 
     so that ``V = (xe^2 + ye^2 + th_e^2)/2`` has ``Vdot = -k1 P^2 - k2 th_e^2``.
 
-    Backstepping stage (derived here as in 4.12-4.13; the thesis gives none for 4.4).
+    Backstepping stage (derived here as in 4.12, 4.13; the thesis gives none for 4.4).
     With ``z_u = u - alpha_u``, ``z_w = r - alpha_w`` the kinematic ``Vdot`` gains
     ``z_u P + z_w th_e``; ``V_dyn = V + (m z_u^2 + I z_w^2)/2`` and::
 
@@ -339,17 +340,21 @@ class UnicycleTT:
         u, r = state.u, state.r
         cr, sr = math.cos(thr), math.sin(thr)
         dx, dy = state.x - xr, state.y - yr
+        # (4.1)
         xe = cr * dx + sr * dy
         ye = -sr * dx + cr * dy
         the = _wrap(state.psi - thr)
+        # (4.19)
         ur_v, wr_v = ub * tdd, wb * tdd
         UR = _D(ur_v, ub_p * tdd * tdd + ub * tddd)
         WR = _D(wr_v, wb_p * tdd * tdd + wb * tddd)
+        # (4.2), on duals
         XE = _D(xe, wr_v * ye - ur_v + u * math.cos(the))
         YE = _D(ye, -wr_v * xe + u * math.sin(the))
         TH = _D(the, r - wr_v)
         cth, sth = _cos(TH), _sin(TH)
         P = XE * cth + YE * sth
+        # (4.4)
         AU = UR * cth - g.k1 * P
         AW = WR + UR * (XE * sth - YE * cth) * _sinc(TH) - g.k2 * TH
         AU = _clip(AU, g.u_min_m_s, g.u_max_m_s)
@@ -371,7 +376,7 @@ class UnicycleTT:
 
 
 # --------------------------------------------------------------------------------------
-# Path following (4.5-4.13)
+# Path following (4.5), (4.6), ... (4.13)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class UnicyclePFGains:
@@ -419,14 +424,14 @@ class UnicyclePFMemory:
 
 @dataclass(frozen=True)
 class UnicyclePF:
-    """Path following of the unicycle with a free virtual target (4.5-4.13).
+    """Path following of the unicycle with a free virtual target (4.5), (4.6), ... (4.13).
 
     Frenet-frame errors at the virtual target ``P(tau)`` (4.5):
     ``[xe, ye] = R(psi_F)^T [x - x_F, y - y_F]``, ``psi_e = psi - psi_F``, with rates
     (4.6) ``xe_dot = c_c s_dot ye - s_dot + u cos psi_e``,
     ``ye_dot = -c_c s_dot xe + u sin psi_e``, ``psie_dot = r - c_c s_dot``.
 
-    Kinematic law (4.8-4.11)::
+    Kinematic law (4.8), (4.9), (4.10), (4.11)::
 
         delta   = -sign(u) theta_a tanh(k_delta ye)            (4.8)
         s_dot   = u cos psi_e + k_x xe                          (4.10; measured u)
@@ -474,10 +479,12 @@ class UnicyclePF:
         m, inertia = self.model.m_u, self.model.m_r
         cf, sf = math.cos(psf), math.sin(psf)
         dx, dy = state.x - xf, state.y - yf
+        # (4.5)
         xe = cf * dx + sf * dy
         ye = -sf * dx + cf * dy
         pse = _wrap(state.psi - psf)
         cpe, spe = math.cos(pse), math.sin(pse)
+        # (4.10), measured u
         sd = u * cpe + g.k_x * xe
         # Surge: alpha_u = u_d (4.11), F (4.13).
         AU = _clip(_D(ref.u_d, ref.u_d_dot), g.u_min_m_s, g.u_max_m_s)
@@ -485,6 +492,7 @@ class UnicyclePF:
         F = m * AU.d - g.k3 * zu
         # Yaw: alpha_r (4.9) on duals; udot = F/m closes alphadot_r.
         U = _D(u, F / m)
+        # (4.6), on duals
         XE = _D(xe, cc * sd * ye - sd + u * cpe)
         YE = _D(ye, -cc * sd * xe + u * spe)
         PSI = _D(pse, r - cc * sd)
@@ -497,6 +505,7 @@ class UnicyclePF:
         zr = r - AR.v
         eh = pse - DEL.v
         N = inertia * AR.d - eh - g.k4 * zr
+        # (4.12), V1 + V2
         v1 = 0.5 * eh * eh
         v2 = 0.5 * (xe * xe + ye * ye)
         tau_dot = sd / ub
@@ -514,7 +523,7 @@ class UnicyclePF:
 
 
 # --------------------------------------------------------------------------------------
-# Path tracking (4.14-4.44)
+# Path tracking (4.15), (4.17), ... (4.40)
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class UnicyclePTGains:
@@ -531,7 +540,7 @@ class UnicyclePTGains:
     k_tau : float
         Weight of ``(tau - tau_d)^2`` in (4.23) (> 0).
     k_v : float
-        Static law gain (4.28), per s (>= 0); 0 is trajectory tracking (4.44).
+        Static law gain (4.28), per s (>= 0); 0 is trajectory tracking eq. 4.44.
     k3, k4 : float
         Backstepping gains (4.40) (> 0).
     theta_a, k_delta : float
@@ -597,7 +606,7 @@ class UnicyclePTMemory:
 @dataclass(frozen=True)
 class UnicyclePT:
     """Path tracking of the unicycle: a PT target at ``tau`` chasing the TT target at
-    ``tau_d`` (4.14-4.44).
+    ``tau_d`` (4.15), (4.17), ... (4.40).
 
     Body-frame errors toward the PT target (4.15):
     ``[xe, ye] = R(theta)^T [x_r(tau) - x, y_r(tau) - y]``, ``th_e = theta_r(tau) - theta``,
@@ -617,12 +626,12 @@ class UnicyclePT:
 
     with ``delta_dot`` the closed-loop derivative (module doc):
     ``alpha_w = (B - D ubar taudot sin th_e)/c``, ``c = max(1 - D xe, c_min)``. Then
-    (4.27) ``Vdot = -k_x xe^2 - k_v Phi_e tanh(Phi_e) + ye ubar taud_dot sin(delta)
+    eq. 4.27 ``Vdot = -k_x xe^2 - k_v Phi_e tanh(Phi_e) + ye ubar taud_dot sin(delta)
     - (k_theta/gamma)(th_e - delta)^2 <= 0`` for
     ``V = (xe^2 + ye^2 + (th_e - delta)^2/gamma + k_tau (tau - tau_d)^2)/2`` (4.23), and
-    for the filtered law (4.37) ``V_F = V + w_tau^2/(2 lambda_f mu)`` (4.34) has
+    for the filtered law eq. 4.37 ``V_F = V + w_tau^2/(2 lambda_f mu)`` (4.34) has
     ``V_F dot = -k_x xe^2 + ye ubar taud_dot sin(delta) - (k_theta/gamma)(th_e - delta)^2
-    - w_tau^2/mu <= 0``. ``k_v = 0`` (static law) is trajectory tracking (4.44).
+    - w_tau^2/mu <= 0``. ``k_v = 0`` (static law) is trajectory tracking eq. 4.44.
 
     Dynamics (4.40) with ``z_u = u - alpha_u``, ``z_w = r - alpha_w``::
 
@@ -630,7 +639,7 @@ class UnicyclePT:
         N = I alphadot_w + c (th_e - delta)/gamma - k4 z_w
 
     (``c`` as above; the thesis's ``c = 1`` keeps ``delta_dot`` as a signal), so
-    ``V_dyn = V + (m z_u^2 + I z_w^2)/2`` decreases as (4.27) minus
+    ``V_dyn = V + (m z_u^2 + I z_w^2)/2`` decreases as eq. 4.27 minus
     ``k3 z_u^2 + k4 z_w^2``.
 
     The target's ``tau`` is integrated over ``dt`` (explicit Euler); the filter state is
@@ -663,6 +672,7 @@ class UnicyclePT:
         tdd = ref.tau_d_dot
         c, s = math.cos(state.psi), math.sin(state.psi)
         dx, dy = xr - state.x, yr - state.y
+        # (4.15)
         xe = c * dx + s * dy
         ye = -s * dx + c * dy
         the = _wrap(thr - state.psi)
@@ -672,10 +682,12 @@ class UnicyclePT:
         phi = xe * ub * cth + ye * ub * sth + (the - delta) * wb / g.gamma + g.k_tau * tau_err
         w = memory.w_tau
         if g.tau_law is TauLaw.STATIC:
+            # (4.28)
             tau_dot = tdd - g.k_v * math.tanh(phi)
             w_dot = 0.0
         else:
             tau_dot = tdd + w
+            # (4.38)
             w_dot = -g.lambda_f * (w + g.mu * phi)
         # Duals seeded with the true rates (4.18), measured u and r.
         XE = _D(xe, r * ye - u + ub * tau_dot * cth)
@@ -699,20 +711,25 @@ class UnicyclePT:
         B = WB * TDD + g.gamma * YE * UB * TDD * _sinc_like(TH, DEL) + g.k_theta * EH
         AW = (B - DS * UB * TD * STH) / CF
         if g.surge_law is SurgeLaw.LINEAR:
+            # (4.31)
             AU = g.k_x * XE + UB * TDD * CTH
         else:
+            # (4.32)
             AU = g.k_x * _tanh(XE) + UB * TDD * CTH
         AU = _clip(AU, g.u_min_m_s, g.u_max_m_s)
         AW = _clip(AW, -g.r_max_rad_s, g.r_max_rad_s)
         zu, zw = u - AU.v, r - AW.v
         eh = EH.v
+        # (4.40), with c = 1 - D xe in N (module doc)
         F = m * AU.d + xe - g.k3 * zu
         N = inertia * AW.d + CF.v * eh / g.gamma - g.k4 * zw
+        # (4.23)
         V = 0.5 * (xe * xe + ye * ye + eh * eh / g.gamma + g.k_tau * tau_err * tau_err)
         if g.tau_law is TauLaw.STATIC:
             lyap = V
             w_new = 0.0
         else:
+            # (4.34)
             lyap = V + w * w / (2.0 * g.lambda_f * g.mu)
             w_new = (w + g.mu * phi) * math.exp(-g.lambda_f * dt) - g.mu * phi
         tau_new = memory.tau + tau_dot * dt
