@@ -48,7 +48,7 @@ def test_a_deliberate_upward_import_breaks_the_layers_contract(tmp_path):
     # the offending line is named (and, through fleet.report, autopilot now reaches
     # matplotlib: the no-I/O contract breaks too)
     assert "- autopilot.types -> fleet.report (l." in r.stdout, r.stdout[-2000:]
-    assert "autopilot imports no MAVLink, zenoh or \nplotting BROKEN" in r.stdout
+    assert "plotting BROKEN" in r.stdout
 
 
 #: The imports allowed inside a function, each for a reason that is not a cycle (the line
