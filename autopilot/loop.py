@@ -176,10 +176,11 @@ class Task:
             return True, ""
         if self.path is None:
             return False, f"{mode.name}: no path loaded"
+        if mode is Mode.COORDINATED and self.coordination is None:
+            return False, ("COORDINATED: no coordination configured (a lone vehicle: its "
+                           "mission has no [formation], or it was started without zenoh)")
         if mode not in self.controllers:
             return False, f"{mode.name}: no controller configured for this mode"
-        if mode is Mode.COORDINATED and self.coordination is None:
-            return False, "COORDINATED: no coordination configured (a mission without [formation])"
         return True, ""
 
 
