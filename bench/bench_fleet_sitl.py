@@ -9,7 +9,7 @@
     python bench/bench_fleet_sitl.py --only intake --intake-seconds 3
 
 1. **Real time.** ``fleet run`` (``fleet.supervisor.Supervisor``) of N coordinated INFANTE
-   AUVs (one ``python -m fleet.vehicle_proc`` process each: SITL + zenoh peer + the
+   AUVs (one ``auv-sitl --zenoh-connect ...`` process each: SITL + zenoh peer + the
    decentralized PF coordination law; 50 Hz control, 100 Hz physics, lanes 10 m apart on
    a straight baseline, one record per vehicle per second, telemetry at 10 Hz) at
    speed-up 1 for ``--duration`` s of mission time. A control step is *late* when it
