@@ -27,7 +27,7 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from comms.mavlink_gcs import GroundStation, mavlink, waypoint_items  # noqa: E402
+from comms.gcs import VehicleSession, mavlink, vehicle_session, waypoint_items  # noqa: E402
 from vehicle_sim.sitl import SitlProcess  # noqa: E402
 
 M = mavlink
@@ -37,7 +37,7 @@ PATH = [(0.0, 10.0), (400.0, 10.0), (800.0, 200.0), (400.0, 600.0), (-200.0, 600
         (-600.0, 200.0), (-400.0, -200.0)]
 
 
-def _start_following(g: GroundStation) -> None:
+def _start_following(g: VehicleSession) -> None:
     g.wait("HEARTBEAT", timeout=10)
     assert g.upload_mission(waypoint_items(PATH)) == M.MAV_MISSION_ACCEPTED
     assert g.set_mode(3).result == M.MAV_RESULT_ACCEPTED
@@ -52,7 +52,7 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / ticks
 
 
-def _sim_per_wall(g: GroundStation, seconds: float) -> tuple[float, int]:
+def _sim_per_wall(g: VehicleSession, seconds: float) -> tuple[float, int]:
     """Simulation seconds per wall second over ``seconds``, and messages received."""
     a = g.wait("SYSTEM_TIME", timeout=10)
     w0, n0 = time.monotonic(), g.received
@@ -65,7 +65,7 @@ def _sim_per_wall(g: GroundStation, seconds: float) -> tuple[float, int]:
 def bench_speedup(seconds: float) -> None:
     cmd = f"python -m vehicle_sim --id {VID} --speedup 0 (unpaced), full telemetry to one GCS"
     with SitlProcess(VID, speedup=0.0) as proc, \
-            GroundStation(proc.addr, VID, heartbeat_period_s=0.5) as g:
+            vehicle_session(proc.addr, VID, heartbeat_hz=2) as g:
         _start_following(g)
         ratio, n = _sim_per_wall(g, seconds)
     print(f"unpaced: {ratio:.1f} sim s per wall s, {n / seconds:.0f} telemetry msg/s received"
@@ -75,7 +75,7 @@ def bench_speedup(seconds: float) -> None:
         if k <= 0 or k > ratio * 1.05:
             continue
         with SitlProcess(VID, speedup=float(k)) as proc, \
-                GroundStation(proc.addr, VID, heartbeat_period_s=0.5) as g:
+                vehicle_session(proc.addr, VID, heartbeat_hz=2) as g:
             _start_following(g)
             r, n = _sim_per_wall(g, seconds)
         ok = abs(r / k - 1.0) < 0.05
@@ -89,7 +89,7 @@ def bench_speedup(seconds: float) -> None:
 
 def bench_cpu(seconds: float) -> None:
     with SitlProcess(VID, speedup=1.0) as proc, \
-            GroundStation(proc.addr, VID, heartbeat_period_s=1.0) as g:
+            vehicle_session(proc.addr, VID, heartbeat_hz=1) as g:
         _start_following(g)
         g.drain(1.0)
         c0, w0 = _cpu_seconds(proc.proc.pid), time.monotonic()
@@ -105,7 +105,7 @@ def bench_cpu(seconds: float) -> None:
 def bench_rtt(n: int) -> None:
     rtts = []
     with SitlProcess(VID, speedup=1.0) as proc, \
-            GroundStation(proc.addr, VID, heartbeat_period_s=1.0) as g:
+            vehicle_session(proc.addr, VID, heartbeat_hz=1) as g:
         _start_following(g)
         for i in range(n):
             t0 = time.perf_counter()

@@ -55,6 +55,13 @@ to it, each preceded by the reception (or sending) time as a big-endian uint64 o
 microseconds since the UNIX epoch (wall clock) -- the format QGroundControl and MAVProxy
 write and pymavlink's ``mavlogdump.py`` reads.
 
+Message level (:class:`VehicleSession`, from :meth:`GroundStation.session`): the
+messages of one vehicle in arrival order with ``wait``/``drain``, raw frames out
+(``pack``, ``send_raw``), and the transactions above returning the vehicle's answer as
+it came -- what scripts, the conformance tests and the benchmarks use. MAVLink 2
+signing of everything sent: ``signing_key``. A silent station (``heartbeat_hz=0``, or
+:attr:`GroundStation.heartbeats` off) lets a test make a vehicle lose its ground station.
+
 Threads: the receive thread calls listeners (``add_listener``, ``on_link_change``)
 synchronously; keep them short. Every public method is safe to call from any thread;
 protocol transactions with *different* vehicles can run concurrently
@@ -63,6 +70,7 @@ cannot be told apart and are not supported.
 """
 from __future__ import annotations
 
+import contextlib
 import enum
 import math
 import os
@@ -76,12 +84,13 @@ from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from .mavlink import recv_datagrams
 from .mavlink_mission import MissionItem
+from .mavlink_signing import signing_timestamp
 
 __all__ = [
     "GCS_SYSID",
@@ -105,6 +114,8 @@ __all__ = [
     "mission_result_name",
     "result_name",
     "waypoint_items",
+    "VehicleSession",
+    "vehicle_session",
 ]
 
 #: Our system id (the ground-station convention) and component (MAV_COMP_ID_MISSIONPLANNER).
@@ -379,6 +390,7 @@ class VehicleLink:
     messages: dict[str, Any] = field(default_factory=dict)
     named: dict[str, float] = field(default_factory=dict)
     statustexts: deque = field(default_factory=lambda: deque(maxlen=64))
+    statustext_count: int = 0      #: STATUSTEXTs (reassembled) received in all
     _hb_intervals: deque = field(default_factory=lambda: deque(maxlen=_HB_INTERVALS))
     _gaps: deque = field(default_factory=lambda: deque(maxlen=_QUALITY_WINDOW))
     _last_seq: int | None = None
@@ -420,11 +432,12 @@ class _Waiter:
 
     __slots__ = ("sysid", "match", "cond", "queue")
 
-    def __init__(self, sysid: int, match: Callable[[Any], bool], lock: threading.Lock) -> None:
+    def __init__(self, sysid: int, match: Callable[[Any], bool], lock: threading.Lock,
+                 maxlen: int | None = None) -> None:
         self.sysid = sysid
         self.match = match
         self.cond = threading.Condition(lock)
-        self.queue: deque = deque()
+        self.queue: deque = deque(maxlen=maxlen)
 
     def get(self, timeout: float) -> Any | None:
         """Next matched message within ``timeout`` s (None when none came)."""
@@ -444,16 +457,22 @@ def _text(v) -> str:
     return str(v).split("\0", 1)[0]
 
 
+def _signing_now() -> int:
+    return signing_timestamp(time.time())
+
+
 def _f32(x: float) -> float:
     """``x`` rounded to float32 (what a PARAM_VALUE carries)."""
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
 
 def waypoint_items(points_m: Sequence[tuple[float, float]], *, speed_m_s: float | None = None,
-                   frame: int = mavlink.MAV_FRAME_LOCAL_NED) -> list[MissionItem]:
+                   frame: int = mavlink.MAV_FRAME_LOCAL_NED,
+                   start_seq: int = 0) -> list[MissionItem]:
     """Mission items for a path through local NED waypoints (m), optionally preceded by a
     DO_CHANGE_SPEED (m/s): MISSION_ITEM_INT form (local x/y in m x 1e4; float fields
-    rounded to float32 as the wire carries them, so a download compares equal)."""
+    rounded to float32 as the wire carries them, so a download compares equal), numbered
+    from ``start_seq``."""
     items: list[MissionItem] = []
     if speed_m_s is not None:
         items.append(MissionItem(0, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED,
@@ -464,7 +483,7 @@ def waypoint_items(points_m: Sequence[tuple[float, float]], *, speed_m_s: float 
         items.append(MissionItem(len(items), frame, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1,
                                  0.0, 0.0, 0.0, 0.0, int(round(x * 1e4)),
                                  int(round(y * 1e4)), 0.0))
-    return [MissionItem(i, *(_astuple(it)[1:])) for i, it in enumerate(items)]
+    return [MissionItem(start_seq + i, *(_astuple(it)[1:])) for i, it in enumerate(items)]
 
 
 def _astuple(it: MissionItem) -> tuple:
@@ -488,9 +507,9 @@ class GroundStation:
     base_port : int
         Port scheme for bare ids.
     heartbeat_hz : float
-        Rate of our HEARTBEAT to every registered vehicle, Hz of wall time (> 0). A SITL
-        at speed-up K times its ground-station-lost failsafe in simulation time: send at
-        least K Hz.
+        Rate of our HEARTBEAT to every registered vehicle, Hz of wall time (0: none, a
+        silent station; :attr:`heartbeats` switches them off and on). A SITL at speed-up K
+        times its ground-station-lost failsafe in simulation time: send at least K Hz.
     heartbeat_period_s : float, optional
         The vehicles' heartbeat period in wall seconds (default: measured).
     lost_periods : float
@@ -500,6 +519,9 @@ class GroundStation:
     timing : Timing
     sysid, compid : int
         Our MAVLink identity.
+    signing_key : bytes, optional
+        Sign every frame we send with this 32-byte key (MAVLink 2 signing, link id
+        ``link_id``).
     """
 
     def __init__(self, vehicles: Mapping[int, Any] | Iterable[int] = (), *,
@@ -507,10 +529,12 @@ class GroundStation:
                  heartbeat_hz: float = 1.0, heartbeat_period_s: float | None = None,
                  lost_periods: float = 1.8, tlog_dir: str | os.PathLike | None = None,
                  timing: Timing | None = None, sysid: int = GCS_SYSID,
-                 compid: int = GCS_COMPID) -> None:
+                 compid: int = GCS_COMPID, signing_key: bytes | None = None,
+                 link_id: int = 1) -> None:
         if not (isinstance(heartbeat_hz, (int, float)) and math.isfinite(heartbeat_hz)
-                and heartbeat_hz > 0):
-            raise ValueError(f"heartbeat_hz: expected a rate > 0 Hz, got {heartbeat_hz!r}")
+                and heartbeat_hz >= 0):
+            raise ValueError(f"heartbeat_hz: expected a rate >= 0 Hz (0: none), got "
+                             f"{heartbeat_hz!r}")
         if not (isinstance(lost_periods, (int, float)) and lost_periods > 0):
             raise ValueError(f"lost_periods: expected a number > 0, got {lost_periods!r}")
         if heartbeat_period_s is not None and not heartbeat_period_s > 0:
@@ -520,6 +544,8 @@ class GroundStation:
         self.compid = compid
         self.base_port = base_port
         self.heartbeat_hz = float(heartbeat_hz)
+        #: Whether the receive thread sends our HEARTBEAT (at ``heartbeat_hz``, 1 Hz if 0).
+        self.heartbeats = heartbeat_hz > 0
         self.heartbeat_period_s = heartbeat_period_s
         self.lost_periods = float(lost_periods)
         self.timing = timing or Timing()
@@ -535,6 +561,11 @@ class GroundStation:
         self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._rx.robust_parsing = True
+        if signing_key is not None:
+            self._tx.signing.secret_key = signing_key
+            self._tx.signing.link_id = link_id
+            self._tx.signing.sign_outgoing = True
+            self._tx.signing.timestamp = _signing_now()
         self.rx_datagrams = 0
         self.rx_frames = 0
         self.rx_bad = 0
@@ -671,18 +702,37 @@ class GroundStation:
         (receive thread)."""
         self._listeners.append(fn)
 
+    def remove_listener(self, fn: Callable) -> None:
+        """Stop calling ``fn`` (a message or link-change listener; no error if absent)."""
+        for lst in (self._listeners, self._link_listeners):
+            if fn in lst:
+                lst.remove(fn)
+
     def on_link_change(self, fn: Callable[[int, LinkState, LinkState], None]) -> None:
         """Call ``fn(sysid, old, new)`` on every link-state transition (receive thread)."""
         self._link_listeners.append(fn)
 
     # ------------------------------------------------------------------ sending
-    def send(self, vehicle_id: int, msg) -> None:
-        """Pack and send one message to a vehicle (and log it in its .tlog)."""
-        link = self.vehicle(vehicle_id)
+    def pack(self, msg) -> bytes:
+        """The frame of ``msg`` as we send it (signed if we sign; advances our sequence
+        number)."""
         with self._tx_lock:
+            if self._tx.signing.sign_outgoing:
+                self._tx.signing.timestamp = max(self._tx.signing.timestamp, _signing_now())
             buf = msg.pack(self._tx)
             self._tx.seq = (self._tx.seq + 1) & 0xFF
+        return buf
+
+    def send(self, vehicle_id: int, msg) -> bytes:
+        """Pack and send one message to a vehicle (and log it in its .tlog); the frame."""
+        link = self.vehicle(vehicle_id)
+        buf = self.pack(msg)
         self._send_raw(vehicle_id, link.address, buf)
+        return buf
+
+    def send_raw(self, vehicle_id: int, data: bytes) -> None:
+        """Send bytes as they are (a frame packed earlier, a replay, garbage) to a vehicle."""
+        self._send_raw(vehicle_id, self.vehicle(vehicle_id).address, bytes(data))
 
     def _send_raw(self, vid: int, addr, buf: bytes) -> None:
         try:
@@ -699,9 +749,7 @@ class GroundStation:
         """Our HEARTBEAT (MAV_TYPE_GCS) to every registered vehicle."""
         msg = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                                 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
-        with self._tx_lock:
-            buf = msg.pack(self._tx)
-            self._tx.seq = (self._tx.seq + 1) & 0xFF
+        buf = self.pack(msg)
         with self._lock:
             targets = [(vid, v.address) for vid, v in self._vehicles.items()]
         for vid, addr in targets:
@@ -714,8 +762,9 @@ class GroundStation:
         while not self._stop.is_set():
             now = time.monotonic()
             if now >= next_hb:
-                self.send_heartbeat()
-                next_hb = now + 1.0 / self.heartbeat_hz
+                if self.heartbeats:
+                    self.send_heartbeat()
+                next_hb = now + 1.0 / (self.heartbeat_hz or 1.0)
             if now >= next_watch:
                 next_watch = now + self._watchdog(now)
             timeout = max(0.0, min(next_hb, next_watch) - time.monotonic())
@@ -835,6 +884,7 @@ class GroundStation:
                 return
             text = "".join(link._chunks.pop(cid))
         link.statustexts.append((now, int(m.severity), text))
+        link.statustext_count += 1
 
     def _notify_link(self, sysid: int, old: LinkState, new: LinkState) -> None:
         for fn in self._link_listeners:
@@ -866,9 +916,10 @@ class GroundStation:
 
     # ------------------------------------------------------------------ waiting
     class _Expect:
-        def __init__(self, gcs: "GroundStation", sysid: int, match: Callable[[Any], bool]):
+        def __init__(self, gcs: "GroundStation", sysid: int, match: Callable[[Any], bool],
+                     maxlen: int | None = None):
             self.gcs = gcs
-            self.waiter = _Waiter(sysid, match, gcs._lock)
+            self.waiter = _Waiter(sysid, match, gcs._lock, maxlen)
 
         def __enter__(self) -> _Waiter:
             with self.gcs._lock:
@@ -881,11 +932,17 @@ class GroundStation:
                 if self.waiter in lst:
                     lst.remove(self.waiter)
 
-    def expect(self, sysid: int, match: Callable[[Any], bool]) -> "_Expect":
+    def expect(self, sysid: int, match: Callable[[Any], bool],
+               maxlen: int | None = None) -> "_Expect":
         """A context manager queuing the messages of ``sysid`` that ``match`` accepts from
-        entry to exit (register *before* sending the request that they answer)."""
+        entry to exit (register *before* sending the request that they answer; ``maxlen``:
+        keep only the newest that many)."""
         self.vehicle(sysid)
-        return GroundStation._Expect(self, sysid, match)
+        return GroundStation._Expect(self, sysid, match, maxlen)
+
+    def session(self, sysid: int) -> "VehicleSession":
+        """A :class:`VehicleSession`: the messages of one vehicle in arrival order."""
+        return VehicleSession(self, sysid)
 
     def wait_message(self, sysid: int, msg_type: str, timeout: float,
                      cond: Callable[[Any], bool] | None = None):
@@ -944,12 +1001,32 @@ class GroundStation:
         """Send a COMMAND_LONG and wait for its COMMAND_ACK, resending as the protocol
         says (see the module docstring). Never raises for a refusal: check
         :attr:`CommandResult.accepted` (or use :meth:`command`)."""
-        tm = self.timing
-        timeout = tm.command_timeout_s if timeout_s is None else timeout_s
-        retries = tm.command_retries if retries is None else retries
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         if len(p) != 7:
             raise ValueError(f"command {command}: expected at most 7 parameters, got {len(params)}")
+        return self._command(sysid, command, lambda attempt: mavlink.MAVLink_command_long_message(
+            sysid, target_component, command, min(attempt, 255), *p), timeout_s, retries)
+
+    def command_int(self, sysid: int, command: int, params: Sequence[float] = (), *,
+                    frame: int = 0, x: int = 0, y: int = 0, z: float = 0.0,
+                    timeout_s: float | None = None, retries: int | None = None,
+                    target_component: int = VEHICLE_COMPID) -> CommandResult:
+        """Send a COMMAND_INT (``params``: param1..4; ``x``, ``y``, ``z`` in ``frame``) and
+        wait for its COMMAND_ACK as :meth:`command_long` does (COMMAND_INT has no
+        confirmation field: a resend is the same message)."""
+        p = [float(v) for v in params] + [0.0] * (4 - len(params))
+        if len(p) != 4:
+            raise ValueError(f"command {command}: expected at most 4 parameters, got {len(params)}")
+        return self._command(sysid, command, lambda attempt: mavlink.MAVLink_command_int_message(
+            sysid, target_component, frame, command, 0, 0, *p, int(x), int(y), float(z)),
+            timeout_s, retries)
+
+    def _command(self, sysid: int, command: int, message: Callable[[int], Any],
+                 timeout_s: float | None, retries: int | None) -> CommandResult:
+        """The command transaction: ``message(attempt)`` sent until its COMMAND_ACK."""
+        tm = self.timing
+        timeout = tm.command_timeout_s if timeout_s is None else timeout_s
+        retries = tm.command_retries if retries is None else retries
         t0 = time.monotonic()
         ack = lambda m: (m.get_type() == "COMMAND_ACK" and m.command == command  # noqa: E731
                          and m.target_system in (0, self.sysid))
@@ -959,8 +1036,7 @@ class GroundStation:
             for attempt in range(retries + 1):
                 attempts += 1
                 t_sent = time.monotonic()
-                self.send(sysid, mavlink.MAVLink_command_long_message(
-                    sysid, target_component, command, min(attempt, 255), *p))
+                self.send(sysid, message(attempt))
                 deadline = time.monotonic() + timeout
                 while True:
                     m = w.get(deadline - time.monotonic())
@@ -1140,12 +1216,14 @@ class GroundStation:
         raise ParamError(sysid, f"parameter {name!r}: no PARAM_VALUE after "
                                 f"{tm.param_retries + 1} attempt(s) (unknown name?)")
 
-    def param_set(self, sysid: int, name: str, value: float, ptype: int | None = None) -> ParamValue:
+    def param_set(self, sysid: int, name: str, value: float, ptype: int | None = None, *,
+                  strict: bool = True) -> ParamValue:
         """Set a parameter and confirm it from the echoed PARAM_VALUE.
 
         ``ptype`` (MAV_PARAM_TYPE) defaults to the type the vehicle reports for it (read
         first). Raises :class:`ParamError` naming the vehicle, the parameter, the value
-        kept and the vehicle's reason when it was refused or never answered.
+        kept and the vehicle's reason when it was refused (unless ``strict`` is False:
+        then the echoed value is returned, accepted or not) or never answered.
         """
         tm = self.timing
         if not isinstance(value, (int, float)) or isinstance(value, bool):
@@ -1164,7 +1242,7 @@ class GroundStation:
                 if m is None:
                     continue
                 pv = self._pv(m)
-                if pv.value == want or (math.isnan(want) and math.isnan(pv.value)):
+                if not strict or pv.value == want or (math.isnan(want) and math.isnan(pv.value)):
                     return pv
                 reason = self._reason(sysid, wt, t_sent)
                 raise ParamError(sysid, f"parameter {name} = {value!r} refused, kept "
@@ -1315,3 +1393,228 @@ class GroundStation:
                                                   f"{mission_result_name(m.type)}", int(m.type))
         raise MissionTransferError(sysid, f"mission clear: no MISSION_ACK after "
                                           f"{tm.mission_retries + 1} attempt(s)")
+
+
+# --------------------------------------------------------------------------------------
+# One vehicle, message by message
+# --------------------------------------------------------------------------------------
+class VehicleSession:
+    """The messages of one vehicle in arrival order, over a :class:`GroundStation` (a
+    context manager; :meth:`GroundStation.session`).
+
+    For scripts, conformance tests and benchmarks that look at the wire: every message
+    from the vehicle is queued from the moment the session opens (the newest
+    ``maxlen``), and :meth:`wait` consumes the queue in order -- the messages before the
+    match are dropped (they stay in :attr:`latest`), those after it wait for the next
+    call, as pymavlink's ``recv_match`` does. The transactions (:meth:`command_long`,
+    :meth:`param_set`, :meth:`upload_mission`, ...) are the station's own, with the
+    vehicle's answer returned as it came (a refusal is an answer, not an exception), and
+    they consume the queue up to that answer. A missing answer raises
+    :class:`TimeoutError` naming what was awaited.
+
+    Parameters
+    ----------
+    gcs : GroundStation
+        A started station with ``sysid`` registered.
+    sysid : int
+        The vehicle.
+    maxlen : int
+        Messages kept unconsumed at most (the oldest are dropped).
+    """
+
+    def __init__(self, gcs: GroundStation, sysid: int, maxlen: int = 20000) -> None:
+        self.gcs = gcs
+        self.sysid = sysid
+        self.link = gcs.vehicle(sysid)
+        #: Every STATUSTEXT of the vehicle since the session opened, reassembled, in order.
+        self.statustexts: list[str] = []
+        self._seen_texts = self.link.statustext_count
+        self._expect = gcs.expect(sysid, lambda m: True, maxlen)
+        self._w = self._expect.__enter__()
+        gcs.add_listener(self._on_message)
+
+    # --- lifetime ---------------------------------------------------------------------
+    def close(self) -> None:
+        self.gcs.remove_listener(self._on_message)
+        self._expect.__exit__(None, None, None)
+
+    def __enter__(self) -> "VehicleSession":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _on_message(self, sysid: int, m, t_wall: float) -> None:
+        # the receive thread: the link has reassembled the text already
+        link = self.link
+        if sysid == self.sysid and link.statustext_count > self._seen_texts:
+            self._seen_texts = link.statustext_count
+            self.statustexts.append(link.statustexts[-1][2])
+
+    @property
+    def latest(self) -> dict[str, Any]:
+        """The latest message of each type from the vehicle."""
+        return self.link.messages
+
+    @property
+    def received(self) -> int:
+        """Frames received from the vehicle (since the station started)."""
+        return self.link.rx_frames
+
+    @property
+    def heartbeats(self) -> bool:
+        """Whether the station sends its HEARTBEAT (to every vehicle it serves)."""
+        return self.gcs.heartbeats
+
+    @heartbeats.setter
+    def heartbeats(self, on: bool) -> None:
+        self.gcs.heartbeats = bool(on)
+
+    # --- sending ----------------------------------------------------------------------
+    def pack(self, msg) -> bytes:
+        """The frame of ``msg`` as the station sends it (advances its sequence number)."""
+        return self.gcs.pack(msg)
+
+    def send(self, msg) -> bytes:
+        """Send ``msg`` to the vehicle; the frame sent."""
+        return self.gcs.send(self.sysid, msg)
+
+    def send_raw(self, data: bytes) -> None:
+        self.gcs.send_raw(self.sysid, data)
+
+    def heartbeat(self) -> None:
+        """One HEARTBEAT now (whether :attr:`heartbeats` is on or not)."""
+        self.gcs.send_heartbeat()
+
+    # --- receiving --------------------------------------------------------------------
+    def wait(self, types: str | Iterable[str], cond: Callable[[Any], bool] | None = None,
+             timeout: float = 5.0, what: str = ""):
+        """The next message of one of ``types`` satisfying ``cond`` within ``timeout`` s
+        (consumed with those before it); TimeoutError naming ``what`` if none came."""
+        types = {types} if isinstance(types, str) else set(types)
+        deadline = time.monotonic() + timeout
+        while True:
+            m = self._w.get(deadline - time.monotonic())
+            if m is None:
+                raise TimeoutError(f"no {what or '/'.join(sorted(types))} from system "
+                                   f"{self.sysid} within {timeout:g} s")
+            if m.get_type() in types and (cond is None or cond(m)):
+                return m
+
+    def drain(self, seconds: float = 0.0) -> list:
+        """Everything queued now and arriving within ``seconds`` (consumed)."""
+        deadline = time.monotonic() + seconds
+        out = []
+        while True:
+            m = self._w.get(deadline - time.monotonic())
+            if m is None:
+                return out
+            out.append(m)
+
+    def wait_statustext(self, pattern: str, timeout: float = 5.0, since: int = 0) -> str:
+        """The first STATUSTEXT (index in :attr:`statustexts` >= ``since``) containing
+        ``pattern``, within ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while True:
+            for txt in self.statustexts[since:]:
+                if pattern in txt:
+                    return txt
+            since = len(self.statustexts)
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"no STATUSTEXT containing {pattern!r} within "
+                                   f"{timeout:g} s; seen: {self.statustexts[-5:]!r}")
+            self.gcs.wait_message(self.sysid, "STATUSTEXT", min(left, 0.1))
+
+    def _through(self, types: str | Iterable[str], cond: Callable[[Any], bool]) -> list:
+        """Consume the queue through the last queued message of ``types`` satisfying
+        ``cond`` (the answer a transaction got); the matching messages, in order."""
+        types = {types} if isinstance(types, str) else set(types)
+        with self._w.cond:
+            q = self._w.queue
+            last = max((i for i, m in enumerate(q) if m.get_type() in types and cond(m)),
+                       default=-1)
+            taken = [q.popleft() for _ in range(last + 1)]
+        return [m for m in taken if m.get_type() in types and cond(m)]
+
+    # --- transactions -----------------------------------------------------------------
+    def _ack(self, res: CommandResult, timeout: float):
+        if res.result is None:
+            raise TimeoutError(f"no COMMAND_ACK for command {res.command} from system "
+                               f"{self.sysid} within {timeout:g} s")
+        return self._through("COMMAND_ACK", lambda m: m.command == res.command)[-1]
+
+    def command_long(self, command: int, *params: float, timeout: float = 3.0):
+        """One COMMAND_LONG (no resend); its COMMAND_ACK message."""
+        return self._ack(self.gcs.command_long(self.sysid, command, params, timeout_s=timeout,
+                                               retries=0), timeout)
+
+    def command_int(self, command: int, *params: float, frame: int = 0, x: int = 0,
+                    y: int = 0, z: float = 0.0, timeout: float = 3.0):
+        """One COMMAND_INT (no resend); its COMMAND_ACK message."""
+        return self._ack(self.gcs.command_int(self.sysid, command, params, frame=frame, x=x,
+                                              y=y, z=z, timeout_s=timeout, retries=0), timeout)
+
+    def arm(self, arm: bool = True, timeout: float = 3.0):
+        return self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0,
+                                 timeout=timeout)
+
+    def set_mode(self, custom_mode: int, timeout: float = 3.0):
+        return self.command_long(mavlink.MAV_CMD_DO_SET_MODE,
+                                 float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                                 float(custom_mode), timeout=timeout)
+
+    def _param_answer(self, name: str, call: Callable[[], Any]):
+        try:
+            call()
+        except ParamError as exc:
+            raise TimeoutError(str(exc)) from None
+        return self._through("PARAM_VALUE", lambda m: _text(m.param_id) == name)[-1]
+
+    def param_get(self, name: str):
+        """The PARAM_VALUE of ``name``."""
+        return self._param_answer(name, lambda: self.gcs.param_get(self.sysid, name))
+
+    def param_set(self, name: str, value: float, ptype: int = mavlink.MAV_PARAM_TYPE_REAL32):
+        """PARAM_SET; the echoed PARAM_VALUE (the old value when refused)."""
+        return self._param_answer(name, lambda: self.gcs.param_set(self.sysid, name, value,
+                                                                   ptype, strict=False))
+
+    def param_list(self) -> dict[str, Any]:
+        """Every parameter: ``name -> PARAM_VALUE`` message."""
+        try:
+            names = set(self.gcs.param_list(self.sysid))
+        except ParamError as exc:
+            raise TimeoutError(str(exc)) from None
+        got = self._through("PARAM_VALUE", lambda m: _text(m.param_id) in names)
+        return {_text(m.param_id): m for m in got}
+
+    def upload_mission(self, items: Sequence[MissionItem]) -> int:
+        """Upload ``items``; the MAV_MISSION_RESULT of the vehicle's MISSION_ACK."""
+        try:
+            self.gcs.mission_upload(self.sysid, items)
+            result = mavlink.MAV_MISSION_ACCEPTED
+        except MissionTransferError as exc:
+            if exc.result is None:
+                raise TimeoutError(str(exc)) from None
+            result = exc.result
+        self._through("MISSION_ACK", lambda m: True)
+        return result
+
+    def download_mission(self) -> list[MissionItem]:
+        """The vehicle's mission items."""
+        try:
+            items = self.gcs.mission_download(self.sysid)
+        except MissionTransferError as exc:
+            raise TimeoutError(str(exc)) from None
+        self._through(("MISSION_COUNT", "MISSION_ITEM_INT"), lambda m: True)
+        return items
+
+
+@contextlib.contextmanager
+def vehicle_session(address: Any, vehicle_id: int, **station: Any) -> Iterator[VehicleSession]:
+    """A started :class:`GroundStation` serving the one vehicle ``vehicle_id`` at
+    ``address`` (``station``: its keyword arguments, ``sysid`` being the station's own),
+    and that vehicle's :class:`VehicleSession`; both closed on exit."""
+    with GroundStation({vehicle_id: address}, **station) as gcs, gcs.session(vehicle_id) as s:
+        yield s

@@ -48,6 +48,7 @@ __all__ = [
     "encode_protocol_version",
     "encode_home_position",
     "thrust_to_pwm",
+    "pwm_to_thrust",
     "time_boot_ms",
     "CAPABILITIES",
     "FIRMWARE_VERSION",
@@ -320,6 +321,14 @@ def thrust_to_pwm(thrust_n: float, lo_n: float, hi_n: float) -> int:
     else:
         frac = -thrust_n / lo_n if lo_n < 0.0 else 0.0
     return _clamp_int(1500.0 + 400.0 * max(-1.0, min(1.0, frac)), 1100, 1900)
+
+
+def pwm_to_thrust(pwm_us: float, lo_n: float, hi_n: float) -> float:
+    """Thrust (N) of a thruster's PWM (us): the inverse of :func:`thrust_to_pwm` (its
+    resolution: 1/400 of each side's range), ``hi_n`` (> 0) at 1900, ``lo_n`` (< 0) at
+    1100, 0 at 1500."""
+    frac = (pwm_us - 1500) / 400.0
+    return frac * hi_n if frac >= 0 else -frac * lo_n
 
 
 # --------------------------------------------------------------------------------------

@@ -20,10 +20,16 @@ import argparse
 import json
 import sys
 import traceback
+from importlib.metadata import version
 from typing import Sequence
 
 from vehicle_sim.mission import Mission, MissionError, load_mission
+
+from .gcs_cli import add_subcommands  # ground station: run, launch, status, arm, ...
 from .progress import Progress
+from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
+                     merge_extra, write_outputs)
+from .sim import run_mission
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_INVALID"]
 
@@ -34,8 +40,6 @@ EXIT_INVALID = 2
 
 def _version() -> str:
     try:
-        from importlib.metadata import version
-
         return version("auv-fleet")
     except Exception:  # noqa: BLE001 - not installed (run from a checkout)
         return "0+unknown"
@@ -73,7 +77,6 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Validate a mission file; print what would run.")
     val.add_argument("mission", metavar="MISSION.toml", help="mission file (docs/mission.md)")
     val.add_argument("--json", action="store_true", help="describe the mission as JSON")
-    from .gcs_cli import add_subcommands  # ground station: run, launch, status, arm, ...
 
     add_subcommands(sub)
     return parser
@@ -137,9 +140,6 @@ def _cmd_validate(args) -> int:
 
 
 def _cmd_sim(args) -> int:
-    from .report import (OutputDirError, check_out_dir, compute_summary,
-                         format_summary_table, merge_extra, write_outputs)
-
     try:
         mission = load_mission(args.mission).with_overrides(seed=args.seed,
                                                             duration_s=args.duration)
@@ -152,12 +152,6 @@ def _cmd_sim(args) -> int:
         _err("sim", str(exc))
         return EXIT_INVALID
     _warn("sim", mission)
-    try:
-        from .sim import run_mission
-    except ImportError as exc:
-        _err("sim", f"the in-process runner is not available in this installation ({exc})")
-        return EXIT_FAILED
-
     enabled = True if args.progress else (False if args.quiet else None)
     progress = Progress(mission.duration_s, label=mission.name, enabled=enabled)
     try:

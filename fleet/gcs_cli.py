@@ -41,15 +41,28 @@ import math
 import os
 import signal
 import sys
+import tempfile
 import threading
 import time
+import traceback
 from pathlib import Path
-from typing import Any, Sequence
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.loop import Mode
+from comms.gcs import (GcsError, GroundStation, LinkState, ParamError, UnreachableError,
+                       _astuple, waypoint_items)
+from comms.mavlink_mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem
+from vehicle_sim.mission import MissionError, PathType, load_mission
+
+from .fleet_status import format_status, mode_name, status_rows
+from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
+from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
+                     merge_extra, write_outputs)
+from .supervisor import RunError, RunOptions, Supervisor
 
 __all__ = [
     "add_subcommands",
-    "status_rows",
-    "format_status",
     "runtime_dir",
     "parse_mode",
     "read_waypoint_file",
@@ -91,8 +104,6 @@ def runtime_dir() -> Path:
 
 
 def tempfile_dir() -> str:
-    import tempfile
-
     return tempfile.gettempdir()
 
 
@@ -174,8 +185,6 @@ def _targets(args) -> dict[int, tuple[str, int]]:
             else:
                 chosen[vid] = ("127.0.0.1", args.base_port + vid)
     elif args.mission:
-        from vehicle_sim.mission import MissionError, load_mission
-
         try:
             mission = load_mission(args.mission)
         except MissionError as exc:
@@ -212,8 +221,6 @@ def _targets(args) -> dict[int, tuple[str, int]]:
 def _open(args, cmd: str, extra_wait: bool = False):
     """A started GroundStation on the targets and the ids that answered; prints the
     unreachable ones."""
-    from comms.gcs import GroundStation, UnreachableError
-
     targets = _targets(args)
     gcs = GroundStation(targets, heartbeat_hz=5.0)
     gcs.start()
@@ -231,100 +238,10 @@ def _open(args, cmd: str, extra_wait: bool = False):
 
 
 # --------------------------------------------------------------------------------------
-# Status table
-# --------------------------------------------------------------------------------------
-def _mode_name(custom_mode: int | None) -> str:
-    from autopilot.loop import Mode
-
-    if custom_mode is None:
-        return "?"
-    try:
-        return Mode(int(custom_mode)).name
-    except ValueError:
-        return str(custom_mode)
-
-
-def status_rows(gcs, ids: Sequence[int], log=None, fleet_mean: bool = False) -> list[dict]:
-    """One row per vehicle from what the ground station last heard (JSON-ready).
-
-    ``coord_error`` is the vehicle's COORD_ERR (its reference minus its path parameter),
-    or with ``fleet_mean`` its path parameter minus the fleet's mean (a coordinated
-    fleet, whose vehicles' own reference is their own target)."""
-    rows = []
-    now = time.monotonic()
-    taus = [gcs.vehicle(v).named.get("PATH_TAU") for v in ids]
-    taus = [x for x in taus if x is not None and math.isfinite(x)]
-    mean = sum(taus) / len(taus) if taus else None
-    for vid in ids:
-        v = gcs.vehicle(vid)
-        pos = v.get("LOCAL_POSITION_NED")
-        nav = v.get("NAV_CONTROLLER_OUTPUT")
-        tau = v.named.get("PATH_TAU")
-        cerr = v.named.get("COORD_ERR")
-        if fleet_mean:
-            cerr = (tau - mean) if (tau is not None and mean is not None
-                                    and math.isfinite(tau)) else None
-        q = v.link_quality()
-        ago = v.last_heard_ago_s(now)
-        steps, late = v.named.get("STEPS"), v.named.get("LATE_STEPS")
-        late_share = late / steps if steps and late is not None else None
-        t_mission = log.mission_time(vid) if log is not None else None
-        rows.append({
-            "id": vid,
-            "link": v.state.value,
-            "mode": _mode_name(v.custom_mode),
-            "armed": v.armed,
-            "x_m": pos.x if pos is not None else None,
-            "y_m": pos.y if pos is not None else None,
-            "xtrack_m": nav.xtrack_error if nav is not None else None,
-            "path_param": tau if tau is not None and math.isfinite(tau) else None,
-            "coord_error": cerr if cerr is not None and math.isfinite(cerr) else None,
-            "link_quality": q,
-            "last_heard_s": ago,
-            "late_steps_share": late_share,
-            "sim_time_s": v.sim_time_s,
-            "t_mission_s": t_mission,
-        })
-    return rows
-
-
-def _c(v, fmt: str, width: int) -> str:
-    if v is None:
-        return "-".rjust(width)
-    if isinstance(v, bool):
-        return ("yes" if v else "no").rjust(width)
-    if isinstance(v, str):
-        return v.rjust(width)
-    return format(v, fmt).rjust(width)
-
-
-def format_status(rows: list[dict]) -> str:
-    """The table ``fleet status`` and ``fleet watch`` print."""
-    head = (f"{'id':>3} {'link':>7} {'mode':>19} {'armed':>5} {'x m':>9} {'y m':>9} "
-            f"{'xtrack m':>9} {'tau':>9} {'coord err':>9} {'quality':>7} {'heard':>7} "
-            f"{'late':>6}")
-    lines = [head]
-    for r in rows:
-        q = r["link_quality"]
-        ago = r["last_heard_s"]
-        ls = r.get("late_steps_share")
-        lines.append(
-            f"{r['id']:>3} {r['link']:>7} {r['mode']:>19} {_c(r['armed'], '', 5)} "
-            f"{_c(r['x_m'], '.2f', 9)} {_c(r['y_m'], '.2f', 9)} {_c(r['xtrack_m'], '.3f', 9)} "
-            f"{_c(r['path_param'], '.3f', 9)} {_c(r['coord_error'], '.3f', 9)} "
-            f"{_c(None if q is None else 100 * q, '.0f', 6)}{'%' if q is not None else ' '} "
-            f"{_c(None if ago is None else ago, '.1f', 6)}{'s' if ago is not None else ' '} "
-            f"{_c(None if ls is None else 100 * ls, '.1f', 5)}{'%' if ls is not None else ' '}")
-    return "\n".join(lines)
-
-
-# --------------------------------------------------------------------------------------
 # Commands
 # --------------------------------------------------------------------------------------
 def parse_mode(text: str) -> int:
     """A mode name (``pf``, ``path-following``, ``HOLD``...) or number -> custom mode."""
-    from autopilot.loop import Mode
-
     t = text.strip().lower()
     if t.isdigit():
         v = int(t)
@@ -388,7 +305,7 @@ def _cmd_mode(args) -> int:
         _err("mode", str(exc))
         return EXIT_INVALID
     return _simple(args, "mode", lambda g, vid: g.set_mode(vid, mode),
-                   f"mode {_mode_name(mode)}")
+                   f"mode {mode_name(mode)}")
 
 
 def _cmd_start(args) -> int:
@@ -396,8 +313,6 @@ def _cmd_start(args) -> int:
 
 
 def _cmd_stop(args) -> int:
-    from autopilot.loop import Mode
-
     def fn(g, vid):
         r = g.set_mode(vid, Mode.HOLD)
         if args.disarm:
@@ -468,13 +383,9 @@ def _cmd_watch(args) -> int:
 def read_waypoint_file(path: str) -> tuple[list, float | None]:
     """Mission items from a file: a QGroundControl ``QGC WPL 110`` plain-text mission, or a
     mission TOML whose ``[path]`` is waypoints or a circle (with its speed)."""
-    from comms.gcs import waypoint_items
-
     p = Path(path)
     text = p.read_text()
     if text.startswith("QGC WPL"):
-        from comms.mavlink_mission import MissionItem
-
         items = []
         for ln, line in enumerate(text.splitlines()[1:], start=2):
             if not line.strip():
@@ -485,13 +396,11 @@ def read_waypoint_file(path: str) -> tuple[list, float | None]:
             seq, cur, frame, cmd = int(f[0]), int(f[1]), int(f[2]), int(f[3])
             p1, p2, p3, p4, x, y, z = (float(v) for v in f[4:11])
             auto = int(float(f[11]))
-            from comms.mavlink_mission import GLOBAL_FRAMES, LOCAL_FRAMES
 
             scale = 1e7 if frame in GLOBAL_FRAMES else (1e4 if frame in LOCAL_FRAMES else 1.0)
             items.append(MissionItem(len(items), frame, cmd, 0, auto, p1, p2, p3, p4,
                                      int(round(x * scale)), int(round(y * scale)), z))
         return items, None
-    from vehicle_sim.mission import MissionError, PathType, load_mission
 
     try:
         mission = load_mission(p)
@@ -512,10 +421,6 @@ def read_waypoint_file(path: str) -> tuple[list, float | None]:
 
 
 def _loiter_items(x: float, y: float, radius: float, turns: float, speed: float | None):
-    from pymavlink.dialects.v20 import common as mavlink
-
-    from comms.mavlink_mission import MissionItem
-
     items = []
     if speed is not None:
         items.append(MissionItem(0, mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED,
@@ -527,8 +432,6 @@ def _loiter_items(x: float, y: float, radius: float, turns: float, speed: float 
 
 
 def _cmd_upload(args) -> int:
-    from comms.gcs import waypoint_items
-
     try:
         sources = [s for s in (args.waypoints, args.loiter, args.file) if s]
         if len(sources) != 1:
@@ -563,7 +466,6 @@ def _cmd_upload(args) -> int:
     def one(vid):
         gcs.mission_upload(vid, items)
         back = gcs.mission_download(vid)
-        from comms.gcs import GcsError, _astuple
 
         if [_astuple(a)[1:] for a in back] != [_astuple(a)[1:] for a in
                                               [type(b)(i, *_astuple(b)[1:]) for i, b in
@@ -595,8 +497,6 @@ def _read_parm(path: str) -> dict[str, float]:
 
 
 def _cmd_param(args) -> int:
-    from comms.gcs import ParamError
-
     cmd = f"param {args.param_cmd}"
     try:
         ref = _read_parm(args.file) if getattr(args, "file", None) else None
@@ -701,11 +601,6 @@ class _Stop(Exception):
 
 
 def _cmd_launch(args) -> int:
-    from comms.gcs import GroundStation, LinkState, UnreachableError
-
-    from .launcher import FleetLauncher, LaunchError
-    from vehicle_sim.mission import MissionError, load_mission
-
     try:
         mission = load_mission(args.mission)
     except MissionError as exc:
@@ -716,8 +611,6 @@ def _cmd_launch(args) -> int:
     zenoh_ep = None
     extra = None
     if coordinated:
-        from .launcher import VEHICLE_ZENOH_LISTEN
-
         def extra(vid: int) -> list[str]:
             return ["--zenoh-connect", zenoh_ep, "--zenoh-listen", VEHICLE_ZENOH_LISTEN]
     stop = threading.Event()
@@ -733,7 +626,6 @@ def _cmd_launch(args) -> int:
     try:
         with contextlib.ExitStack() as stack:
             if coordinated:         # the rendezvous of the vehicles' zenoh peers
-                from .launcher import open_rendezvous
 
                 zt, zenoh_ep = open_rendezvous(mission.name, ids)
                 stack.enter_context(zt)
@@ -808,8 +700,6 @@ def _cmd_launch(args) -> int:
 
 
 def _launch_check(fl) -> None:
-    from .launcher import LaunchError
-
     for vid, rc in fl.exited():
         fl.keep_logs()
         tail = fl.vehicles[vid].stderr_tail(4)
@@ -830,11 +720,6 @@ def _fault(text: str):
 
 
 def _cmd_run(args) -> int:
-    from vehicle_sim.mission import MissionError, load_mission
-    from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
-                         merge_extra, write_outputs)
-    from .supervisor import RunError, RunOptions, Supervisor
-
     try:
         mission = load_mission(args.mission).with_overrides(duration_s=args.duration)
     except MissionError as exc:
@@ -870,7 +755,6 @@ def _cmd_run(args) -> int:
             for p in sorted(result.tlog_dir.glob("*.tlog")):
                 os.replace(p, Path(out) / p.name)
     except Exception as exc:  # noqa: BLE001 - a report failure: exit 1 with the reason
-        import traceback
 
         traceback.print_exc(file=sys.stderr)
         _err("run", f"{type(exc).__name__}: {exc}")

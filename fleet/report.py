@@ -338,6 +338,9 @@ def merge_extra(summary: dict[str, Any], extra: Mapping[str, Any] | None) -> dic
 # Plots
 # --------------------------------------------------------------------------------------
 def _figure(rows: int, height: float = 2.2):
+    # Lazy on purpose: matplotlib costs 0.9-1.1 s to import on this machine (measured
+    # after `import fleet.cli`, which itself takes 1.0 s), and only the commands that
+    # write plots need it; `fleet validate`, `fleet status` and the rest start without it.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -60,7 +60,10 @@ runner's definition) and ``coord_error`` (``tau_i - tau_mean``).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import enum
 import math
+import re
 import shutil
 import signal
 import sys
@@ -69,18 +72,29 @@ import threading
 import time
 import tomllib
 import warnings
-from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TextIO
 
 import numpy as np
-
-from autopilot.loop import Mode
-from comms.gcs import (GcsError, GroundStation, LinkState, Timing, UnreachableError)
+import tomli_w
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.allocation import default_table, unicycle_table
+from autopilot.loop import Mode
+from autopilot.models import UnicycleParams
+from comms.coordination import CoordRecord
+from comms.gcs import GcsError, GroundStation, LinkState, Timing, UnreachableError
+from comms.mavlink_codec import pwm_to_thrust
+from vehicle_sim.mission import PlantKind
+from vehicle_sim.sitl import MAX_SPEED_M_S, gain_param_name
+
+from .fleet_status import format_status, status_rows
+from .ground_errors import GroundErrors
 from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
+from .live_view import LiveView
+from .report import TELEMETRY_COLUMNS
+from .telemetry_store import TelemetryLog
 
 __all__ = [
     "RunOptions",
@@ -90,7 +104,6 @@ __all__ = [
     "run_fleet",
     "TelemetryLog",
     "STREAM_IDS",
-    "toml_dumps",
 ]
 
 #: Streams the report needs (set to the mission's log rate) and the ones turned off.
@@ -176,391 +189,6 @@ class RunResult:
     summary_extra: dict
     events: list[dict] = field(default_factory=list)
     tlog_dir: Path | None = None
-
-
-# --------------------------------------------------------------------------------------
-# TOML writer (restart missions)
-# --------------------------------------------------------------------------------------
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def _key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
-
-
-def toml_dumps(data: dict) -> str:
-    """A TOML text for parsed-TOML data (tables, arrays of tables, scalars, arrays,
-    inline tables): ``tomllib.loads(toml_dumps(d)) == d``."""
-    lines: list[str] = []
-
-    def emit(table: dict, prefix: str) -> None:
-        scalars = {k: v for k, v in table.items()
-                   if not isinstance(v, dict) and not (isinstance(v, list) and v
-                                                       and all(isinstance(x, dict) for x in v))}
-        for k, v in scalars.items():
-            lines.append(f"{_key(k)} = {_toml_value(v)}")
-        for k, v in table.items():
-            name = f"{prefix}.{_key(k)}" if prefix else _key(k)
-            if isinstance(v, dict):
-                lines.append("")
-                lines.append(f"[{name}]")
-                emit(v, name)
-            elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
-                for item in v:
-                    lines.append("")
-                    lines.append(f"[[{name}]]")
-                    emit(item, name)
-
-    emit(data, "")
-    return "\n".join(lines).lstrip("\n") + "\n"
-
-
-# --------------------------------------------------------------------------------------
-# Telemetry from MAVLink
-# --------------------------------------------------------------------------------------
-class _Rows:
-    """Samples of a fixed width kept in one ``array('d')``: 8 bytes a value, 305 bytes
-    per vehicle log tick instead of 1388 as lists of tuples (32 vehicles for an hour at
-    10 Hz: 0.35 GB instead of 1.6 GB; ``bench/bench_fleet_sitl.py --only memory``).
-    ``append`` takes a row tuple (a ``None`` time is kept as NaN); indexing and iteration
-    give the rows back as tuples. ``servo`` rows are
-    ``(t, (pwm1, ..., pwm16))``."""
-
-    __slots__ = ("w", "a", "servo")
-
-    def __init__(self, width: int, servo: bool = False) -> None:
-        self.w = width
-        self.a = array("d")
-        self.servo = servo
-
-    def append(self, row: tuple) -> None:
-        a = self.a
-        t = row[0]
-        a.append(math.nan if t is None else t)
-        if self.servo:
-            a.extend(row[1])
-        else:
-            a.extend(row[1:])
-
-    def __len__(self) -> int:
-        return len(self.a) // self.w
-
-    def __bool__(self) -> bool:
-        return len(self.a) > 0
-
-    def __getitem__(self, i: int) -> tuple:
-        n = len(self)
-        if i < 0:
-            i += n
-        if not 0 <= i < n:
-            raise IndexError("sample index out of range")
-        b = i * self.w
-        r = self.a[b:b + self.w]
-        if self.servo:
-            return (r[0], tuple(int(v) for v in r[1:]))
-        return tuple(r)
-
-    def __iter__(self):
-        for i in range(len(self)):
-            yield self[i]
-
-
-class _Series:
-    __slots__ = ("pos", "att", "named", "nav", "servo", "mode", "start", "last_t", "pending",
-                 "sync", "segments")
-
-    def __init__(self) -> None:
-        self.pos = _Rows(5)             # t, x, y, vn, ve
-        self.att = _Rows(3)             # t, psi, r
-        self.named: dict[str, _Rows] = {}   # name -> (t, value)
-        self.nav = _Rows(2)             # t, xtrack
-        self.servo = _Rows(17, servo=True)  # t, pwm tuple
-        self.mode = _Rows(3)            # t, custom mode, armed
-        self.start: list[tuple] = []    # (t_sim of start, mission time at start)
-        self.last_t: float | None = None
-        self.pending: tuple | None = None   # a HEARTBEAT's mode, until the next timed message
-        self.sync = _Rows(2)            # (t_sim, wall at reception) of LOCAL_POSITION_NED
-        self.segments = 0               # process restarts seen (sim time went back)
-
-
-class TelemetryLog:
-    """MAVLink samples per vehicle (a :meth:`comms.gcs.GroundStation.add_listener`
-    callback), in the vehicle's simulation time; :meth:`resample` puts them on the
-    mission's log grid of mission time."""
-
-    def __init__(self, speedup: float = 1.0) -> None:
-        self._s: dict[int, _Series] = {}
-        self._lock = threading.Lock()
-        self.samples = 0
-        self.speedup = float(speedup)
-
-    def series(self, vid: int) -> _Series:
-        s = self._s.get(vid)
-        if s is None:
-            with self._lock:
-                s = self._s.setdefault(vid, _Series())
-        return s
-
-    def __call__(self, sysid: int, m, t_wall: float) -> None:
-        s = self.series(sysid)
-        mt = m.get_type()
-        tb = getattr(m, "time_boot_ms", None)
-        if tb is not None:
-            t = tb * 1e-3
-            s.last_t = t
-            if s.pending is not None:
-                # a HEARTBEAT leads its burst: it belongs to the tick of the next timed one
-                s.mode.append((t, *s.pending))
-                s.pending = None
-        else:
-            t = s.last_t
-        if mt == "LOCAL_POSITION_NED":
-            if s.sync and t < s.sync[-1][0] - 1e-6:
-                s.segments += 1
-            s.pos.append((t, m.x, m.y, m.vx, m.vy))
-            s.sync.append((t, t_wall))
-        elif mt == "ATTITUDE":
-            s.att.append((t, m.yaw, m.yawspeed))
-        elif mt == "NAMED_VALUE_FLOAT":
-            name = m.name if isinstance(m.name, str) else m.name.decode("ascii", "replace")
-            name = name.split("\0", 1)[0]
-            rows = s.named.get(name)
-            if rows is None:
-                rows = s.named[name] = _Rows(2)
-            rows.append((t, m.value))
-        elif mt == "NAV_CONTROLLER_OUTPUT" and t is not None:
-            s.nav.append((t, m.xtrack_error))
-        elif mt == "SERVO_OUTPUT_RAW":
-            s.servo.append((m.time_usec * 1e-6, tuple(getattr(m, f"servo{i}_raw")
-                                                      for i in range(1, 17))))
-        elif mt == "HEARTBEAT" and m.get_srcComponent() == 1:
-            s.pending = (m.custom_mode, bool(m.base_mode & 128))
-        self.samples += 1
-
-    def mark_start(self, vid: int, t_sim: float, t_mission: float = 0.0) -> None:
-        """Vehicle ``vid``'s mission time ``t_mission`` began at its sim time ``t_sim``
-        (a restart adds a new segment)."""
-        self.series(vid).start.append((t_sim, t_mission))
-
-    def mission_time(self, vid: int, now: bool = False) -> float | None:
-        """The latest mission time reported by ``vid`` (``now``: carried forward to this
-        instant at the speed-up, from the wall time its last position arrived)."""
-        s = self._s.get(vid)
-        if s is None or not s.start or s.last_t is None or s.segments >= len(s.start):
-            return None             # not started, or a restarted process not started yet
-        t0, tm0 = s.start[-1]
-        tm = tm0 + (s.last_t - t0)
-        if now and s.sync:
-            t_last, wall = s.sync[-1]
-            tm = tm0 + (t_last - t0) + max(0.0, time.monotonic() - wall) * self.speedup
-        return tm
-
-    # ------------------------------------------------------------------ resampling
-    # ------------------------------------------------------------------ common clock
-    @staticmethod
-    def _split(samples: list[tuple]) -> list[list[tuple]]:
-        """Samples split by process (a restarted process's sim time starts again)."""
-        pieces: list[list[tuple]] = [[]]
-        last = -math.inf
-        for smp in samples:
-            if smp[0] is None or smp[0] != smp[0]:     # no time yet (NaN in _Rows)
-                continue
-            if smp[0] < last - 1e-6:
-                pieces.append([])
-            last = smp[0]
-            pieces[-1].append(smp)
-        return pieces
-
-    def _wall0(self, vid: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per process segment: sim times and the wall instant of sim time 0 there.
-
-        A paced vehicle runs ``t_sim = K (wall - wall0)``; each sample arrives a little
-        after its tick, so ``wall - t_sim / K`` over-estimates ``wall0`` by the
-        transport and scheduling delay. Its minimum over a sliding window of 1001 samples
-        (100 s of simulation at 10 Hz) is the estimate; the window follows a vehicle
-        whose pacing slips."""
-        s = self._s.get(vid)
-        out = []
-        if s is None:
-            return out
-        K = self.speedup if self.speedup > 0 else 1.0
-        for piece in self._split(s.sync):
-            if not piece:
-                out.append((np.array([]), np.array([])))
-                continue
-            ts = np.array([p[0] for p in piece], dtype=float)
-            w = np.array([p[1] for p in piece], dtype=float) - ts / K
-            h = 500
-            pad = np.concatenate([np.full(h, np.inf), w, np.full(h, np.inf)])
-            win = np.lib.stride_tricks.sliding_window_view(pad, 2 * h + 1)
-            out.append((ts, win.min(axis=1)))
-        return out
-
-    def start_wall(self, vid: int) -> float | None:
-        """Wall instant (``time.monotonic()``) of the vehicle's first start."""
-        s = self._s.get(vid)
-        segs = self._wall0(vid)
-        if s is None or not s.start or not segs or segs[0][0].size == 0:
-            return None
-        ts, w0 = segs[0]
-        t0 = s.start[0][0]
-        return float(np.interp(t0, ts, w0)) + t0 / (self.speedup or 1.0)
-
-    def resample(self, vid: int, grid: np.ndarray,
-                 wall_ref: float | None = None) -> dict[str, np.ndarray]:
-        """Columns for vehicle ``vid`` on the mission-time ``grid`` (NaN where no data).
-
-        Mission time is the fleet's clock ``K (wall - wall_ref)`` at the scheduled wall
-        instant of each sample's control period (``wall_ref``: the instant the fleet's
-        MISSION_START burst left; see :meth:`_wall0`), the clock the coordinated
-        vehicles stamp their records with, so that vehicles are compared at the same
-        instant even when they handled MISSION_START a few milliseconds apart. Without
-        ``wall_ref`` (or wall data) each vehicle's own start is its time 0.
-        """
-        s = self._s.get(vid)
-        n = grid.size
-        nan = np.full(n, np.nan)
-        out = {k: nan.copy() for k in ("x", "y", "psi", "u", "v", "r", "beta", "ye",
-                                        "path_param", "coord_err", "mode", "armed")}
-        if s is None or not s.start:
-            return out
-        K = self.speedup if self.speedup > 0 else 1.0
-        walls = self._wall0(vid) if wall_ref is not None else []
-
-        def segs(samples: list[tuple]) -> list[tuple[np.ndarray, list]]:
-            """Samples by process segment, on mission time."""
-            if not samples:
-                return []
-            res = []
-            starts = s.start
-            for i, piece in enumerate(self._split(samples)):
-                if not piece or i >= len(starts):
-                    continue
-                t0, tm0 = starts[i]
-                t = np.array([p[0] for p in piece], dtype=float)
-                if i > 0:       # a restart: its samples before its start are not the mission's
-                    keep = t >= t0 - 1e-9
-                    t = t[keep]
-                    piece = [p for p, k in zip(piece, keep) if k]
-                if i < len(walls) and walls[i][0].size:
-                    ts, w0 = walls[i]
-                    tm = t + K * (np.interp(t, ts, w0) - wall_ref)
-                else:
-                    tm = tm0 + (t - t0)
-                res.append((tm, piece))
-            return res
-
-        def interp(samples: list[tuple], col: int, angle: bool = False) -> np.ndarray:
-            y = nan.copy()
-            for tm, piece in segs(samples):
-                if tm.size == 0:
-                    continue
-                vals = np.array([p[col] for p in piece], dtype=float)
-                if angle:
-                    vals = np.unwrap(vals)
-                inside = (grid >= tm[0] - 1e-9) & (grid <= tm[-1] + 1e-9)
-                if tm.size == 1:
-                    y[inside] = vals[0]
-                else:
-                    y[inside] = np.interp(grid[inside], tm, vals)
-                if angle:
-                    y[inside] = (y[inside] + np.pi) % (2 * np.pi) - np.pi
-            return y
-
-        def hold(samples: list[tuple], col: int) -> np.ndarray:
-            y = nan.copy()
-            for tm, piece in segs(samples):
-                if tm.size == 0:
-                    continue
-                vals = np.array([p[col] for p in piece], dtype=float)
-                idx = np.searchsorted(tm, grid + 1e-9, side="right") - 1
-                ok = idx >= 0           # held to the end (a later segment overwrites)
-                y[ok] = vals[idx[ok]]
-            return y
-
-        out["x"] = interp(s.pos, 1)
-        out["y"] = interp(s.pos, 2)
-        vn, ve = interp(s.pos, 3), interp(s.pos, 4)
-        out["psi"] = interp(s.att, 1, angle=True)
-        out["r"] = interp(s.att, 2)
-        c, sn = np.cos(out["psi"]), np.sin(out["psi"])
-        out["u"] = c * vn + sn * ve
-        out["v"] = -sn * vn + c * ve
-        out["ye"] = interp(s.nav, 1)
-        for name, key in (("PATH_TAU", "path_param"), ("BETA", "beta"),
-                          ("COORD_ERR", "coord_err")):
-            if name in s.named:
-                out[key] = interp(s.named[name], 1)
-        out["mode"] = hold(s.mode, 1)
-        out["armed"] = hold(s.mode, 2)
-        if s.servo:
-            out["_servo"] = s.servo
-        return out
-
-
-# --------------------------------------------------------------------------------------
-# Live view
-# --------------------------------------------------------------------------------------
-class LiveView:
-    """A table of the fleet redrawn in place, and a progress bar, on a terminal stream."""
-
-    def __init__(self, stream: TextIO, enabled: bool, total_s: float, label: str) -> None:
-        self.stream = stream
-        self.enabled = enabled
-        self.total = total_s
-        self.label = label
-        self._lines = 0
-        self._last = 0.0
-
-    def draw(self, table: str, t_mission: float, force: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if not force and now - self._last < 0.25:
-            return
-        self._last = now
-        t_mission = min(t_mission, self.total)
-        frac = min(1.0, max(0.0, t_mission / self.total)) if self.total > 0 else 1.0
-        fill = int(round(frac * 30))
-        bar = f"{self.label} [{'#' * fill}{'-' * (30 - fill)}] {100 * frac:5.1f}%  " \
-              f"t = {t_mission:7.1f} / {self.total:g} s"
-        text = table + "\n" + bar
-        out = []
-        if self._lines:
-            out.append(f"\x1b[{self._lines}F")
-        for line in text.split("\n"):
-            out.append("\x1b[2K" + line + "\n")
-        self.stream.write("".join(out))
-        self.stream.flush()
-        self._lines = text.count("\n") + 1
-
-    def event(self, text: str) -> None:
-        """A line that stays (printed above the table)."""
-        if self.enabled and self._lines:
-            self.stream.write(f"\x1b[{self._lines}F\x1b[J")
-            self._lines = 0
-        self.stream.write(text + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        self._lines = 0
 
 
 # --------------------------------------------------------------------------------------
@@ -727,8 +355,6 @@ class Supervisor:
         """The mission's settings of vehicle ``vid`` as its MAVLink parameters: the law's
         gains (``<TT|PF|PT|CO>_<GAIN>``, docs/mavlink.md; an Enum by its index) and the
         cruise speed."""
-        from vehicle_sim.sitl import MAX_SPEED_M_S, gain_param_name
-
         spec = self.specs[vid]
         out: dict[str, float] = {}
         try:
@@ -737,12 +363,9 @@ class Supervisor:
             gains = None
         modes = [spec.mode] + ([Mode.COORDINATED] if self.coordination is not None else [])
         if gains is not None:
-            import dataclasses as _dc
-            import enum as _enum
-
-            for f in _dc.fields(gains):
+            for f in dataclasses.fields(gains):
                 v = getattr(gains, f.name)
-                if isinstance(v, _enum.Enum):
+                if isinstance(v, enum.Enum):
                     v = float(list(type(v)).index(v))
                 elif isinstance(v, bool) or not isinstance(v, (int, float)) \
                         or not math.isfinite(v):
@@ -770,8 +393,6 @@ class Supervisor:
         return n
 
     def _has_thrusters(self) -> bool:
-        from vehicle_sim.mission import PlantKind
-
         return bool(self.mission.world.thrusters.enabled
                     and self.mission.sim.plant is PlantKind.DYNAMIC)
 
@@ -941,7 +562,7 @@ class Supervisor:
                 if math.isfinite(st["tau"]):
                     veh["tau0"] = st["tau"]
         path = self._tmp / f"restart_{vid}_{self.restarts[vid] + 1}.toml"
-        path.write_text(toml_dumps(data))
+        path.write_text(tomli_w.dumps(data))
         return path
 
     # ------------------------------------------------------------------ running
@@ -998,8 +619,6 @@ class Supervisor:
 
     def _publish_frp(self) -> None:
         """The formation reference for rejoining vehicles: fleet clock and mean tau."""
-        from comms.coordination import CoordRecord
-
         if self.zenoh is None:
             return
         t = self.fleet_clock()
@@ -1158,15 +777,11 @@ class Supervisor:
 
     # ------------------------------------------------------------------ table
     def _table(self) -> str:
-        from .gcs_cli import format_status, status_rows
-
         return format_status(status_rows(self.gcs, self.ids, self.log,
                                          fleet_mean=self.coordination is not None))
 
     # ------------------------------------------------------------------ outputs
     def _telemetry(self) -> dict[str, np.ndarray]:
-        from .report import TELEMETRY_COLUMNS
-
         mission = self.mission
         dt = mission.sim.log_dt_s
         n = int(math.floor(mission.duration_s / dt + 1e-9))
@@ -1175,7 +790,7 @@ class Supervisor:
             grid = np.append(grid, mission.duration_s)
         wall_ref = self.w0_wall if self.coordination is not None else None
         per = {vid: self.log.resample(vid, grid, wall_ref) for vid in self.ids}
-        geo = _Geometry(mission)
+        geo = GroundErrors(mission)
         cols: dict[str, list] = {}
         # the logged parameter is the target's after the control step; the law's errors
         # (and the in-process formation error) are at its parameter before the step: one
@@ -1242,9 +857,6 @@ class Supervisor:
         if not servo:
             return nan, nan.copy(), nan.copy()
         try:
-            from autopilot.allocation import default_table, unicycle_table
-            from autopilot.models import UnicycleParams
-
             spec = self.specs[vid]
             th = self.mission.world.thrusters
             table = (unicycle_table(spec.model) if isinstance(spec.model, UnicycleParams)
@@ -1259,8 +871,7 @@ class Supervisor:
                     continue
                 thrust = []
                 for p, thr in zip(servo[i][1][:table.n], table.thrusters):
-                    frac = (p - 1500) / 400.0
-                    cmd = frac * (thr.max_forward_n if frac >= 0 else thr.max_reverse_n)
+                    cmd = pwm_to_thrust(p, -thr.max_reverse_n, thr.max_forward_n)
                     thrust.append(-cmd if thr.reversed else cmd)
                 uj = float(u[j]) if np.isfinite(u[j]) else 0.0
                 out[:, j] = table.generalized_force(thrust, uj)
@@ -1372,8 +983,6 @@ def _last_finite(a) -> float | None:
 
 
 def _fleet_key_ok(name: str) -> bool:
-    import re
-
     return bool(re.match(r"^[A-Za-z0-9_\-]{1,64}$", name))
 
 
@@ -1384,41 +993,6 @@ def _replace_arg(argv: list[str], flag: str, value: str) -> list[str]:
     else:
         out += [flag, value]
     return out
-
-
-class _Geometry:
-    """xe, ye, psie from a vehicle's path at its target; formation error for a fleet."""
-
-    def __init__(self, mission) -> None:
-        self.mission = mission
-        self.coord = getattr(mission, "coordination", None)
-
-    def errors(self, vid, spec, t, x, y, psi, beta, tau, tau_mean):
-        n = t.size
-        xe = np.full(n, np.nan)
-        ye = np.full(n, np.nan)
-        psie = np.full(n, np.nan)
-        fe = np.full(n, np.nan) if self.coord is not None else None
-        auv = hasattr(spec.model, "d_u")
-        for i in range(n):
-            if not np.isfinite(tau[i]):
-                continue
-            path = (self.coord.formation.path(vid, float(t[i])) if self.coord is not None
-                    else self.mission.path)
-            try:
-                p = path.point(float(tau[i]))
-            except Exception:  # noqa: BLE001 - outside the path's range
-                continue
-            dx, dy = x[i] - float(p.x), y[i] - float(p.y)
-            c, s = math.cos(float(p.psi)), math.sin(float(p.psi))
-            xe[i] = c * dx + s * dy
-            ye[i] = -s * dx + c * dy
-            b = beta[i] if (auv and np.isfinite(beta[i])) else 0.0
-            psie[i] = (psi[i] + b - float(p.psi) + math.pi) % (2 * math.pi) - math.pi
-            if fe is not None and tau_mean is not None and np.isfinite(tau_mean[i]):
-                sx, sy = self.coord.formation.slot(vid, float(t[i]), float(tau_mean[i]))
-                fe[i] = math.hypot(x[i] - sx, y[i] - sy)
-        return xe, ye, psie, fe
 
 
 def run_fleet(mission, options: RunOptions, *, stream: TextIO | None = None) -> RunResult:

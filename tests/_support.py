@@ -7,7 +7,7 @@ import ...``; pytest puts tests/ on sys.path).
 - ``taken_udp_port``: a loopback UDP port held open for the ``with`` block;
 - ``free_udp_port``: a loopback UDP port that was free a moment ago (nobody answers there);
 - ``run_cli``: ``fleet`` in this process, its exit code, stdout and stderr;
-- ``sitl_gcs``: the body of a pymavlink ground-station fixture against a SITL vehicle;
+- ``sitl_gcs``: the body of a fixture: a comms.gcs vehicle session with a SITL vehicle;
 - ``heartbeat_period``: a comms.gcs link's heartbeat period once enough have been heard.
 """
 from __future__ import annotations
@@ -21,6 +21,8 @@ import textwrap
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
+
+from comms.gcs import vehicle_session
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -135,12 +137,11 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
 # Ground stations
 # --------------------------------------------------------------------------------------
 def sitl_gcs(vehicle) -> Iterator:
-    """A comms.mavlink_gcs ground station on ``vehicle`` (a started
-    vehicle_sim.sitl.SitlProcess), once it has heard a HEARTBEAT; disarms it afterwards.
-    The body of a fixture: ``yield from sitl_gcs(vehicle)``."""
-    from comms.mavlink_gcs import GroundStation
+    """A comms.gcs session with ``vehicle`` (a started vehicle_sim.sitl.SitlProcess),
+    once it has heard a HEARTBEAT; disarms it afterwards. The body of a fixture:
+    ``yield from sitl_gcs(vehicle)``."""
 
-    with GroundStation(vehicle.addr, vehicle.vehicle_id, heartbeat_period_s=0.2) as g:
+    with vehicle_session(vehicle.addr, vehicle.vehicle_id, heartbeat_hz=5) as g:
         g.wait("HEARTBEAT", timeout=5)
         yield g
         g.arm(False)

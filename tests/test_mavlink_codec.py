@@ -6,8 +6,8 @@ import math
 import pytest
 
 from comms.mavlink_codec import (STREAMS, LocalGeo, ProtocolVersionMessage, VehicleSnapshot,
-                                 NavOutput, encode_heartbeat, mavlink, statustext_messages,
-                                 thrust_to_pwm, time_boot_ms)
+                                 NavOutput, encode_heartbeat, mavlink, pwm_to_thrust,
+                                 statustext_messages, thrust_to_pwm, time_boot_ms)
 
 M = mavlink
 
@@ -109,6 +109,12 @@ def test_pwm_and_time_and_statustext_chunks():
     assert thrust_to_pwm(20.0, -10.0, 20.0) == 1900
     assert thrust_to_pwm(-5.0, -10.0, 20.0) == 1300
     assert thrust_to_pwm(99.0, -10.0, 20.0) == 1900
+    # the decode is the inverse, to the 1/400 resolution of each side
+    assert pwm_to_thrust(1500, -10.0, 20.0) == 0.0
+    assert pwm_to_thrust(1900, -10.0, 20.0) == 20.0
+    assert pwm_to_thrust(1300, -10.0, 20.0) == -5.0
+    assert pwm_to_thrust(1100, -10.0, 20.0) == -10.0
+    assert pwm_to_thrust(thrust_to_pwm(7.0, -10.0, 20.0), -10.0, 20.0) == 7.0
     assert time_boot_ms(2 ** 32 / 1000.0 + 1.0) == 1000
     one = statustext_messages(4, "short", 7)
     assert len(one) == 1 and one[0].id == 0

@@ -13,7 +13,7 @@ from collections import defaultdict
 import pytest
 
 from comms.mavlink_codec import MSG_ID_PROTOCOL_VERSION
-from comms.mavlink_gcs import GroundStation, mavlink
+from comms.gcs import VehicleSession, mavlink
 from vehicle_sim.sitl import SitlProcess
 
 from _support import sitl_gcs
@@ -33,7 +33,7 @@ def gcs(vehicle):
     yield from sitl_gcs(vehicle)
 
 
-def _marker(g: GroundStation) -> list:
+def _marker(g: VehicleSession) -> list:
     """Everything received up to the answer of a PROTOCOL_VERSION request."""
     got = []
     g.send(M.MAVLink_command_long_message(VID, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
@@ -151,7 +151,7 @@ def test_change_speed_and_nan_parameter_counted(gcs):
     assert abs(gcs.param_get("CRUISE_SPEED").param_value - 0.7) < 1e-6
 
 
-def _intervals_ms(g: GroundStation, mtype: str, n: int) -> list[int]:
+def _intervals_ms(g: VehicleSession, mtype: str, n: int) -> list[int]:
     ts = [g.wait(mtype, timeout=3).time_boot_ms for _ in range(n)]
     return [b - a for a, b in zip(ts, ts[1:])]
 

@@ -10,7 +10,7 @@ import math
 import pytest
 
 from comms.mavlink_codec import LocalGeo
-from comms.mavlink_gcs import mavlink, waypoint_items
+from comms.gcs import mavlink, waypoint_items
 from comms.mavlink_mission import MissionItem
 from vehicle_sim.sitl import PlanKind, SitlProcess, build_plan
 

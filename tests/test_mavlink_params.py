@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from comms.mavlink_gcs import GroundStation, mavlink
+from comms.gcs import mavlink, vehicle_session
 from comms.mavlink_params import ParamSpec, ParamTable, ParamType
 from vehicle_sim.sitl import SitlProcess
 
@@ -75,7 +75,7 @@ def test_spec_validation():
 @pytest.fixture(scope="module")
 def gcs():
     with SitlProcess(VID, speedup=20.0) as proc:
-        with GroundStation(proc.addr, VID, heartbeat_period_s=0.2) as g:
+        with vehicle_session(proc.addr, VID, heartbeat_hz=5) as g:
             g.wait("HEARTBEAT", timeout=5)
             yield g
 

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from comms.mavlink_gcs import GroundStation, mavlink
+from comms.gcs import mavlink, vehicle_session
 from comms.mavlink_signing import (NEW_STREAM_WINDOW, SignatureCheck, SigningState, load_key,
                                    signing_timestamp)
 from vehicle_sim.sitl import SitlProcess
@@ -114,15 +114,15 @@ def _status(g):
 
 
 def test_signed_station_is_served_and_telemetry_is_signed(vehicle):
-    with GroundStation(vehicle.addr, VID, signing_key=KEY, heartbeat_period_s=0.2) as g:
+    with vehicle_session(vehicle.addr, VID, signing_key=KEY, heartbeat_hz=5) as g:
         hb = g.wait("HEARTBEAT", timeout=5)
         assert hb.get_msgbuf()[2] & 0x01                     # MAVLINK_IFLAG_SIGNED
         assert g.set_mode(1).result == M.MAV_RESULT_ACCEPTED
 
 
 def test_unsigned_and_badly_signed_commands_are_refused_and_counted(vehicle):
-    with GroundStation(vehicle.addr, VID, signing_key=KEY, heartbeat_period_s=0.2) as g, \
-            GroundStation(vehicle.addr, VID, signing_key=None, heartbeat_period_s=0) as u:
+    with vehicle_session(vehicle.addr, VID, signing_key=KEY, heartbeat_hz=5) as g, \
+            vehicle_session(vehicle.addr, VID, signing_key=None, heartbeat_hz=0) as u:
         g.wait("HEARTBEAT", timeout=5)
         g.set_mode(1)
         s0 = _status(g)
@@ -143,14 +143,16 @@ def test_unsigned_and_badly_signed_commands_are_refused_and_counted(vehicle):
 
 
 def test_a_replayed_signed_command_is_refused(vehicle):
-    with GroundStation(vehicle.addr, VID, signing_key=KEY, heartbeat_period_s=0.2) as g, \
-            GroundStation(vehicle.addr, VID, heartbeat_period_s=0) as attacker:
+    with vehicle_session(vehicle.addr, VID, signing_key=KEY, heartbeat_hz=5) as g, \
+            vehicle_session(vehicle.addr, VID, heartbeat_hz=0) as attacker:
         g.wait("HEARTBEAT", timeout=5)
         g.set_mode(1)
-        g.keep_sent = True
-        assert g.arm(True).result == M.MAV_RESULT_ACCEPTED
-        arm_frame = g.sent_frames[-1]
-        g.keep_sent = False
+        arm_frame = g.pack(M.MAVLink_command_long_message(
+            VID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        g.send_raw(arm_frame)
+        ack = g.wait("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM,
+                     timeout=3)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
         assert g.arm(False).result == M.MAV_RESULT_ACCEPTED
         g.wait("HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout=3)
         s0 = _status(g)

@@ -19,7 +19,7 @@ import random
 import socket
 import time
 
-from comms.mavlink_gcs import GroundStation, mavlink
+from comms.gcs import VehicleSession, mavlink, vehicle_session
 from vehicle_sim.sitl import SitlProcess
 
 M = mavlink
@@ -57,7 +57,7 @@ def _corrupt(rng: random.Random) -> bytes:
     return bytes(f)
 
 
-def _status(g: GroundStation):
+def _status(g: VehicleSession):
     """A SYS_STATUS requested after everything sent so far (so it counts all of it)."""
     g.command_long(M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_SYS_STATUS), timeout=5)
     return g.wait("SYS_STATUS", timeout=5)
@@ -66,7 +66,7 @@ def _status(g: GroundStation):
 def test_each_kind_of_bad_input_is_counted_once_and_ignored():
     rng = random.Random(SEED)
     with SitlProcess(VID, speedup=SPEEDUP) as proc, \
-            GroundStation(proc.addr, VID, heartbeat_period_s=0.2) as g:
+            vehicle_session(proc.addr, VID, heartbeat_hz=5) as g:
         g.wait("HEARTBEAT", timeout=5)
         assert g.set_mode(1).result == M.MAV_RESULT_ACCEPTED    # HOLD: arming would succeed
         s0 = _status(g)
@@ -118,7 +118,7 @@ def test_a_flood_of_bad_input_leaves_it_alive_answering_and_on_time():
     fuzz = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         with SitlProcess(VID, speedup=SPEEDUP) as proc, \
-                GroundStation(proc.addr, VID, heartbeat_period_s=0.2) as g:
+                vehicle_session(proc.addr, VID, heartbeat_hz=5) as g:
             g.wait("HEARTBEAT", timeout=5)
             s0 = _status(g)
             start_sim = g.wait("SYSTEM_TIME", timeout=5)

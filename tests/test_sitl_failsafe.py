@@ -12,7 +12,7 @@ import re
 
 import pytest
 
-from comms.mavlink_gcs import GroundStation, mavlink, waypoint_items
+from comms.gcs import VehicleSession, mavlink, vehicle_session, waypoint_items
 from vehicle_sim.sitl import Failsafe, SitlProcess
 
 M = mavlink
@@ -21,7 +21,7 @@ WPS = [(0.0, 10.0), (60.0, 10.0), (120.0, 40.0), (160.0, 0.0)]
 _FIRED = re.compile(r"last GCS heartbeat t=([0-9.]+) s, timeout ([0-9.]+) s, fired t=([0-9.]+) s")
 
 
-def _lose_gcs(g: GroundStation, vid: int, timeout_s: float) -> tuple[float, float, float, float]:
+def _lose_gcs(g: VehicleSession, vid: int, timeout_s: float) -> tuple[float, float, float, float]:
     """Stop heartbeats after one last one; returns (sim time seen before it, the vehicle's
     record of it, an upper bound on it, the time the failsafe fired)."""
     assert g.param_set("FS_GCS_TIMEOUT", timeout_s).param_value == pytest.approx(timeout_s)
@@ -46,7 +46,7 @@ def _check_timing(before, last, after, fired, timeout_s):
     assert -1e-9 <= late <= DT + 1e-6, f"fired {late:+.4f} s after the timeout"
 
 
-def _regain(g: GroundStation) -> None:
+def _regain(g: VehicleSession) -> None:
     n = len(g.statustexts)
     g.heartbeats = True
     g.heartbeat()
@@ -57,7 +57,7 @@ def _regain(g: GroundStation) -> None:
 
 def test_gcs_loss_at_real_time_fires_within_one_period_and_warns_by_default():
     with SitlProcess(31, speedup=1.0) as proc, \
-            GroundStation(proc.addr, 31, heartbeat_period_s=0.1) as g:
+            vehicle_session(proc.addr, 31, heartbeat_hz=10) as g:
         g.wait("HEARTBEAT", timeout=5)
         assert g.param_get("FS_GCS_ACTION").param_value == 0          # warn
         before, last, after, fired = _lose_gcs(g, 31, 1.0)
@@ -79,7 +79,7 @@ def fast():
 
 @pytest.fixture
 def gcs(fast):
-    with GroundStation(fast.addr, 32, heartbeat_period_s=0.05) as g:
+    with vehicle_session(fast.addr, 32, heartbeat_hz=20) as g:
         g.wait("HEARTBEAT", timeout=5)
         yield g
         g.heartbeats = True
@@ -89,7 +89,7 @@ def gcs(fast):
         g.param_set("PF_K4", 1.0)
 
 
-def _follow(g: GroundStation) -> None:
+def _follow(g: VehicleSession) -> None:
     """Follow WPS shifted to start where the vehicle is now."""
     here = g.wait("LOCAL_POSITION_NED", timeout=3)
     pts = [(x + here.x, y + here.y) for x, y in WPS]

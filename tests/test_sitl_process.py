@@ -2,7 +2,7 @@
 pushing to a ground station, clean shutdown, bad command lines.
 
 Real ``python -m vehicle_sim`` processes on 127.0.0.1 (free ports), driven with pymavlink
-through :class:`comms.mavlink_gcs.GroundStation`; every wait has a deadline, and every
+through :class:`comms.gcs.VehicleSession`; every wait has a deadline, and every
 process is stopped on every exit path (:class:`vehicle_sim.sitl.SitlProcess`).
 """
 from __future__ import annotations
@@ -14,13 +14,13 @@ import time
 
 import pytest
 
-from comms.mavlink_gcs import GroundStation, mavlink
+from comms.gcs import VehicleSession, mavlink, vehicle_session
 from vehicle_sim.sitl import SitlProcess, free_udp_port
 
 ROOT = __file__.rsplit("/tests/", 1)[0]
 
 
-def _sim_rate(gcs: GroundStation, wall_s: float) -> tuple[float, float]:
+def _sim_rate(gcs: VehicleSession, wall_s: float) -> tuple[float, float]:
     """(sim seconds, wall seconds) between two SYSTEM_TIME messages ~``wall_s`` apart."""
     a = gcs.wait("SYSTEM_TIME", timeout=5)
     wa = time.monotonic()
@@ -32,7 +32,7 @@ def _sim_rate(gcs: GroundStation, wall_s: float) -> tuple[float, float]:
 
 def test_first_heartbeat_within_2_s_with_identity_and_clean_sigterm():
     with SitlProcess(7, speedup=1.0) as proc:
-        with GroundStation(proc.addr, 7, heartbeat_period_s=0.1) as gcs:
+        with vehicle_session(proc.addr, 7, heartbeat_hz=10) as gcs:
             hb = gcs.wait("HEARTBEAT", timeout=5)
             elapsed = time.monotonic() - proc.started_at
             assert elapsed < 2.0, f"first HEARTBEAT {elapsed:.2f} s after start"
@@ -54,7 +54,7 @@ def test_first_heartbeat_within_2_s_with_identity_and_clean_sigterm():
 
 def test_sim_time_at_speedup_20_within_5_percent_and_sigint():
     with SitlProcess(8, speedup=20.0) as proc:
-        with GroundStation(proc.addr, 8, heartbeat_period_s=0.2) as gcs:
+        with vehicle_session(proc.addr, 8, heartbeat_hz=5) as gcs:
             gcs.wait("HEARTBEAT", timeout=5)
             sim, wall = _sim_rate(gcs, 3.0)
             ratio = sim / wall
@@ -75,8 +75,8 @@ def test_sim_time_at_speedup_20_within_5_percent_and_sigint():
 
 def test_two_clients_both_get_telemetry_and_both_command():
     with SitlProcess(9, speedup=20.0) as proc, \
-            GroundStation(proc.addr, 9, sysid=255) as a, \
-            GroundStation(proc.addr, 9, sysid=254) as b:
+            vehicle_session(proc.addr, 9, sysid=255, heartbeat_hz=2) as a, \
+            vehicle_session(proc.addr, 9, sysid=254, heartbeat_hz=2) as b:
         a.wait("HEARTBEAT", timeout=5)
         b.wait("HEARTBEAT", timeout=5)
         for g in (a, b):
@@ -96,13 +96,13 @@ def test_two_clients_both_get_telemetry_and_both_command():
 
 def test_gcs_udpout_is_pushed_to_without_speaking_first():
     gport = free_udp_port()
-    with GroundStation(("127.0.0.1", 9), 11, bind=("127.0.0.1", gport),
-                       heartbeat_period_s=0) as gcs:
+    with vehicle_session(("127.0.0.1", 9), 11, bind=("127.0.0.1", gport),
+                       heartbeat_hz=0) as gcs:
         with SitlProcess(11, "--gcs", f"udpout:127.0.0.1:{gport}", speedup=5.0) as proc:
             hb = gcs.wait("HEARTBEAT", timeout=5)
             assert hb.get_srcSystem() == 11
             # replies to the pushed-to station come back to the vehicle's socket
-            gcs.vehicle_addr = proc.addr
+            gcs.gcs.add_vehicle(11, proc.addr)
             ack = gcs.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE,
                                    float(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
             assert ack.result == mavlink.MAV_RESULT_ACCEPTED

@@ -14,7 +14,7 @@ import pytest
 from autopilot.loop import Mode
 from comms.mavlink import CommandRequest
 from comms.mavlink_codec import mavlink
-from comms.mavlink_gcs import waypoint_items
+from comms.gcs import waypoint_items
 from vehicle_sim.mission import load_mission, parse_mission
 from vehicle_sim.__main__ import build_setup, default_mission
 from vehicle_sim.sitl import Failsafe, Sitl, SitlSettings
