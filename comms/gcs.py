@@ -997,15 +997,18 @@ class GroundStation:
     # ------------------------------------------------------------------ commands
     def command_long(self, sysid: int, command: int, params: Sequence[float] = (), *,
                      timeout_s: float | None = None, retries: int | None = None,
-                     target_component: int = VEHICLE_COMPID) -> CommandResult:
+                     target_component: int = VEHICLE_COMPID,
+                     confirmation: int = 0) -> CommandResult:
         """Send a COMMAND_LONG and wait for its COMMAND_ACK, resending as the protocol
-        says (see the module docstring). Never raises for a refusal: check
+        says (see the module docstring; ``confirmation``: that of the first send, each
+        resend adds one). Never raises for a refusal: check
         :attr:`CommandResult.accepted` (or use :meth:`command`)."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         if len(p) != 7:
             raise ValueError(f"command {command}: expected at most 7 parameters, got {len(params)}")
         return self._command(sysid, command, lambda attempt: mavlink.MAVLink_command_long_message(
-            sysid, target_component, command, min(attempt, 255), *p), timeout_s, retries)
+            sysid, target_component, command, min(confirmation + attempt, 255), *p),
+            timeout_s, retries)
 
     def command_int(self, sysid: int, command: int, params: Sequence[float] = (), *,
                     frame: int = 0, x: int = 0, y: int = 0, z: float = 0.0,
@@ -1544,10 +1547,11 @@ class VehicleSession:
                                f"{self.sysid} within {timeout:g} s")
         return self._through("COMMAND_ACK", lambda m: m.command == res.command)[-1]
 
-    def command_long(self, command: int, *params: float, timeout: float = 3.0):
+    def command_long(self, command: int, *params: float, confirmation: int = 0,
+                     timeout: float = 3.0):
         """One COMMAND_LONG (no resend); its COMMAND_ACK message."""
         return self._ack(self.gcs.command_long(self.sysid, command, params, timeout_s=timeout,
-                                               retries=0), timeout)
+                                               retries=0, confirmation=confirmation), timeout)
 
     def command_int(self, command: int, *params: float, frame: int = 0, x: int = 0,
                     y: int = 0, z: float = 0.0, timeout: float = 3.0):

@@ -5,7 +5,6 @@ import io
 import json
 import math
 import os
-import sys
 import types
 from contextlib import redirect_stderr, redirect_stdout
 
@@ -72,7 +71,8 @@ def synthetic_telemetry(mission, duration_s=None, log_dt=0.1):
 
 @pytest.fixture
 def fake_runner(monkeypatch):
-    """Install a stand-in fleet.sim whose run_mission returns synthetic telemetry."""
+    """Install a stand-in for fleet.sim.run_mission (as fleet.cli holds it) returning
+    synthetic telemetry."""
     calls = {}
 
     def run_mission(mission, progress=None):
@@ -86,9 +86,7 @@ def fake_runner(monkeypatch):
                                      summary_extra={"fleet": {"wall_time_s": 0.01},
                                                     "vehicles": {1: {"control_steps": 42}}})
 
-    mod = types.ModuleType("fleet.sim")
-    mod.run_mission = run_mission
-    monkeypatch.setitem(sys.modules, "fleet.sim", mod)
+    monkeypatch.setattr(cli, "run_mission", run_mission)
     return calls
 
 
