@@ -51,9 +51,22 @@ def test_a_deliberate_upward_import_breaks_the_layers_contract(tmp_path):
     assert "plotting BROKEN" in r.stdout
 
 
-#: The imports allowed inside a function, each for a reason that is not a cycle (the line
-#: carries a ``# lazy import:`` comment saying why).
-def _function_imports() -> list[tuple[str, int, str]]:
+#: The imports allowed inside a function are lazy ones, for a reason that is not a cycle,
+#: written on the line or in the comment block right above the function's imports (the
+#: word "lazy" and why).
+def _has_reason(lines: list[str], lineno: int) -> bool:
+    i = lineno - 1
+    if "lazy" in lines[i].lower():
+        return True
+    i -= 1
+    while i >= 0 and lines[i].strip().startswith(("#", "from ", "import ")):
+        if lines[i].strip().startswith("#") and "lazy" in lines[i].lower():
+            return True
+        i -= 1
+    return False
+
+
+def _function_imports() -> list[tuple[str, int, str, bool]]:
     found = []
     for pkg in PACKAGES:
         for path in sorted((ROOT / pkg).rglob("*.py")):
@@ -66,13 +79,16 @@ def _function_imports() -> list[tuple[str, int, str]]:
                 for node in ast.walk(fn):
                     if isinstance(node, (ast.Import, ast.ImportFrom)):
                         found.append((str(path.relative_to(ROOT)), node.lineno,
-                                      lines[node.lineno - 1]))
+                                      lines[node.lineno - 1],
+                                      _has_reason(lines, node.lineno)))
     return found
 
 
 def test_no_import_inside_a_function_without_a_written_reason():
-    bad = [f"{f}:{n}: {line.strip()}" for f, n, line in _function_imports()
-           if "# lazy import:" not in line]
+    found = _function_imports()
+    bad = [f"{f}:{n}: {line.strip()}" for f, n, line, ok in found if not ok]
     assert not bad, ("imports inside functions (move them to the module top, or move the "
-                     "shared piece down a layer; a lazy import needs '# lazy import: why'):\n"
-                     + "\n".join(bad))
+                     "shared piece down a layer; a lazy import needs a comment saying "
+                     "'lazy' and why):\n" + "\n".join(bad))
+    # the few lazy ones are few (matplotlib for the plots, scipy's spline for waypoints)
+    assert len(found) <= 4, found
