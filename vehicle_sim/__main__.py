@@ -21,11 +21,14 @@ contributes its first speed as the cruise speed. Without ``--mission`` the vehic
 :func:`default_mission`: the chapter-6 unicycle model with its thrusters, the unicycle
 TT/PF/PT laws, 50 Hz control, starting at home at rest, with no path (upload one).
 
-Layering: ``vehicle_sim`` may import ``autopilot`` and ``comms`` only. The single
-exception is here: :func:`main` (and the helpers it calls) import ``vehicle_sim.mission``
-(the one reader of the mission format) and ``fleet.sim.VehicleRun`` (the one assembly of
-a vehicle from a mission, shared with the in-process runner) lazily, inside the
-functions, so that importing ``vehicle_sim`` never imports ``fleet``.
+A fleet member: with a mission that has ``[formation]`` and ``--zenoh-connect`` (the
+supervisor's zenoh endpoint; ``fleet run`` and ``fleet launch`` pass it), the vehicle is
+coordinated: it has the mode COORDINATED with the mission's coordination law on board,
+MISSION_START enters it, and its records cross zenoh (:mod:`vehicle_sim.fleet_link`).
+Without ``--zenoh-connect`` the same mission gives a lone vehicle (no COORDINATED).
+
+The vehicle is assembled from the mission by :func:`vehicle_sim.rig.build_rig`, the same
+assembly as the in-process runner's.
 """
 from __future__ import annotations
 
