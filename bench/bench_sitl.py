@@ -28,7 +28,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from comms.mavlink_gcs import GroundStation, mavlink, waypoint_items  # noqa: E402
-from vehicle_sim.sitl import SitlProcess  # noqa: E402
+from vehicle_sim.process import SitlProcess  # noqa: E402
 
 M = mavlink
 VID = 61

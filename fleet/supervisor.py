@@ -725,7 +725,8 @@ class Supervisor:
         """The mission's settings of vehicle ``vid`` as its MAVLink parameters: the law's
         gains (``<TT|PF|PT|CO>_<GAIN>``, docs/mavlink.md; an Enum by its index) and the
         cruise speed."""
-        from vehicle_sim.sitl import MAX_SPEED_M_S, gain_param_name
+        from vehicle_sim.gain_params import gain_param_name
+        from vehicle_sim.mission_plan import MAX_SPEED_M_S
 
         spec = self.specs[vid]
         out: dict[str, float] = {}

@@ -136,7 +136,7 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
 # --------------------------------------------------------------------------------------
 def sitl_gcs(vehicle) -> Iterator:
     """A comms.mavlink_gcs ground station on ``vehicle`` (a started
-    vehicle_sim.sitl.SitlProcess), once it has heard a HEARTBEAT; disarms it afterwards.
+    vehicle_sim.process.SitlProcess), once it has heard a HEARTBEAT; disarms it afterwards.
     The body of a fixture: ``yield from sitl_gcs(vehicle)``."""
     from comms.mavlink_gcs import GroundStation
 

@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 from autopilot.loop import Mode  # noqa: E402
 from comms.gcs import (CommandError, GroundStation, LinkState, ParamError,  # noqa: E402
                        waypoint_items)
-from vehicle_sim.sitl import SitlProcess  # noqa: E402
+from vehicle_sim.process import SitlProcess  # noqa: E402
 
 from _support import heartbeat_period, kinematic_mission, write_mission  # noqa: E402
 

@@ -14,7 +14,7 @@ import pytest
 
 from comms.mavlink_codec import MSG_ID_PROTOCOL_VERSION
 from comms.mavlink_gcs import GroundStation, mavlink
-from vehicle_sim.sitl import SitlProcess
+from vehicle_sim.process import SitlProcess
 
 from _support import sitl_gcs
 

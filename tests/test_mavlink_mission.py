@@ -12,7 +12,8 @@ import pytest
 from comms.mavlink_codec import LocalGeo
 from comms.mavlink_gcs import mavlink, waypoint_items
 from comms.mavlink_mission import MissionItem
-from vehicle_sim.sitl import PlanKind, SitlProcess, build_plan
+from vehicle_sim.mission_plan import PlanKind, build_plan
+from vehicle_sim.process import SitlProcess
 
 from _support import sitl_gcs
 

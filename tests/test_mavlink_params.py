@@ -7,7 +7,7 @@ import pytest
 
 from comms.mavlink_gcs import GroundStation, mavlink
 from comms.mavlink_params import ParamSpec, ParamTable, ParamType
-from vehicle_sim.sitl import SitlProcess
+from vehicle_sim.process import SitlProcess
 
 M = mavlink
 VID = 22

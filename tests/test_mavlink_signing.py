@@ -9,7 +9,7 @@ import pytest
 from comms.mavlink_gcs import GroundStation, mavlink
 from comms.mavlink_signing import (NEW_STREAM_WINDOW, SignatureCheck, SigningState, load_key,
                                    signing_timestamp)
-from vehicle_sim.sitl import SitlProcess
+from vehicle_sim.process import SitlProcess
 
 M = mavlink
 KEY = hashlib.sha256(b"test key").digest()

@@ -20,7 +20,7 @@ import socket
 import time
 
 from comms.mavlink_gcs import GroundStation, mavlink
-from vehicle_sim.sitl import SitlProcess
+from vehicle_sim.process import SitlProcess
 
 M = mavlink
 VID = 41

@@ -13,7 +13,8 @@ import re
 import pytest
 
 from comms.mavlink_gcs import GroundStation, mavlink, waypoint_items
-from vehicle_sim.sitl import Failsafe, SitlProcess
+from autopilot.failsafe import Failsafe
+from vehicle_sim.process import SitlProcess
 
 M = mavlink
 DT = 0.02            # the default vehicle's control period, s

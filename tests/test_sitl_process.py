@@ -3,7 +3,7 @@ pushing to a ground station, clean shutdown, bad command lines.
 
 Real ``python -m vehicle_sim`` processes on 127.0.0.1 (free ports), driven with pymavlink
 through :class:`comms.mavlink_gcs.GroundStation`; every wait has a deadline, and every
-process is stopped on every exit path (:class:`vehicle_sim.sitl.SitlProcess`).
+process is stopped on every exit path (:class:`vehicle_sim.process.SitlProcess`).
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import time
 import pytest
 
 from comms.mavlink_gcs import GroundStation, mavlink
-from vehicle_sim.sitl import SitlProcess, free_udp_port
+from vehicle_sim.process import SitlProcess, free_udp_port
 
 ROOT = __file__.rsplit("/tests/", 1)[0]
 

@@ -17,7 +17,8 @@ from comms.mavlink_codec import mavlink
 from comms.mavlink_gcs import waypoint_items
 from vehicle_sim.mission import load_mission, parse_mission
 from vehicle_sim.__main__ import build_setup, default_mission
-from vehicle_sim.sitl import Failsafe, Sitl, SitlSettings
+from autopilot.failsafe import Failsafe
+from vehicle_sim.sitl import Sitl, SitlSettings
 
 M = mavlink
 ROOT = __file__.rsplit("/tests/", 1)[0]

@@ -43,8 +43,9 @@ from comms.zenoh_transport import CoordTransport
 
 from .fleet_link import FLEET_MAX_LAG_S, FleetLink, fleet_key
 from .mission import LAWS, Mission, MissionError, load_mission, parse_mission
+from .mission_plan import PathPlan, PlanKind
 from .rig import build_rig
-from .sitl import PathPlan, PlanKind, Sitl, SitlSettings, VehicleSetup
+from .sitl import Sitl, SitlSettings, VehicleSetup
 from autopilot.loop import Mode
 
 __all__ = ["main", "build_parser", "default_mission", "build_setup", "DEFAULT_PORT_BASE"]

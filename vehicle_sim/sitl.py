@@ -1,4 +1,4 @@
-"""The SITL vehicle: plant + onboard autopilot + MAVLink endpoint, paced by a simulation clock.
+"""The SITL vehicle: the onboard vehicle on its truth world behind its MAVLink endpoint.
 
 One :class:`Sitl` is one simulated vehicle. It is given a :class:`vehicle_sim.rig.Rig` (the
 onboard :class:`autopilot.vehicle.Vehicle` on its truth world, the same assembly as the
@@ -6,9 +6,19 @@ in-process runner), the controllers it may run in each mode, for a fleet member 
 :class:`FleetLink` (zenoh, the fleet clock, the channel model at the receiver), and
 :class:`SitlSettings`; it owns a
 :class:`comms.mavlink.VehicleEndpoint` and implements the endpoint's vehicle interface
-(commands, mission semantics, heartbeats of ground stations, telemetry snapshots).
-This module imports ``autopilot`` and ``comms`` only; turning a mission file into a
-vehicle is the entry point's job (:mod:`vehicle_sim.__main__`).
+(commands, arming, modes, missions, heartbeats of ground stations, parameters, telemetry
+snapshots) and the control period (:meth:`Sitl.step`). Its pieces live beside it:
+
+- :mod:`vehicle_sim.mission_plan`: mission items -> the path followed (:func:`build_plan`);
+- :mod:`vehicle_sim.gain_params`: the controllers' gains as MAVLink parameters;
+- :mod:`autopilot.failsafe`: the failsafe monitor (the vehicle's guards), whose events the
+  SITL applies (mode selection, STATUSTEXT);
+- :mod:`vehicle_sim.pacing`: the paced loop's schedule (:meth:`Sitl.run_loop`);
+- :mod:`vehicle_sim.telemetry`: the telemetry snapshot;
+- :mod:`vehicle_sim.process`: the SITL as a child process (tests, benchmarks).
+
+This module imports ``autopilot``, ``comms`` and those siblings only; turning a mission
+file into a vehicle is the entry point's job (:mod:`vehicle_sim.__main__`).
 
 Clock
 -----
@@ -37,363 +47,47 @@ placed by the law's ``init_memory``).
 
 Missions
 --------
-An upload of NAV_WAYPOINT items becomes a :class:`autopilot.paths.WaypointPath` (C2
-cubic spline through the waypoints, parameterized by chord length in m); one
-NAV_LOITER_TURNS item becomes an :class:`autopilot.paths.Circle` about its position
-(radius ``|param3|``, clockwise seen from above for ``param3 > 0``, ``param1`` turns, 0 =
-forever), starting at the vehicle's bearing from the centre; DO_CHANGE_SPEED (``param2``,
-m/s) sets the speed from the start, or from the waypoint it follows. Reaching a waypoint
-(the law's target passes it) sends MISSION_ITEM_REACHED; reaching the end of the path
-completes the mission and the vehicle holds (HOLD). :func:`build_plan` does the
-conversion and its checks; ``docs/mavlink.md`` lists them.
+An upload becomes a :class:`vehicle_sim.mission_plan.PathPlan`
+(:func:`vehicle_sim.mission_plan.build_plan`: waypoints, a loiter, speed changes).
+Reaching a waypoint (the law's target passes it) sends MISSION_ITEM_REACHED; reaching the
+end of the path completes the mission and the vehicle holds (HOLD).
 
-Failsafes (simulation time, so they scale with the speed-up), see :class:`Failsafe`:
-
-* GCS_LOST: no HEARTBEAT from a ground station (``type = MAV_TYPE_GCS``) for more than
-  ``FS_GCS_TIMEOUT`` s, once one has been heard, with ``FS_GCS_ENABLE = 1``. Checked
-  every control period, so it fires within one period of the timeout. Action
-  ``FS_GCS_ACTION``: 0 warn (default: AUVs lose their link routinely), 1 HOLD, 2 ABORT
-  (actions apply when armed). Cleared by the next GCS heartbeat (the action is not
-  undone).
-* GEOFENCE: farther than ``FENCE_RADIUS`` m from home with ``FENCE_ENABLE = 1``: ABORT
-  (when armed). Cleared when back inside; it fires again on the next crossing.
-* THRUST_SATURATION: some thruster at its limit for ``FS_SAT_TIME`` s without a break
-  (``FS_SAT_ENABLE = 1``): reported. Cleared after 1 s without saturation.
-* FAULT: the control law or the plant failed (an exception or a non-finite command):
-  ABORT. Cleared when a mode is selected.
-
-Each is latched in a bit mask (NAMED_VALUE_INT ``FAILSAFE``, HEARTBEAT ``system_status``
-CRITICAL, SYS_STATUS health bits) and reported by STATUSTEXT when it fires and clears.
+Failsafes
+---------
+GCS_LOST, GEOFENCE, THRUST_SATURATION and FAULT (:mod:`autopilot.failsafe`), on
+simulation time, so they scale with the speed-up. Each is latched in a bit mask
+(NAMED_VALUE_INT ``FAILSAFE``, HEARTBEAT ``system_status`` CRITICAL, SYS_STATUS health
+bits) and reported by STATUSTEXT when it fires and clears.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-import re
 import signal
 import threading
 import time
 from dataclasses import dataclass, field, replace
-from enum import Enum, IntFlag
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
+from autopilot.failsafe import Failsafe, FailsafeEvent, FailsafeMonitor
 from autopilot.loop import PATH_MODES, LoopState, Mode, Schedule, SpeedProfile, Task
-from autopilot.paths import Circle, OffsetPath, Path, WaypointPath
-from autopilot.types import ControlOutput, VehicleState
+from autopilot.paths import OffsetPath, Path
+from autopilot.types import VehicleState
 from autopilot.vehicle import StepOutput, finite_command
 from comms.mavlink import CommandReply, CommandRequest, VehicleEndpoint
-from comms.mavlink_codec import LocalGeo, NavOutput, VehicleSnapshot, mavlink, thrust_to_pwm
-from comms.mavlink_mission import GLOBAL_FRAMES, MissionItem
+from comms.mavlink_codec import LocalGeo, VehicleSnapshot, mavlink
+from comms.mavlink_mission import MissionItem
 from comms.mavlink_params import ParamSpec, ParamTable, ParamType
 from comms.mavlink_signing import SigningState
 
+from . import telemetry
+from .gain_params import GainParam, gain_specs, set_gain
+from .mission_plan import MAX_SPEED_M_S, PathPlan, PlanKind, build_plan
+from .pacing import Pacer
 from .rig import Rig
 
-__all__ = [
-    "FailsafeAction",
-    "Failsafe",
-    "PlanKind",
-    "PathPlan",
-    "build_plan",
-    "MODE_FLAGS",
-    "SitlSettings",
-    "FleetLink",
-    "VehicleSetup",
-    "Sitl",
-    "gain_param_name",
-    "MAX_SPEED_M_S",
-    "free_udp_port",
-    "SitlProcess",
-]
-
-#: Largest speed a mission, a command or CRUISE_SPEED may ask for, m/s.
-MAX_SPEED_M_S = 5.0
-#: Smallest loiter radius, m.
-MIN_LOITER_RADIUS_M = 0.5
-#: Unsaturated time after which THRUST_SATURATION clears, s (simulation time).
-SATURATION_CLEAR_S = 1.0
+__all__ = ["SitlSettings", "FleetLink", "VehicleSetup", "Sitl"]
 
 _F = mavlink
-MODE_FLAGS: dict[Mode, int] = {
-    Mode.IDLE: 0,
-    Mode.HOLD: _F.MAV_MODE_FLAG_STABILIZE_ENABLED | _F.MAV_MODE_FLAG_GUIDED_ENABLED,
-    Mode.TRAJECTORY_TRACKING: (_F.MAV_MODE_FLAG_STABILIZE_ENABLED
-                               | _F.MAV_MODE_FLAG_GUIDED_ENABLED | _F.MAV_MODE_FLAG_AUTO_ENABLED),
-    Mode.PATH_FOLLOWING: (_F.MAV_MODE_FLAG_STABILIZE_ENABLED | _F.MAV_MODE_FLAG_GUIDED_ENABLED
-                          | _F.MAV_MODE_FLAG_AUTO_ENABLED),
-    Mode.PATH_TRACKING: (_F.MAV_MODE_FLAG_STABILIZE_ENABLED | _F.MAV_MODE_FLAG_GUIDED_ENABLED
-                         | _F.MAV_MODE_FLAG_AUTO_ENABLED),
-    Mode.COORDINATED: (_F.MAV_MODE_FLAG_STABILIZE_ENABLED | _F.MAV_MODE_FLAG_GUIDED_ENABLED
-                       | _F.MAV_MODE_FLAG_AUTO_ENABLED),
-    Mode.ABORT: 0,
-}
-
-_SENSORS = (_F.MAV_SYS_STATUS_SENSOR_3D_GYRO | _F.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | _F.MAV_SYS_STATUS_SENSOR_3D_MAG | _F.MAV_SYS_STATUS_SENSOR_GPS
-            | _F.MAV_SYS_STATUS_AHRS)
-_CONTROLS = (_F.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-             | _F.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-             | _F.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-             | _F.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
-_MOTORS = _F.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-_FENCE = _F.MAV_SYS_STATUS_GEOFENCE
-
-_GAIN_PREFIX = {Mode.TRAJECTORY_TRACKING: "TT", Mode.PATH_FOLLOWING: "PF",
-                Mode.PATH_TRACKING: "PT", Mode.COORDINATED: "CO"}
-
-
-class FailsafeAction(Enum):
-    """``FS_GCS_ACTION`` values."""
-
-    WARN = 0
-    HOLD = 1
-    ABORT = 2
-
-
-class Failsafe(IntFlag):
-    """Latched failsafe conditions (NAMED_VALUE_INT ``FAILSAFE``)."""
-
-    GCS_LOST = 1
-    GEOFENCE = 2
-    THRUST_SATURATION = 4
-    FAULT = 8
-
-
-# --------------------------------------------------------------------------------------
-# Mission items -> path
-# --------------------------------------------------------------------------------------
-class PlanKind(Enum):
-    NONE = "none"
-    FILE = "file"
-    WAYPOINTS = "waypoints"
-    LOITER = "loiter"
-
-
-@dataclass(frozen=True)
-class PathPlan:
-    """What the vehicle follows.
-
-    Attributes
-    ----------
-    kind : PlanKind
-    path : Path or None
-        The baseline path (formation offsets are applied on top).
-    knots : tuple of float
-        Path parameter of each waypoint (WAYPOINTS).
-    wp_seqs : tuple of int
-        Mission item sequence number of each waypoint.
-    tau_end : float
-        Path parameter where the mission is complete (``inf``: never).
-    speeds : tuple of (int, float)
-        ``(waypoint index, speed m/s)``: DO_CHANGE_SPEED taking effect when that
-        waypoint is reached (index -1: from the start).
-    tau_per_speed : float
-        Schedule rate per m/s of speed (path parameter per metre): 1 for chord-length
-        waypoint paths, ``1/R`` for a circle; for a file path, the file's
-        ``tau_dot / speed``.
-    schedule_tau0 : float
-        Where the TT schedule starts.
-    target_tau0 : float or None
-        Where the law's virtual target starts (``autopilot.loop.Task.tau0``; None: the
-        law places it, e.g. at the point of the path nearest to the vehicle).
-    item_seq : int
-        The current item for MISSION_CURRENT when there are no waypoints (a loiter).
-    total_items : int
-        Number of mission items (0 for a file path).
-    length_m : float
-        Approximate path length (reporting).
-    """
-
-    kind: PlanKind = PlanKind.NONE
-    path: Path | None = None
-    knots: tuple[float, ...] = ()
-    wp_seqs: tuple[int, ...] = ()
-    tau_end: float = math.inf
-    speeds: tuple[tuple[int, float], ...] = ()
-    tau_per_speed: float = 1.0
-    schedule_tau0: float = 0.0
-    target_tau0: float | None = None
-    item_seq: int = 0
-    total_items: int = 0
-    length_m: float = math.inf
-
-    @property
-    def initial_speed(self) -> float | None:
-        for idx, v in self.speeds:
-            if idx < 0:
-                return v
-        return None
-
-
-def _item_xy(it: MissionItem, geo: LocalGeo) -> tuple[tuple[float, float] | None, int, str]:
-    """Local NED (m) of a positional item, or (None, MAV_MISSION_RESULT, reason)."""
-    if it.frame in GLOBAL_FRAMES:
-        lat, lon = it.x * 1e-7, it.y * 1e-7
-        if not abs(lat) <= 90.0:
-            return None, _F.MAV_MISSION_INVALID_PARAM5_X, \
-                f"item {it.seq}: latitude {lat:g} deg out of [-90, 90]"
-        if not abs(lon) <= 180.0:
-            return None, _F.MAV_MISSION_INVALID_PARAM6_Y, \
-                f"item {it.seq}: longitude {lon:g} deg out of [-180, 180]"
-        return geo.to_local(lat, lon), _F.MAV_MISSION_ACCEPTED, ""
-    if it.frame == _F.MAV_FRAME_LOCAL_NED:
-        return (it.x * 1e-4, it.y * 1e-4), _F.MAV_MISSION_ACCEPTED, ""
-    return None, _F.MAV_MISSION_UNSUPPORTED_FRAME, \
-        (f"item {it.seq}: frame {it.frame} not supported (global frames or "
-         f"MAV_FRAME_LOCAL_NED)")
-
-
-def build_plan(items: Sequence[MissionItem], geo: LocalGeo, *,
-               vehicle_xy: tuple[float, float] = (0.0, 0.0),
-               fence_radius_m: float | None = None
-               ) -> tuple[PathPlan | None, int, str, bool]:
-    """Turn uploaded items into a :class:`PathPlan`.
-
-    Returns
-    -------
-    plan : PathPlan or None
-        None for an empty upload (clear) or when refused.
-    result : int
-        MAV_MISSION_RESULT.
-    reason : str
-        Why it was refused ("" when accepted).
-    non_finite : bool
-        Whether the refusal is a non-finite field (counted as bad input).
-    """
-    if not items:
-        return None, _F.MAV_MISSION_ACCEPTED, "", False
-    points: list[tuple[float, float]] = []
-    seqs: list[int] = []
-    speeds: list[tuple[int, float]] = []
-    loiter = None
-    for it in items:
-        cmd = it.command
-        if cmd == _F.MAV_CMD_NAV_WAYPOINT:
-            xy, res, why = _item_xy(it, geo)
-            if xy is None:
-                return None, res, why, False
-            points.append(xy)
-            seqs.append(it.seq)
-        elif cmd == _F.MAV_CMD_NAV_LOITER_TURNS:
-            xy, res, why = _item_xy(it, geo)
-            if xy is None:
-                return None, res, why, False
-            if not (math.isfinite(it.param1) and it.param1 >= 0.0):
-                return None, _F.MAV_MISSION_INVALID_PARAM1, \
-                    f"item {it.seq}: loiter turns {it.param1!r}: expected a finite number >= 0", \
-                    not math.isfinite(it.param1)
-            if not (math.isfinite(it.param3) and abs(it.param3) >= MIN_LOITER_RADIUS_M):
-                return None, _F.MAV_MISSION_INVALID_PARAM3, \
-                    (f"item {it.seq}: loiter radius {it.param3!r} m: expected a finite "
-                     f"|radius| >= {MIN_LOITER_RADIUS_M:g} m"), not math.isfinite(it.param3)
-            if loiter is not None:
-                return None, _F.MAV_MISSION_UNSUPPORTED, \
-                    f"item {it.seq}: only one NAV_LOITER_TURNS per mission", False
-            loiter = (xy, it.param1, it.param3, it.seq)
-        elif cmd == _F.MAV_CMD_DO_CHANGE_SPEED:
-            v = it.param2
-            if v in (-1.0, -2.0):
-                continue
-            if not (math.isfinite(v) and 0.0 < v <= MAX_SPEED_M_S):
-                return None, _F.MAV_MISSION_INVALID_PARAM2, \
-                    (f"item {it.seq}: speed {v!r} m/s: expected a value in "
-                     f"(0, {MAX_SPEED_M_S:g}]"), not math.isfinite(v)
-            speeds.append((len(points) - 1, float(v)))
-        else:
-            name = _F.enums["MAV_CMD"][cmd].name if cmd in _F.enums["MAV_CMD"] else str(cmd)
-            return None, _F.MAV_MISSION_UNSUPPORTED, \
-                (f"item {it.seq}: {name} not supported (NAV_WAYPOINT, NAV_LOITER_TURNS, "
-                 "DO_CHANGE_SPEED)"), False
-    fence = fence_radius_m if fence_radius_m is not None else math.inf
-    if loiter is not None:
-        if points:
-            return None, _F.MAV_MISSION_UNSUPPORTED, \
-                "a mission is either waypoints or one NAV_LOITER_TURNS, not both", False
-        (cx, cy), turns, radius, seq = loiter
-        R = abs(radius)
-        if math.hypot(cx, cy) + R > fence:
-            return None, _F.MAV_MISSION_DENIED, \
-                (f"item {seq}: the loiter circle reaches {math.hypot(cx, cy) + R:.1f} m from "
-                 f"home, beyond FENCE_RADIUS {fence:g} m"), False
-        phase = math.atan2(vehicle_xy[1] - cy, vehicle_xy[0] - cx)
-        path = Circle(center_m=(cx, cy), radius_m=R, phase_rad=phase,
-                      direction=1 if radius > 0 else -1)
-        tau_end = 2.0 * math.pi * turns if turns > 0 else math.inf
-        return PathPlan(PlanKind.LOITER, path, (), (), tau_end,
-                        tuple((-1, v) for _, v in speeds), 1.0 / R, 0.0, None, seq,
-                        len(items), R * tau_end), _F.MAV_MISSION_ACCEPTED, "", False
-    if len(points) < 2:
-        return None, _F.MAV_MISSION_INVALID, \
-            f"a waypoint path needs at least 2 NAV_WAYPOINT items, got {len(points)}", False
-    for (x, y), seq in zip(points, seqs):
-        if math.hypot(x, y) > fence:
-            return None, _F.MAV_MISSION_DENIED, \
-                (f"item {seq}: waypoint {math.hypot(x, y):.1f} m from home, beyond "
-                 f"FENCE_RADIUS {fence:g} m"), False
-    try:
-        path = WaypointPath(points)
-    except ValueError as exc:
-        return None, _F.MAV_MISSION_INVALID, str(exc), False
-    knots = tuple(float(k) for k in path.knots)
-    return PathPlan(PlanKind.WAYPOINTS, path, knots, tuple(seqs), knots[-1], tuple(speeds),
-                    1.0, 0.0, None, seqs[0], len(items), knots[-1]), \
-        _F.MAV_MISSION_ACCEPTED, "", False
-
-
-# --------------------------------------------------------------------------------------
-# Gains as parameters
-# --------------------------------------------------------------------------------------
-_ABBREV = (("TRANSITION", "TRN"), ("WIDTH", "W"), ("FLOOR", "FLR"), ("COURSE", "CRS"),
-           ("LOOKAHEAD", "LA"), ("_M_S", ""), ("_RAD_S", ""), ("_M", ""))
-
-
-def gain_param_name(mode: Mode, field_name: str) -> str:
-    """``<TT|PF|PT|CO>_<FIELD>`` in upper case, shortened to 16 characters."""
-    name = f"{_GAIN_PREFIX[mode]}_{field_name.upper()}"
-    for long, short in _ABBREV:
-        if len(name) <= 16:
-            break
-        name = name.replace(long, short)
-    return name[:16]
-
-
-def _attribute_docs(cls: type) -> dict[str, str]:
-    """``field -> description`` from a numpydoc ``Attributes`` (or ``Parameters``) section."""
-    doc = cls.__doc__ or ""
-    m = re.search(r"\n\s*(?:Attributes|Parameters)\n\s*-+\n(.*?)(\n\s*\n\s*[A-Z][a-z]+\n\s*-+|\Z)",
-                  doc, re.S)
-    if not m:
-        return {}
-    out: dict[str, str] = {}
-    names: list[str] = []
-    lines: list[str] = []
-    for line in m.group(1).splitlines():
-        head = re.match(r"^\s{0,4}([A-Za-z_][\w, ]*?)\s*:\s*\S", line)
-        if head and not line.startswith(" " * 8):
-            for n in names:
-                out[n] = " ".join(lines)
-            names = [s.strip() for s in head.group(1).split(",")]
-            lines = []
-        elif line.strip():
-            lines.append(line.strip())
-    for n in names:
-        out[n] = " ".join(lines)
-    return out
-
-
-def _unit_of(field_name: str) -> str:
-    for suffix, unit in (("_m_s", "m/s"), ("_rad_s", "rad/s"), ("_rad", "rad"), ("_m", "m"),
-                         ("_s", "s")):
-        if field_name.endswith(suffix):
-            return unit
-    return ""
-
-
-@dataclass(frozen=True)
-class _GainParam:
-    mode: Mode
-    field: str
-    enum: type | None
 
 
 # --------------------------------------------------------------------------------------
@@ -528,7 +222,6 @@ class Sitl:
         self.vehicle = setup.rig.vehicle
         self.link = setup.link
         self.dt = float(setup.control_dt_s)
-        self._clock = clock
         self.unix0_us = int(unix_time() * 1e6)
         self.k = 0
         self.t = 0.0
@@ -546,15 +239,9 @@ class Sitl:
         self.cur_wp = 0
         self.mission_started = False
         self.mission_complete = False
-        self.flags = Failsafe(0)
-        self.gcs_seen = False
-        self.gcs_last_t = 0.0
-        self.sat_since: float | None = None
-        self.unsat_since: float | None = None
-        self.overruns = 0
-        self.load_permille = 0
-        self.paced_steps = 0      # control periods run by the paced loop (K > 0)
-        self.late_steps = 0       # ... that started more than one period after schedule
+        self.failsafe = FailsafeMonitor()
+        self.pacer = Pacer(settings.speedup, self.dt, settings.pace_quantum_s,
+                           settings.max_lag_s, clock)
         self._stop = threading.Event()
         self._last_meas: VehicleState | None = None
         self.geo = LocalGeo(*settings.home_deg)
@@ -599,46 +286,17 @@ class Sitl:
             ParamSpec("HOLD_K_PSI", R, h.k_psi, 0.0, 100.0, "1/s^2", "HOLD heading gain"),
             ParamSpec("HOLD_K_R", R, h.k_r, 0.0, 100.0, "1/s", "HOLD yaw-rate damping gain"),
         ]
-        self._gain_params: dict[str, _GainParam] = {}
-        for mode in sorted(self.controllers, key=lambda m: m.value):
-            ctrl = self.controllers[mode]
-            gains = getattr(ctrl, "gains", None)
-            if mode not in _GAIN_PREFIX or gains is None or not dataclasses.is_dataclass(gains):
-                continue
-            docs = _attribute_docs(type(gains))
-            fixed = self.setup.fixed_gains.get(mode, frozenset())
-            for f in dataclasses.fields(gains):
-                if f.name in fixed:
-                    continue
-                value = getattr(gains, f.name)
-                name = gain_param_name(mode, f.name)
-                if name in self._gain_params or any(s.name == name for s in specs):
-                    continue
-                desc = docs.get(f.name, "")
-                law = f"{type(ctrl).__name__} gain {f.name}"
-                if isinstance(value, Enum):
-                    members = list(type(value))
-                    specs.append(ParamSpec(name, I, members.index(value), 0, len(members) - 1,
-                                           "enum", f"{law}: {desc}".rstrip(": "),
-                                           tuple(m.name.lower() for m in members)))
-                    self._gain_params[name] = _GainParam(mode, f.name, type(value))
-                elif isinstance(value, float) and not isinstance(value, bool) \
-                        and math.isfinite(value):
-                    specs.append(ParamSpec(name, R, value, -1.0e6, 1.0e6, _unit_of(f.name),
-                                           f"{law}: {desc}".rstrip(": "),
-                                           range_doc="law-checked"))
-                    self._gain_params[name] = _GainParam(mode, f.name, None)
-        return specs
+        gains, by_name = gain_specs(self.controllers, self.setup.fixed_gains,
+                                    {sp.name for sp in specs})
+        self._gain_params: dict[str, GainParam] = by_name
+        return specs + gains
 
     def _apply_param(self, name: str, value: float) -> str | None:
         gp = self._gain_params.get(name)
         if gp is not None:
-            ctrl = self.controllers[gp.mode]
-            v: Any = list(gp.enum)[int(value)] if gp.enum is not None else float(value)
-            try:
-                new = replace(ctrl, gains=replace(ctrl.gains, **{gp.field: v}))
-            except (ValueError, TypeError) as exc:
-                return f"refused by {type(ctrl).__name__}: {exc}"
+            new, why = set_gain(self.controllers[gp.mode], gp, value)
+            if new is None:
+                return why
             self.controllers[gp.mode] = new
             self._refresh_task()
             return None
@@ -755,7 +413,7 @@ class Sitl:
             why = self._select(mode, "GCS")
             if why:
                 return CommandReply(_F.MAV_RESULT_DENIED, f"Mode {mode.name} refused: {why}")
-            self.flags &= ~Failsafe.FAULT
+            self.failsafe.clear_fault()
             return CommandReply(_F.MAV_RESULT_ACCEPTED)
         if cmd == _F.MAV_CMD_MISSION_START:
             return self._mission_start(p[0])
@@ -788,7 +446,7 @@ class Sitl:
             ok, why = self.vehicle.task.can_enter(self.mode)
             if not ok:
                 return CommandReply(_F.MAV_RESULT_DENIED, f"Arming denied: {why}")
-        if Failsafe.GEOFENCE in self.flags and not force:
+        if Failsafe.GEOFENCE in self.failsafe.flags and not force:
             return CommandReply(_F.MAV_RESULT_DENIED,
                                 "Arming denied: outside the geofence (force with 21196)")
         try:
@@ -930,106 +588,41 @@ class Sitl:
     def on_heartbeat(self, sysid: int, compid: int, mav_type: int) -> None:
         if mav_type != _F.MAV_TYPE_GCS:
             return
-        self.gcs_seen = True
-        self.gcs_last_t = self.t
-        if Failsafe.GCS_LOST in self.flags:
-            self.flags &= ~Failsafe.GCS_LOST
-            self.endpoint.statustext(_F.MAV_SEVERITY_NOTICE,
-                                     f"GCS heartbeat regained at t={self.t:.3f} s: "
-                                     "failsafe cleared")
+        ev = self.failsafe.gcs_heard(self.t)
+        if ev is not None:
+            self._failsafe_event(ev)
 
     # -------------------------------------------------------------- failsafes -----------
-    def _check_gcs(self) -> None:
-        if not self.gcs_seen or Failsafe.GCS_LOST in self.flags \
-                or not self.params.get("FS_GCS_ENABLE"):
-            return
-        timeout = self.params.get("FS_GCS_TIMEOUT")
-        if self.t - self.gcs_last_t <= timeout:
-            return
-        self.flags |= Failsafe.GCS_LOST
-        action = FailsafeAction(int(self.params.get("FS_GCS_ACTION")))
-        applied = action.name.lower()
-        if action is FailsafeAction.HOLD and self.armed and self.mode not in (Mode.HOLD,
-                                                                               Mode.ABORT):
-            self._select(Mode.HOLD, "GCS failsafe")
-        elif action is FailsafeAction.ABORT and self.armed and self.mode is not Mode.ABORT:
-            self._select(Mode.ABORT, "GCS failsafe")
-        elif action is not FailsafeAction.WARN:
-            applied = f"{applied} (not applied: {'disarmed' if not self.armed else 'already'})"
-        self.endpoint.statustext(
-            _F.MAV_SEVERITY_CRITICAL,
-            f"Failsafe GCS_LOST: last GCS heartbeat t={self.gcs_last_t:.3f} s, timeout "
-            f"{timeout:g} s, fired t={self.t:.3f} s; action {applied}")
+    @property
+    def flags(self) -> Failsafe:
+        """The latched failsafes (:attr:`autopilot.failsafe.FailsafeMonitor.flags`)."""
+        return self.failsafe.flags
 
-    def _check_fence(self, meas: VehicleState) -> None:
-        if not self.params.get("FENCE_ENABLE"):
-            if Failsafe.GEOFENCE in self.flags:
-                self.flags &= ~Failsafe.GEOFENCE
-            return
-        radius = self.params.get("FENCE_RADIUS")
-        d = math.hypot(meas.x, meas.y)
-        if Failsafe.GEOFENCE in self.flags:
-            if d <= radius:
-                self.flags &= ~Failsafe.GEOFENCE
-                self.endpoint.statustext(_F.MAV_SEVERITY_NOTICE,
-                                         f"Back inside the geofence ({d:.1f} m <= {radius:g} m)")
-            return
-        if d > radius:
-            self.flags |= Failsafe.GEOFENCE
-            act = "ABORT" if self.armed else "none (disarmed)"
-            if self.armed and self.mode is not Mode.ABORT:
-                self._select(Mode.ABORT, "geofence")
-            self.endpoint.statustext(_F.MAV_SEVERITY_CRITICAL,
-                                     f"Failsafe GEOFENCE: {d:.1f} m from home > FENCE_RADIUS "
-                                     f"{radius:g} m at t={self.t:.3f} s; action {act}")
-
-    def _check_saturation(self) -> None:
-        a = self.vehicle.allocation
-        if a is None or not self.params.get("FS_SAT_ENABLE"):
-            self.sat_since = None
-            return
-        saturated = self.armed and any(a.at_limit)
-        if saturated:
-            self.unsat_since = None
-            if self.sat_since is None:
-                self.sat_since = self.t
-            limit = self.params.get("FS_SAT_TIME")
-            if Failsafe.THRUST_SATURATION not in self.flags and self.t - self.sat_since >= limit - 1e-9:
-                self.flags |= Failsafe.THRUST_SATURATION
-                dofs = ", ".join(sorted(d.name for d in a.saturated)) or "none cut"
-                names = getattr(self.vehicle.table, "names", ())
-                which = ", ".join(n for n, lim in zip(names, a.at_limit) if lim)
-                self.endpoint.statustext(
-                    _F.MAV_SEVERITY_WARNING,
-                    f"Failsafe THRUST_SATURATION: {which} at limit for {self.t - self.sat_since:.2f} s "
-                    f"(since t={self.sat_since:.3f} s; DOFs cut: {dofs})")
-        else:
-            self.sat_since = None
-            if Failsafe.THRUST_SATURATION in self.flags:
-                if self.unsat_since is None:
-                    self.unsat_since = self.t
-                elif self.t - self.unsat_since >= SATURATION_CLEAR_S:
-                    self.flags &= ~Failsafe.THRUST_SATURATION
-                    self.unsat_since = None
-                    self.endpoint.statustext(_F.MAV_SEVERITY_NOTICE,
-                                             "Thruster saturation cleared")
+    def _failsafe_event(self, ev: FailsafeEvent) -> None:
+        """Apply a failsafe event: select the mode it asks for, then report it."""
+        if ev.mode is not None:
+            self._select(ev.mode, ev.why)
+        self.endpoint.statustext(ev.severity, ev.text)
 
     def _fault(self, what: str) -> None:
-        first = Failsafe.FAULT not in self.flags
-        self.flags |= Failsafe.FAULT
+        ev = self.failsafe.fault(self.t, what)
         self.mode = Mode.ABORT
         self.vehicle.abort()
-        if first:
-            self.endpoint.statustext(_F.MAV_SEVERITY_CRITICAL,
-                                     f"Failsafe FAULT at t={self.t:.3f} s: {what}; ABORT")
+        if ev is not None:
+            self._failsafe_event(ev)
 
     # -------------------------------------------------------------- the loop ------------
     def step(self) -> None:
         """One control period at ``self.t``: control, telemetry, physics; t += dt."""
         rig, t, dt = self.rig, self.t, self.dt
+        fs, params = self.failsafe, self.params
         meas = self._measure()
-        self._check_fence(meas)
-        self._check_gcs()
+        ev = fs.check_fence(t, meas, self.armed, self.mode, params)
+        if ev is not None:
+            self._failsafe_event(ev)
+        ev = fs.check_gcs(t, self.armed, self.mode, params)
+        if ev is not None:
+            self._failsafe_event(ev)
         try:
             out = self._control(t, dt)
             if not finite_command(out, self.vehicle.kinematic):
@@ -1043,7 +636,10 @@ class Sitl:
             except Exception:
                 pass
         self._track_mission()
-        self._check_saturation()
+        vehicle = self.vehicle
+        ev = fs.check_saturation(t, self.armed, vehicle.allocation, vehicle.table, params)
+        if ev is not None:
+            self._failsafe_event(ev)
         self.endpoint.send_due(t)
         try:
             rig.advance(dt)
@@ -1095,31 +691,19 @@ class Sitl:
         control period (``dt / K`` of wall time) after its scheduled wall instant
         (``late_steps``); both go out as NAMED_VALUE_INT ``STEPS`` and ``LATE_STEPS``.
         """
-        K = self.settings.speedup
-        clock = self._clock
+        pacer = self.pacer
+        paced = self.settings.speedup > 0
         dur = self.settings.duration_s
-        max_lag = self.settings.max_lag_s
         ep = self.endpoint
-        wall0 = clock()
-        wake = wall0
-        win_start, win_idle = wall0, 0.0
+        pacer.start()
         done = False
         with ep:
             while not done and not self._stop.is_set():
-                if K > 0:
-                    quantum = max(self.settings.pace_quantum_s, self.dt / K)
-                    horizon = (wake + quantum - wall0) * K
-                else:
-                    quantum, horizon = 0.0, self.t + 10 * self.dt
-                n = 0
+                horizon = pacer.horizon(self.t)
                 while True:
-                    if K > 0:
-                        # late: started more than one control period after its instant
-                        self.paced_steps += 1
-                        if clock() - (wall0 + self.t / K) > self.dt / K:
-                            self.late_steps += 1
+                    if paced:
+                        pacer.count(self.t)
                     self.step()
-                    n += 1
                     if dur is not None and self.t >= dur - 1e-9:
                         done = True
                         break
@@ -1128,21 +712,7 @@ class Sitl:
                     ep.poll_input(4)
                 if done:
                     break
-                if K > 0:
-                    wake += quantum
-                    now = clock()
-                    if now - wake > max_lag:
-                        self.overruns += 1
-                        wall0 += now - wake
-                        wake = now
-                    win_idle += ep.service(wake)
-                else:
-                    ep.service(clock())
-                now = clock()
-                if now - win_start >= 1.0:
-                    busy = max(0.0, (now - win_start) - win_idle)
-                    self.load_permille = int(min(1000.0, 1000.0 * busy / (now - win_start)))
-                    win_start, win_idle = now, 0.0
+                pacer.wait(ep.service)
             ep.statustext(_F.MAV_SEVERITY_NOTICE,
                           f"Vehicle {self.settings.sysid} shutting down at t={self.t:.3f} s")
         return 0
@@ -1150,195 +720,24 @@ class Sitl:
     # -------------------------------------------------------------- telemetry -----------
     def snapshot(self, need_nav: bool = True) -> VehicleSnapshot:
         """The vehicle now (``need_nav = False`` skips the path geometry of
-        NAV_CONTROLLER_OUTPUT)."""
-        vehicle = self.vehicle
-        m = self._measure()
-        try:
-            vn, ve = self.rig.world.ground_velocity_ned()
-        except Exception:
-            vn = ve = 0.0
-        ls_mode = vehicle.mode
-        c = vehicle.last if (self.armed and ls_mode in PATH_MODES) else None
-        nav = None
-        path_param = side_slip = coord = math.nan
-        side_slip = m.beta
-        path = vehicle.active_path
-        if c is not None and path is not None:
-            path_param = c.path_param
-            coord = c.path_param_ref - c.path_param
-        if need_nav and c is not None and path is not None:
-            try:
-                pt = path.point(c.path_param)
-                xf, yf, psf = float(pt.x), float(pt.y), float(pt.psi)
-            except Exception:
-                xf, yf, psf = m.x, m.y, m.psi
-            plan = self.plan
-            if self.cur_wp < len(plan.knots):
-                wp_dist = max(0.0, plan.knots[self.cur_wp] - c.path_param)
-            elif math.isfinite(plan.tau_end):
-                wp_dist = max(0.0, (plan.tau_end - c.path_param) / plan.tau_per_speed)
-            else:
-                wp_dist = 0.0
-            nav = NavOutput(c.ye, psf, math.atan2(yf - m.y, xf - m.x), wp_dist,
-                            c.u_cmd - m.u)
-        pwm: tuple[int, ...] = ()
-        table = vehicle.table
-        if table is not None:
-            a = vehicle.allocation
-            cmds = a.command_n if (a is not None and self.armed) else (0.0,) * table.n
-            pwm = tuple(thrust_to_pwm(cv, -th.max_reverse_n, th.max_forward_n)
-                        for cv, th in zip(cmds, table.thrusters))
-        plan = self.plan
-        if plan.kind is PlanKind.WAYPOINTS:
-            seq = plan.wp_seqs[min(self.cur_wp, len(plan.wp_seqs) - 1)]
-        else:
-            seq = plan.item_seq
-        in_mission = self.armed and ls_mode in PATH_MODES
-        if plan.path is None:
-            mstate = _F.MISSION_STATE_NO_MISSION
-        elif self.mission_complete:
-            mstate = _F.MISSION_STATE_COMPLETE
-        elif in_mission:
-            mstate = _F.MISSION_STATE_ACTIVE
-        elif self.mission_started:
-            mstate = _F.MISSION_STATE_PAUSED
-        else:
-            mstate = _F.MISSION_STATE_NOT_STARTED
-        if self.mode is Mode.ABORT:
-            state = _F.MAV_STATE_EMERGENCY
-        elif self.flags:
-            state = _F.MAV_STATE_CRITICAL
-        elif self.armed:
-            state = _F.MAV_STATE_ACTIVE
-        else:
-            state = _F.MAV_STATE_STANDBY
-        present = _SENSORS | _CONTROLS | _FENCE | (_MOTORS if table is not None else 0)
-        enabled = _SENSORS | (_CONTROLS | (_MOTORS if table is not None else 0)
-                              if self.armed else 0)
-        if self.params.get("FENCE_ENABLE"):
-            enabled |= _FENCE
-        health = present
-        if Failsafe.THRUST_SATURATION in self.flags:
-            health &= ~_MOTORS
-        if Failsafe.GEOFENCE in self.flags:
-            health &= ~_FENCE
-        if Failsafe.FAULT in self.flags:
-            health &= ~_CONTROLS
-        cnt = self.endpoint.counters
-        return VehicleSnapshot(
-            time_s=self.t, unix_time_us=self.unix0_us + int(self.t * 1e6),
-            custom_mode=self.mode.value, mode_flags=MODE_FLAGS[self.mode], armed=self.armed,
-            system_state=state, x_m=m.x, y_m=m.y, psi_rad=m.psi, u_m_s=m.u, v_m_s=m.v,
-            r_rad_s=m.r, vn_m_s=vn, ve_m_s=ve, nav=nav, path_param=path_param,
-            side_slip_rad=side_slip, coord_error=coord, servo_pwm=pwm, mission_seq=seq,
-            mission_total=plan.total_items, mission_state=mstate,
-            mission_mode=1 if in_mission else (2 if plan.path is not None else 0),
-            sensors_present=present, sensors_enabled=enabled, sensors_health=health,
-            load_permille=self.load_permille, errors_comm=cnt.errors_comm,
-            errors_count=cnt.errors_count(), failsafe_flags=int(self.flags),
-            paced_steps=self.paced_steps, late_steps=self.late_steps)
-
-
-# --------------------------------------------------------------------------------------
-# Launching a SITL process (tests, benchmarks, launchers)
-# --------------------------------------------------------------------------------------
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    """A UDP port that was free a moment ago (bind to port 0, read it, release it)."""
-    import socket
-
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
-
-
-class SitlProcess:
-    """``python -m vehicle_sim`` as a child process (a context manager).
-
-    The process is started on ``__enter__`` (listening on ``udpin:127.0.0.1:port``, a free
-    port unless given) and is always gone after ``__exit__``: SIGTERM, then SIGKILL after
-    ``grace_s``. Its stderr goes to a temporary file (:attr:`stderr_text`).
-
-    Parameters
-    ----------
-    vehicle_id : int
-    extra_args : sequence of str
-        More ``auv-sitl`` arguments (``--mission``, ``--gcs``, ...).
-    speedup : float
-    port : int, optional
-    """
-
-    def __init__(self, vehicle_id: int, *extra_args: str, speedup: float = 1.0,
-                 port: int | None = None, grace_s: float = 5.0, cwd: str | None = None) -> None:
-        self.vehicle_id = vehicle_id
-        self.port = port or free_udp_port()
-        self.args = ["--id", str(vehicle_id), "--mavlink", f"udpin:127.0.0.1:{self.port}",
-                     "--speedup", repr(float(speedup)), *extra_args]
-        self.grace_s = grace_s
-        self.cwd = cwd
-        self.proc = None
-        self._err = None
-        self.started_at = None
+        NAV_CONTROLLER_OUTPUT); :func:`vehicle_sim.telemetry.snapshot`."""
+        return telemetry.snapshot(self, self._measure(), need_nav)
 
     @property
-    def addr(self) -> tuple[str, int]:
-        return ("127.0.0.1", self.port)
-
-    def start(self) -> "SitlProcess":
-        import os
-        import subprocess
-        import sys
-        import tempfile
-
-        self._err = tempfile.TemporaryFile()
-        env = dict(os.environ)
-        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        self.started_at = time.monotonic()
-        self.proc = subprocess.Popen([sys.executable, "-m", "vehicle_sim", *self.args],
-                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=self._err, cwd=self.cwd or root, env=env)
-        return self
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def stop(self, sig: int = signal.SIGTERM, timeout: float | None = None) -> int:
-        """Signal the process and wait for it; SIGKILL after the grace period. Returns its
-        exit status (negative: killed by that signal)."""
-        import subprocess
-
-        p = self.proc
-        if p is None:
-            return 0
-        if p.poll() is None:
-            try:
-                p.send_signal(sig)
-            except ProcessLookupError:
-                pass
-            try:
-                p.wait(self.grace_s if timeout is None else timeout)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        return p.returncode
+    def paced_steps(self) -> int:
+        """Control periods run by the paced loop (:class:`vehicle_sim.pacing.Pacer`)."""
+        return self.pacer.paced_steps
 
     @property
-    def stderr_text(self) -> str:
-        if self._err is None:
-            return ""
-        self._err.seek(0)
-        return self._err.read().decode("utf-8", "replace")
+    def late_steps(self) -> int:
+        """Paced periods that started more than one period after their instant."""
+        return self.pacer.late_steps
 
-    def __enter__(self) -> "SitlProcess":
-        return self.start()
+    @property
+    def overruns(self) -> int:
+        """Times the paced loop re-anchored its schedule."""
+        return self.pacer.overruns
 
-    def __exit__(self, *exc) -> None:
-        try:
-            self.stop()
-        finally:
-            if self.proc is not None and self.proc.poll() is None:  # pragma: no cover
-                self.proc.kill()
-                self.proc.wait()
+    @property
+    def load_permille(self) -> int:
+        return self.pacer.load_permille
