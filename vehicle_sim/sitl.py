@@ -602,7 +602,7 @@ class Sitl:
         """Apply a failsafe event: select the mode it asks for, then report it."""
         if ev.mode is not None:
             self._select(ev.mode, ev.why)
-        self.endpoint.statustext(ev.severity, ev.text)
+        self.endpoint.statustext(int(ev.severity), ev.text)
 
     def _fault(self, what: str) -> None:
         ev = self.failsafe.fault(self.t, what)
