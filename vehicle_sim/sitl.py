@@ -690,6 +690,7 @@ class Sitl:
         is counted (``paced_steps``), and so is every period that started more than one
         control period (``dt / K`` of wall time) after its scheduled wall instant
         (``late_steps``); both go out as NAMED_VALUE_INT ``STEPS`` and ``LATE_STEPS``.
+        The schedule is :class:`vehicle_sim.pacing.Pacer`'s.
         """
         pacer = self.pacer
         paced = self.settings.speedup > 0
