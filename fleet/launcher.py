@@ -41,6 +41,7 @@ from typing import Callable, Iterable, Sequence
 
 from comms.zenoh_transport import CoordTransport
 from vehicle_sim.fleet_link import fleet_key
+from vehicle_sim.process import free_tcp_port, free_udp_port
 
 __all__ = [
     "LaunchError",
@@ -87,25 +88,6 @@ def port_free(port: int, host: str = "127.0.0.1", kind: int = socket.SOCK_DGRAM)
         return False
     finally:
         s.close()
-
-
-def _free_port(kind: int, host: str = "127.0.0.1") -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    try:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
-
-
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    """A UDP port that was free a moment ago."""
-    return _free_port(socket.SOCK_DGRAM, host)
-
-
-def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that was free a moment ago (zenoh endpoints)."""
-    return _free_port(socket.SOCK_STREAM, host)
 
 
 #: what a coordinated vehicle listens on for zenoh: port 0, the kernel's choice at bind

@@ -87,7 +87,8 @@ from comms.coordination import CoordRecord
 from comms.gcs import GcsError, GroundStation, LinkState, Timing, UnreachableError
 from comms.mavlink_codec import pwm_to_thrust
 from vehicle_sim.mission import PlantKind
-from vehicle_sim.sitl import MAX_SPEED_M_S, gain_param_name
+from vehicle_sim.gain_params import gain_param_name
+from vehicle_sim.mission_plan import MAX_SPEED_M_S
 
 from .fleet_status import format_status, status_rows
 from .ground_errors import GroundErrors

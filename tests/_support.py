@@ -137,7 +137,7 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
 # Ground stations
 # --------------------------------------------------------------------------------------
 def sitl_gcs(vehicle) -> Iterator:
-    """A comms.gcs session with ``vehicle`` (a started vehicle_sim.sitl.SitlProcess),
+    """A comms.gcs session with ``vehicle`` (a started vehicle_sim.process.SitlProcess),
     once it has heard a HEARTBEAT; disarms it afterwards. The body of a fixture:
     ``yield from sitl_gcs(vehicle)``."""
 
