@@ -7,6 +7,7 @@ import re
 
 import pytest
 
+from autopilot.auv_pt import AUVPathTracking, AUVPTGains
 from autopilot.loop import Mode
 from autopilot.transition import Actuation
 from vehicle_sim import mission as M
@@ -450,3 +451,30 @@ def test_mismatch_factors_merge_vehicle_over_defaults(tmp_path):
     assert err.key == "vehicle[0].mismatch.X_uu" and "> 0" in str(err)
     err = error_of(tmp_path, BASE + "mismatch = { X_uuu = 1.1 }\n")
     assert err.key == "vehicle[0].mismatch.X_uuu" and "did you mean 'X_uu'?" in str(err)
+
+
+def test_a_channel_key_is_reported_once_with_its_own_message(tmp_path):
+    # before the split, LinkConfig's try also caught the key's own MissionError and wrapped
+    # it again: "m.toml: channel: m.toml: channel.delay_s = ..."
+    err = error_of(tmp_path, COORD + '[formation]\nlaw = "decentralized-pf"\n[graph]\n'
+                   'topology = "line"\n[channel]\ndelay_s = "bogus"\n')
+    assert err.key == "channel.delay_s"
+    assert str(err) == (f"{err.file}: channel.delay_s = \"bogus\": wrong type (string); "
+                        "expected a number >= 0 (s)")
+
+
+def test_a_rotation_point_that_is_not_an_array_is_a_mission_error(tmp_path):
+    # before the split, a number in rotation_rad raised TypeError (len of a float)
+    err = error_of(tmp_path, COORD + '[formation]\nlaw = "decentralized-pf"\n'
+                   'rotation_rad = [1.0]\n[graph]\ntopology = "line"\n')
+    assert err.key == "formation.rotation_rad[0]"
+    assert str(err) == (f"{err.file}: formation.rotation_rad[0] = 1.0: not a point; "
+                        "expected an array of [t_s, rad] points")
+
+
+def test_law_registry_holds_the_classes_and_their_names():
+    info = M.LAWS[M.ControllerKind.AUV_TT]
+    assert (info.law_cls, info.gains_type) == (AUVPathTracking, AUVPTGains)
+    assert (info.module, info.cls, info.gains_cls) == ("autopilot.auv_pt", "AUVPathTracking",
+                                                       "AUVPTGains")
+    assert M._law_classes(M.ControllerKind.AUV_TT) == (AUVPathTracking, AUVPTGains)
