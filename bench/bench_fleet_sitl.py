@@ -55,7 +55,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+if not os.environ.get("PYTHONPATH"):     # PYTHONPATH=<tree>: measure that tree's code
+    sys.path.insert(0, str(ROOT))
 
 
 def _mission(n: int, duration: float) -> str:
