@@ -71,7 +71,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .mavlink_codec import (STREAM_BY_ID, STREAMS, LocalGeo, MSG_ID_PROTOCOL_VERSION,
                             VehicleSnapshot, encode_autopilot_version, encode_home_position,
-                            encode_protocol_version, statustext_messages)
+                            encode_protocol_version, pack_frame, statustext_messages)
 from .mavlink_mission import MissionItem, MissionServer
 from .mavlink_params import ParamTable
 from .mavlink_signing import SignatureCheck, SigningState
@@ -390,7 +390,9 @@ class VehicleEndpoint:
         tx = self._tx
         if self.signing is not None:
             self.signing.refresh_outgoing(tx)
-        buf = msg.pack(tx)
+            buf = msg.pack(tx)
+        else:       # the same bytes as msg.pack(tx), without pymavlink's overhead
+            buf = pack_frame(msg, tx.seq, self.sysid, COMPONENT_ID)
         tx.seq = (tx.seq + 1) & 0xFF
         return buf
 

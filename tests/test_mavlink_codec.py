@@ -116,3 +116,54 @@ def test_pwm_and_time_and_statustext_chunks():
     assert [m.chunk_seq for m in long] == [0, 1, 2] and {m.id for m in long} == {7}
     exact = statustext_messages(4, "y" * 100, 8)
     assert len(exact) == 3 and _roundtrip(exact[-1]).text in ("", b"")
+
+
+def test_x25_crc_is_pymavlinks_checksum():
+    import random
+
+    from comms.mavlink_codec import x25_crc
+
+    rng = random.Random(9)
+    assert x25_crc(b"123456789") == 0x6F91          # CRC-16/MCRF4XX check value
+    for n in list(range(0, 40)) + [255, 280]:
+        data = bytes(rng.randrange(256) for _ in range(n))
+        start = rng.randrange(65536)
+        ref = M.x25crc()
+        ref.crc = start
+        ref.accumulate(data)
+        assert x25_crc(data, start) == ref.crc, (n, start, data.hex())
+
+
+def test_pack_frame_is_bitwise_pymavlinks_pack():
+    """Every telemetry stream, the endpoint's replies and STATUSTEXT: the same bytes as
+    msg.pack(mav) for every sequence number and id, including all-zero payload tails."""
+    import random
+
+    from comms.mavlink_codec import (encode_autopilot_version, encode_home_position,
+                                     encode_protocol_version, pack_frame)
+
+    rng = random.Random(5)
+    snaps = [_snap(), _snap(nav=None, servo_pwm=(), armed=False, time_s=0.0, x_m=0.0,
+                            y_m=0.0, vn_m_s=0.0, ve_m_s=0.0, r_rad_s=0.0, psi_rad=0.0),
+             _snap(x_m=math.nan, psi_rad=math.inf, servo_pwm=(1100,) * 20)]
+    for _ in range(20):
+        snaps.append(_snap(time_s=rng.uniform(0, 1e5), x_m=rng.uniform(-1e4, 1e4),
+                           y_m=rng.uniform(-1e4, 1e4), psi_rad=rng.uniform(-7, 7),
+                           u_m_s=rng.uniform(-2, 2), vn_m_s=rng.uniform(-2, 2),
+                           servo_pwm=tuple(rng.randrange(1100, 1901) for _ in range(3)),
+                           path_param=rng.uniform(0, 500), coord_error=rng.uniform(-1, 1),
+                           paced_steps=rng.randrange(2**40), late_steps=rng.randrange(99)))
+    geo = LocalGeo(38.7, -9.1)
+    msgs = [m for s in snaps for spec in STREAMS for m in spec.encode(s, geo)]
+    msgs += statustext_messages(4, "x" * 120, 7) + statustext_messages(6, "", 8)
+    msgs += [encode_autopilot_version(3), encode_home_position(geo, 5.0),
+             encode_protocol_version(), M.MAVLink_command_ack_message(400, 0, 0, 0, 255, 190),
+             M.MAVLink_param_value_message(b"PF_K1", 0.0, M.MAV_PARAM_TYPE_REAL32, 40, 3)]
+    kinds = set()
+    for k, msg in enumerate(msgs):
+        seq, sysid, comp = k % 256, 1 + k % 250, 1 + k % 3
+        mav = M.MAVLink(None, srcSystem=sysid, srcComponent=comp)
+        mav.seq = seq
+        assert pack_frame(msg, seq, sysid, comp) == msg.pack(mav), msg.get_type()
+        kinds.add(msg.get_type())
+    assert len(kinds) == 18      # 12 streams, STATUSTEXT, 5 replies
