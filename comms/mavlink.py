@@ -335,6 +335,8 @@ class VehicleEndpoint:
             raise OSError(exc.errno, f"cannot listen on {addr}: {exc.strerror}") from None
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
+        self._poller = select.poll()
+        self._poller.register(self.sock, select.POLLIN)
         self._peers: dict[tuple[str, int], float] = {}
         self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPONENT_ID)
         if signing is not None:
@@ -357,6 +359,10 @@ class VehicleEndpoint:
 
     # --- lifetime -----------------------------------------------------------------------
     def close(self) -> None:
+        try:
+            self._poller.unregister(self.sock)
+        except (KeyError, ValueError, OSError):
+            pass
         try:
             self.sock.close()
         except OSError:
@@ -531,6 +537,8 @@ class VehicleEndpoint:
     def poll_input(self, max_datagrams: int | None = None, deadline: float | None = None) -> int:
         """Handle the datagrams waiting now: at most ``max_datagrams``, and none after the
         wall-clock ``deadline``."""
+        if not self._poller.poll(0):    # nothing waiting (most calls): one cheap syscall
+            return 0                    # instead of recvfrom raising BlockingIOError
         limit = self.MAX_DATAGRAMS_PER_POLL if max_datagrams is None else max_datagrams
         clock = self._clock
         until = None if deadline is None else (lambda: clock() >= deadline)
