@@ -20,7 +20,18 @@ default is relied upon for what matters here):
 - ``listen/endpoints``, ``connect/endpoints``: as given, e.g. ``tcp/127.0.0.1:7501``;
 - ``connect/timeout_ms: -1``, ``connect/exit_on_failure: false`` and ``connect/retry``
   (0.1 s doubling to 2 s): a connect endpoint that is not listening yet (processes start
-  in any order) is retried in the background instead of failing ``open``.
+  in any order) is retried in the background instead of failing ``open``;
+- ``transport/link/tx/lease`` (default here 30 s, zenoh's 10 s) and
+  ``transport/link/tx/keep_alive`` (3 per lease, zenoh's 4): an idle link sends a
+  keep-alive every lease / keep_alive, 10 s here instead of zenoh's 2.5 s. With gossip a
+  fleet is a full mesh, so every vehicle keeps N links of which all but its graph
+  neighbours' are idle: at zenoh's defaults their keep-alives were half of the zenoh
+  threads' CPU (0.47 -> 0.23 % of a core per vehicle at 24 vehicles with a 40 s lease,
+  ``bench/bench_vehicle_cpu.py``), and it grows with N. Nothing here relies on zenoh's
+  lease to notice a vanished peer: a killed process's TCP links close at once, records
+  age out in :class:`comms.coordination.NeighbourTable` (``silence_s``), and the ground
+  station watches MAVLink heartbeats; a stalled peer's links are dropped after 30 s
+  instead of 10 s.
 
 In one host (the launcher's case) each vehicle listens on its own loopback port and
 connects to the ports of the vehicles started before it (or to one of them, with
@@ -91,6 +102,10 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+
+#: Link lease (ms) and keep-alives per lease of :func:`make_config` (module docstring).
+LEASE_MS = 30000
+KEEP_ALIVE = 3
 _FLEET_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 
 
@@ -223,7 +238,8 @@ def _check_endpoints(name: str, eps: Iterable[str]) -> list[str]:
 
 def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
                 connect: Sequence[str] = (), *, gossip: bool = True,
-                scouting_delay_ms: int = 100) -> zenoh.Config:
+                scouting_delay_ms: int = 100, lease_ms: int = LEASE_MS,
+                keep_alive: int = KEEP_ALIVE) -> zenoh.Config:
     """The zenoh configuration described in the module docstring.
 
     Parameters
@@ -236,6 +252,8 @@ def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
         Unicast gossip scouting (peers learn each other over open sessions).
     scouting_delay_ms : int
         How long ``zenoh.open`` waits for connections, ms (>= 0).
+    lease_ms, keep_alive : int
+        Link lease, ms (>= 1000), and keep-alives per lease on an idle link (>= 2).
     """
     if not isinstance(mode, ZenohMode):
         raise ValueError(f"mode = {mode!r}: expected a ZenohMode")
@@ -243,6 +261,10 @@ def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
     connect = _check_endpoints("connect", connect)
     if isinstance(scouting_delay_ms, bool) or not isinstance(scouting_delay_ms, int) or scouting_delay_ms < 0:
         raise ValueError(f"scouting_delay_ms = {scouting_delay_ms!r}: expected an integer >= 0")
+    if isinstance(lease_ms, bool) or not isinstance(lease_ms, int) or lease_ms < 1000:
+        raise ValueError(f"lease_ms = {lease_ms!r}: expected an integer >= 1000")
+    if isinstance(keep_alive, bool) or not isinstance(keep_alive, int) or keep_alive < 2:
+        raise ValueError(f"keep_alive = {keep_alive!r}: expected an integer >= 2")
     if mode is ZenohMode.CLIENT and not connect:
         raise ValueError("mode CLIENT needs a connect endpoint (the router), e.g. ['tcp/HOST:7447']")
     c = zenoh.Config()
@@ -256,6 +278,8 @@ def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
     c.insert_json5("connect/exit_on_failure", "false")
     c.insert_json5("connect/retry", json.dumps(
         {"period_init_ms": 100, "period_max_ms": 2000, "period_increase_factor": 2}))
+    c.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
+    c.insert_json5("transport/link/tx/keep_alive", json.dumps(keep_alive))
     return c
 
 

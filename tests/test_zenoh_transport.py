@@ -377,6 +377,8 @@ def test_truth_attachment_carries_the_senders_position_outside_the_record():
     (lambda: make_config(listen="tcp/127.0.0.1:1"), r"listen = 'tcp/127\.0\.0\.1:1': expected a list"),
     (lambda: make_config(connect=["127.0.0.1:1"]), r"connect: '127\.0\.0\.1:1': expected an endpoint"),
     (lambda: make_config("peer"), r"mode = 'peer': expected a ZenohMode"),
+    (lambda: make_config(lease_ms=500), r"lease_ms = 500: expected an integer >= 1000"),
+    (lambda: make_config(keep_alive=1), r"keep_alive = 1: expected an integer >= 2"),
     (lambda: CoordTransport("f", 251), r"vehicle_id = 251"),
     (lambda: CoordTransport("f", 1, queue_size=0), r"queue_size = 0: expected an integer >= 1"),
 ])
@@ -392,6 +394,11 @@ def test_config_disables_multicast_scouting():
     assert json.loads(cfg.get_json("mode")) == "peer"
     assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7501"]
     assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7502"]
+    # idle links of the full mesh: one keep-alive every 10 s, a 30 s lease
+    assert json.loads(cfg.get_json("transport/link/tx/lease")) == 30000
+    assert json.loads(cfg.get_json("transport/link/tx/keep_alive")) == 3
+    cfg = make_config(ZenohMode.PEER, lease_ms=10000, keep_alive=4)
+    assert json.loads(cfg.get_json("transport/link/tx/lease")) == 10000
 
 
 def test_gossip_star_connects_leaves_without_multicast():
