@@ -12,7 +12,8 @@ per vehicle per second) at speed-up 1. ``--warmup`` wall seconds after the super
 MISSION_START burst, each vehicle process's CPU time (``utime + stime`` of
 ``/proc/<pid>/stat``) is read, and again ``--window`` wall seconds later: its CPU share is
 the difference over the wall time between the two reads (1.0 = one core). Printed: the
-median over the vehicles (the figure), their min and max, the vehicles' own late control
+median over the vehicles (the figure), their min and max, the medians of the main
+thread's share and of the other threads' (zenoh's runtimes), the vehicles' own late control
 steps over the run (NAMED_VALUE_INT ``STEPS``/``LATE_STEPS``), and the 1-minute load.
 
 ``--trees A,B,...`` runs the same measurement once per tree and repeat, in the order
@@ -60,6 +61,28 @@ def _cpu_s(pid: int, tick: float) -> float | None:
     return (int(fields[11]) + int(fields[12])) / tick
 
 
+def _threads_cpu_s(pid: int, tick: float) -> tuple[float, float] | None:
+    """(main thread, all other threads) CPU seconds of a process: the other threads of a
+    vehicle are zenoh's (tx, rx, net, acc runtimes) and its callbacks."""
+    main = other = 0.0
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return None
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        c = (int(fields[11]) + int(fields[12])) / tick
+        if tid == str(pid):
+            main += c
+        else:
+            other += c
+    return main, other
+
+
 def measure(n: int, warmup: float, window: float) -> dict:
     """One fleet of ``n`` vehicles; the CPU share of each vehicle over the window."""
     from fleet.supervisor import RunOptions, Supervisor
@@ -75,6 +98,7 @@ def measure(n: int, warmup: float, window: float) -> dict:
                                              heartbeat_timeout_s=20.0 + 3.0 * n),
                          stream=open(os.devnull, "w"))
         shares: list[float] = []
+        split: tuple[list[float], list[float]] = ([], [])
         stop = threading.Event()
         load = [os.getloadavg()[0], math.nan]
 
@@ -99,10 +123,16 @@ def measure(n: int, warmup: float, window: float) -> dict:
                     counts0[vid] = c
             w0 = time.monotonic()
             c0 = {pid: _cpu_s(pid, tick) for pid in pids}
+            t0 = {pid: _threads_cpu_s(pid, tick) for pid in pids}
             if stop.wait(window):
                 return
             w1 = time.monotonic()
             c1 = {pid: _cpu_s(pid, tick) for pid in pids}
+            t1 = {pid: _threads_cpu_s(pid, tick) for pid in pids}
+            for pid in pids:
+                if t0[pid] is not None and t1[pid] is not None:
+                    split[0].append((t1[pid][0] - t0[pid][0]) / (w1 - w0))
+                    split[1].append((t1[pid][1] - t0[pid][1]) / (w1 - w0))
             load[1] = os.getloadavg()[0]
             for pid in pids:
                 if c0[pid] is not None and c1[pid] is not None:
@@ -128,18 +158,22 @@ def measure(n: int, warmup: float, window: float) -> dict:
             "median": statistics.median(shares) if shares else math.nan,
             "min": min(shares) if shares else math.nan,
             "max": max(shares) if shares else math.nan,
+            "main": statistics.median(split[0]) if split[0] else math.nan,
+            "others": statistics.median(split[1]) if split[1] else math.nan,
             "steps": steps, "late": late, "load": load, "error": err}
 
 
 def _line(tag: str, r: dict) -> str:
     late = f"{100 * r['late'] / r['steps']:.2f} % of {r['steps']}" if r["steps"] else "-"
     return (f"| {tag} | {r['n']} | **{100 * r['median']:.2f} %** | {100 * r['min']:.2f} .. "
-            f"{100 * r['max']:.2f} % | {late} | {r['load'][0]:.2f}, {r['load'][1]:.2f} |"
+            f"{100 * r['max']:.2f} % | {100 * r['main']:.2f} % | {100 * r['others']:.2f} % | "
+            f"{late} | {r['load'][0]:.2f}, {r['load'][1]:.2f} |"
             + (f" {r['error']}" if r["error"] else ""))
 
 
-HEAD = ("| tree | vehicles | CPU per vehicle (median) | min .. max | late control steps "
-        "(from warm-up on) | load 1 min (before, end of window) |\n|---|---|---|---|---|---|")
+HEAD = ("| tree | vehicles | CPU per vehicle (median) | min .. max | main thread (median) | "
+        "zenoh threads (median) | late control steps (from warm-up on) | load 1 min (before, "
+        "end of window) |\n|---|---|---|---|---|---|---|---|")
 
 
 def main(argv=None) -> int:
