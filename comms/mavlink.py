@@ -71,7 +71,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .mavlink_codec import (STREAM_BY_ID, STREAMS, LocalGeo, MSG_ID_PROTOCOL_VERSION,
                             VehicleSnapshot, encode_autopilot_version, encode_home_position,
-                            encode_protocol_version, statustext_messages)
+                            encode_protocol_version, pack_frame, statustext_messages)
 from .mavlink_mission import MissionItem, MissionServer
 from .mavlink_params import ParamTable
 from .mavlink_signing import SignatureCheck, SigningState
@@ -335,6 +335,8 @@ class VehicleEndpoint:
             raise OSError(exc.errno, f"cannot listen on {addr}: {exc.strerror}") from None
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
+        self._poller = select.poll()
+        self._poller.register(self.sock, select.POLLIN)
         self._peers: dict[tuple[str, int], float] = {}
         self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPONENT_ID)
         if signing is not None:
@@ -357,6 +359,10 @@ class VehicleEndpoint:
 
     # --- lifetime -----------------------------------------------------------------------
     def close(self) -> None:
+        try:
+            self._poller.unregister(self.sock)
+        except (KeyError, ValueError, OSError):
+            pass
         try:
             self.sock.close()
         except OSError:
@@ -390,7 +396,9 @@ class VehicleEndpoint:
         tx = self._tx
         if self.signing is not None:
             self.signing.refresh_outgoing(tx)
-        buf = msg.pack(tx)
+            buf = msg.pack(tx)
+        else:       # the same bytes as msg.pack(tx), without pymavlink's overhead
+            buf = pack_frame(msg, tx.seq, self.sysid, COMPONENT_ID)
         tx.seq = (tx.seq + 1) & 0xFF
         return buf
 
@@ -529,6 +537,8 @@ class VehicleEndpoint:
     def poll_input(self, max_datagrams: int | None = None, deadline: float | None = None) -> int:
         """Handle the datagrams waiting now: at most ``max_datagrams``, and none after the
         wall-clock ``deadline``."""
+        if not self._poller.poll(0):    # nothing waiting (most calls): one cheap syscall
+            return 0                    # instead of recvfrom raising BlockingIOError
         limit = self.MAX_DATAGRAMS_PER_POLL if max_datagrams is None else max_datagrams
         clock = self._clock
         until = None if deadline is None else (lambda: clock() >= deadline)
