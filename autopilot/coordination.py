@@ -124,7 +124,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Mapping
+from typing import Mapping, Protocol, runtime_checkable
 
 from .paths import Path
 from .types import ControlOutput, Reference
@@ -132,6 +132,7 @@ from .types import ControlOutput, Reference
 __all__ = [
     "SpeedReference",
     "CoordinationKind",
+    "CoordinationLaw",
     "Neighbour",
     "OwnState",
     "CoordOutput",
@@ -276,6 +277,122 @@ class CoordMemory:
     tau0: float = 0.0
 
 
+@runtime_checkable
+class CoordinationLaw(Protocol):
+    """The interface every coordination law implements (:class:`LeaderFollowerPF`,
+    :class:`DecentralizedPF`, :class:`FRPFormationPT`, :class:`IndividualFormationPT`,
+    :class:`DecentralizedPT`); the onboard vehicle and the fleet drive a law only
+    through it.
+
+    One control period: the vehicle calls :meth:`step` with its own state and the
+    neighbours it hears, gives ``out.ref`` to its own PF/PT law, runs that law, and then
+    broadcasts :meth:`value` and :meth:`aux` (the record's ``tau`` and ``aux``).
+    Laws are pure (no clock, no I/O); their only memory is the :class:`CoordMemory`
+    passed in and returned.
+    """
+
+    def init_memory(self, t: float, tau0: float = 0.0) -> CoordMemory:
+        """The memory at the start of the mission.
+
+        Parameters
+        ----------
+        t : float
+            Mission time, s.
+        tau0 : float
+            The vehicle's initial target parameter (unit tau; the FRP copy of the PT
+            laws starts there).
+
+        Returns
+        -------
+        CoordMemory
+        """
+        ...
+
+    def reference_rate(self, tau: float) -> float:
+        """The nominal rate of the coordination value at ``tau``, per s (``u_d0 /
+        ubar_0(tau)`` for the PF laws, ``omega_0`` for the PT laws): what a neighbour's
+        value is predicted forward with when its own rate is not known.
+
+        Parameters
+        ----------
+        tau : float
+            Baseline parameter (unit tau).
+
+        Returns
+        -------
+        float
+            d tau / dt, per s.
+        """
+        ...
+
+    def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
+             own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
+        """One period of the law: the reference of the vehicle's own law.
+
+        Parameters
+        ----------
+        t : float
+            Mission time, s.
+        dt : float
+            Control period, s (the memory is advanced over it).
+        own : OwnState
+            The vehicle's own target parameter, its rate and last output.
+        neighbours : Mapping[int, Neighbour]
+            The fresh neighbours by vehicle id, their values predicted to ``t``
+            (absent: not heard within the silence timeout).
+        own_path : Path
+            The vehicle's own path (baseline plus its formation offset).
+        memory : CoordMemory
+            The memory at the start of the period.
+
+        Returns
+        -------
+        (CoordOutput, CoordMemory)
+            ``out.ref`` is the vehicle law's reference (``u_d``, ``u_d_dot`` in m/s,
+            m/s^2 for PF; ``tau_d``, ``tau_d_dot`` in unit tau, per s for PT); the
+            memory at the end of the period.
+        """
+        ...
+
+    def value(self, own_tau: float, memory: CoordMemory) -> float:
+        """The coordination value to broadcast (the record's ``tau``, unit tau).
+
+        Parameters
+        ----------
+        own_tau : float
+            The vehicle's own target parameter after the period.
+        memory : CoordMemory
+            The memory after the period.
+
+        Returns
+        -------
+        float
+            ``own_tau``, or the FRP copy ``tau_0`` (:class:`FRPFormationPT`).
+        """
+        ...
+
+    def aux(self, out: ControlOutput, own_tau_dot: float, injected: float = 0.0) -> float:
+        """The auxiliary value to broadcast (the record's ``aux``; law-specific).
+
+        Parameters
+        ----------
+        out : ControlOutput
+            The vehicle law's output of this period.
+        own_tau_dot : float
+            The vehicle's target rate over the period, per s.
+        injected : float
+            ``CoordOutput.injected`` of this period (PT laws), units of Phi.
+
+        Returns
+        -------
+        float
+            The target's rate (per s; PF laws, :class:`DecentralizedPT`), the formation
+            error ``Pe^T W Pe`` (:class:`FRPFormationPT`) or the own ``Phi_Ei``
+            (:class:`IndividualFormationPT`).
+        """
+        ...
+
+
 # --------------------------------------------------------------------------------------
 # Helpers
 # --------------------------------------------------------------------------------------
@@ -378,7 +495,7 @@ class LeaderFollowerPFGains:
 
 
 @dataclass(frozen=True)
-class LeaderFollowerPF:
+class LeaderFollowerPF(CoordinationLaw):
     """Leader-follower coordinated path following (6.6-6.10); see the module doc.
 
     Parameters
@@ -501,7 +618,7 @@ class DecentralizedPFGains:
 
 
 @dataclass(frozen=True)
-class DecentralizedPF:
+class DecentralizedPF(CoordinationLaw):
     """Decentralized coordinated path following (6.11-6.15); see the module doc.
 
     Parameters
@@ -588,7 +705,7 @@ class FRPGains:
 
 
 @dataclass(frozen=True)
-class FRPFormationPT:
+class FRPFormationPT(CoordinationLaw):
     """Coordinated path tracking around a formation reference point with global formation
     feedback (6.33-6.34); see the module doc. Drives a static-update PT law.
     """
@@ -654,7 +771,7 @@ class IndividualPTGains:
 
 
 @dataclass(frozen=True)
-class IndividualFormationPT:
+class IndividualFormationPT(CoordinationLaw):
     """Individual formation feedback (6.37-6.39, saturated; module doc).
 
     Parameters
@@ -723,7 +840,7 @@ class DecentralizedPTGains:
 
 
 @dataclass(frozen=True)
-class DecentralizedPT:
+class DecentralizedPT(CoordinationLaw):
     """Decentralized coordinated path tracking (6.40-6.48); second order with a filtered
     PT law (6.48), first order with a static one (module doc).
 
