@@ -6,6 +6,10 @@ optional constant ocean current; :func:`rk4_step` integrates any such derivative
 fixed step. The dynamics come from the very functions the controller uses
 (``model.nu_dot``), so a mismatch study is just a plant built with other parameters.
 
+This module is the one home of the kinematics (:func:`eta_dot`) and of the integrator
+(:func:`rk4_step`): :mod:`vehicle_sim.world` (the scalar, per-vehicle truth world) calls
+both.
+
 Ocean current: a constant, irrotational current ``(Vc_x, Vc_y)`` in NED. The body
 velocities in the state are relative to the water (the hydrodynamics see them), and the
 current is added to the kinematics, which is exact for a constant current (Fossen 2011,
@@ -18,9 +22,33 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["derivatives", "rk4_step", "STATE_FIELDS"]
+__all__ = ["derivatives", "eta_dot", "rk4_step", "STATE_FIELDS"]
 
 STATE_FIELDS = ("x", "y", "psi", "u", "v", "r")
+
+
+def eta_dot(psi, u, v, cx=0.0, cy=0.0, cos=math.cos, sin=math.sin):
+    """The kinematics (3.17) with a constant current: ``(x_dot, y_dot) = R(psi) (u, v) +
+    (Vc_x, Vc_y)`` (and ``psi_dot = r``).
+
+    Parameters
+    ----------
+    psi : float or array
+        Heading, rad.
+    u, v : float or array
+        Body velocities through the water, m/s.
+    cx, cy : float
+        Constant ocean current in NED, m/s.
+    cos, sin
+        ``math.cos, math.sin`` (scalars, default) or ``np.cos, np.sin`` (arrays).
+
+    Returns
+    -------
+    (x_dot, y_dot)
+        Velocity over ground in NED, m/s.
+    """
+    c, s = cos(psi), sin(psi)
+    return u * c - v * s + cx, u * s + v * c + cy         # (3.17)
 
 
 def derivatives(model, state: np.ndarray, tau: tuple[float, float, float],
@@ -39,11 +67,9 @@ def derivatives(model, state: np.ndarray, tau: tuple[float, float, float],
         Constant ocean current in NED, m/s.
     """
     x, y, psi, u, v, r = state
-    c, s = np.cos(psi), np.sin(psi)
     udot, vdot, rdot = model.nu_dot(u, v, r, tau[0], tau[1], tau[2])
     out = np.empty_like(state, dtype=float)
-    out[0] = u * c - v * s + current_m_s[0]
-    out[1] = u * s + v * c + current_m_s[1]
+    out[0], out[1] = eta_dot(psi, u, v, current_m_s[0], current_m_s[1], np.cos, np.sin)
     out[2] = r
     out[3] = udot
     out[4] = vdot
@@ -51,13 +77,21 @@ def derivatives(model, state: np.ndarray, tau: tuple[float, float, float],
     return out
 
 
-def rk4_step(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, dt: float) -> np.ndarray:
-    """One classical Runge-Kutta step of ``xdot = f(x)`` over ``dt`` (inputs held constant)."""
+def rk4_step(f: Callable, x, h: float):
+    """One classical Runge-Kutta step of ``xdot = f(x)`` over ``h`` (inputs held constant).
+
+    ``x`` is a list of floats (the truth world's hot path: plain floats, no arrays) or
+    an array (a new array is returned; with shape (6, n) each row is one state component
+    of n vehicles). ``f`` gets a list either way and returns a sequence of the same length.
+    """
     k1 = f(x)
-    k2 = f(x + 0.5 * dt * k1)
-    k3 = f(x + 0.5 * dt * k2)
-    k4 = f(x + dt * k3)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    hh = 0.5 * h
+    k2 = f([a + hh * b for a, b in zip(x, k1)])
+    k3 = f([a + hh * b for a, b in zip(x, k2)])
+    k4 = f([a + h * b for a, b in zip(x, k3)])
+    h6 = h / 6.0
+    out = [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
+    return out if type(x) is list else np.array(out)
 
 
 def wrap_angle(a):

@@ -3,9 +3,9 @@
 :class:`SimVehicle` integrates the state ``[x, y, psi, u, v, r, T_1 .. T_n]``: the pose
 in local NED (m, m, rad), the body velocities *through the water* (m/s, m/s, rad/s) and,
 when a thruster bank is fitted, the thrust each thruster delivers (N). The equations are
-those of :mod:`vehicle_sim.plant` (kinematics (3.17) plus the model's ``nu_dot``, (5.10)
-and (5.28), or (3.15) for the unicycle), written with scalar ``math`` for speed; a test
-checks them against :func:`vehicle_sim.plant.derivatives`. The model may differ from the
+those of :mod:`vehicle_sim.plant` (kinematics (3.17), :func:`vehicle_sim.plant.eta_dot`,
+plus the model's ``nu_dot``, (5.10) and (5.28), or (3.15) for the unicycle), on plain
+floats for speed; a test checks them against :func:`vehicle_sim.plant.derivatives`. The model may differ from the
 controller's (:class:`ParamMismatch`).
 
 Ocean current: constant and irrotational, ``(Vc_x, Vc_y)`` in NED m/s. The hydrodynamics
@@ -13,7 +13,8 @@ see the water-relative velocities kept in the state; the current adds to the kin
 (exact for a constant current: Fossen 2011, sec. 10.3). An unpowered vehicle therefore
 ends up drifting with the water.
 
-Integration: classical RK4 at a fixed physics step (default 0.01 s). ``step(command,
+Integration: classical RK4 (:func:`vehicle_sim.plant.rk4_step`) at a fixed physics step
+(default 0.01 s). ``step(command,
 dt_s)`` holds the command over ``dt_s`` (zero-order hold, as an autopilot running at its
 own rate does) and takes ``ceil(dt_s / physics_dt_s)`` equal sub-steps (exactly
 ``dt_s / physics_dt_s`` when that is an integer, up to rounding).
@@ -44,6 +45,7 @@ from autopilot.allocation import Allocation, ThrusterTable
 from autopilot.models import AUVParams, UnicycleParams
 from autopilot.types import ControlOutput, VehicleState
 
+from .plant import eta_dot, rk4_step
 from .thrusters import DEFAULT_TIME_CONSTANT_S, ThrusterBank
 
 __all__ = [
@@ -56,7 +58,6 @@ __all__ = [
     "SimVehicle",
     "ParamMismatch",
     "mismatched",
-    "rk4_step_list",
 ]
 
 #: Default fixed physics step, s.
@@ -113,18 +114,6 @@ class KinematicCommand:
     u_m_s: float
     r_rad_s: float
     v_m_s: float = 0.0
-
-
-def rk4_step_list(f, x: list[float], h: float) -> list[float]:
-    """Classical RK4 step of ``xdot = f(x)`` on a list of floats (the scalar twin of
-    :func:`vehicle_sim.plant.rk4_step`, which works on numpy arrays)."""
-    k1 = f(x)
-    hh = 0.5 * h
-    k2 = f([a + hh * b for a, b in zip(x, k1)])
-    k3 = f([a + hh * b for a, b in zip(x, k2)])
-    k4 = f([a + h * b for a, b in zip(x, k3)])
-    h6 = h / 6.0
-    return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
 
 
 class SimVehicle:
@@ -256,8 +245,7 @@ class SimVehicle:
     def ground_velocity_ned(self) -> tuple[float, float]:
         """``(xdot, ydot)``: velocity over ground in NED, m/s."""
         x, y, psi, u, v, r = self._x[:6]
-        c, s = math.cos(psi), math.sin(psi)
-        return u * c - v * s + self._cx, u * s + v * c + self._cy
+        return eta_dot(psi, u, v, self._cx, self._cy)
 
     def measure(self, frame: VelocityFrame = VelocityFrame.WATER) -> VehicleState:
         """The true state as the autopilot's :class:`VehicleState` (no noise).
@@ -286,26 +274,24 @@ class SimVehicle:
         otherwise the thrusters act (``B(u) @ T``) and follow the held command.
         """
         px, py, psi, u, v, r = x[0], x[1], x[2], x[3], x[4], x[5]
-        c, s = math.cos(psi), math.sin(psi)
+        xd, yd = eta_dot(psi, u, v, self._cx, self._cy)
         if tau is None:
             T = x[6:]
             tu, tv, tr = self._gf(T, u)
             ud, vd, rd = self._nu_dot(u, v, r, tu, tv, tr)
-            out = [u * c - v * s + self._cx, u * s + v * c + self._cy, r,
-                   float(ud), float(vd), float(rd)]
+            out = [xd, yd, r, float(ud), float(vd), float(rd)]
             for t, cm, tc in zip(T, self._cmd, self._tc):
                 out.append((cm - t) / tc if tc > 0.0 else 0.0)
             return out
         ud, vd, rd = self._nu_dot(u, v, r, tau[0], tau[1], tau[2])
-        out = [u * c - v * s + self._cx, u * s + v * c + self._cy, r,
-               float(ud), float(vd), float(rd)]
+        out = [xd, yd, r, float(ud), float(vd), float(rd)]
         out.extend([0.0] * (len(x) - 6))
         return out
 
     def _kin(self, x: Sequence[float]) -> list[float]:
         psi, u, v, r = x[2], x[3], x[4], x[5]
-        c, s = math.cos(psi), math.sin(psi)
-        out = [u * c - v * s + self._cx, u * s + v * c + self._cy, r, 0.0, 0.0, 0.0]
+        xd, yd = eta_dot(psi, u, v, self._cx, self._cy)
+        out = [xd, yd, r, 0.0, 0.0, 0.0]
         out.extend([0.0] * (len(x) - 6))
         return out
 
@@ -354,7 +340,7 @@ class SimVehicle:
             x[3], x[4], x[5] = u, v, r
             f = self._kin
             for _ in range(nsub):
-                x = rk4_step_list(f, x, h)
+                x = rk4_step(f, x, h)
             x[3], x[4], x[5] = u, v, r  # exact (RK4 leaves them, but no drift either way)
             self._x = x
             self._t += dt_s if dt_s is not None else h
@@ -391,7 +377,7 @@ class SimVehicle:
             def f(xx, _tau=tau):
                 return deriv(xx, _tau)
         for _ in range(nsub):
-            x = rk4_step_list(f, x, h)
+            x = rk4_step(f, x, h)
         self._x = x
         self._t += dt_s if dt_s is not None else h
         if tau is None:
