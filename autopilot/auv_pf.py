@@ -122,6 +122,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from .frenet import curvature_rates, frenet_error_rates
 from .guidance import los_angle, los_lookahead
 from .models import AUVParams
 from .paths import Path
@@ -352,22 +353,8 @@ class AUVPathFollowing:
         # --- Path geometry at the target (plain-math derivatives up to order 4) -----
         tau = memory.tau
         xF, yF, x1, y1, x2, y2, x3, y3, x4, y4 = path.scalar_derivatives(tau)
-        q = x1 * x1 + y1 * y1
-        ubar = math.sqrt(q)
-        psiF = math.atan2(y1, x1)
+        psiF, ubar, cc, gc, cc_t, cc_tt, ubar_t = curvature_rates(x1, y1, x2, y2, x3, y3, x4, y4)
         cF, sF = x1 / ubar, y1 / ubar
-        num = x1 * y2 - x2 * y1
-        num1 = x1 * y3 - x3 * y1
-        num2 = x2 * y3 + x1 * y4 - x4 * y1 - x3 * y2
-        q1 = 2.0 * (x1 * x2 + y1 * y2)
-        q2 = 2.0 * (x2 * x2 + x1 * x3 + y2 * y2 + y1 * y3)
-        q15 = q * ubar                       # q^(3/2)
-        cc = num / q15
-        cc_t = num1 / q15 - 1.5 * num * q1 / (q15 * q)
-        cc_tt = (num2 / q15 - 3.0 * num1 * q1 / (q15 * q)
-                 + 3.75 * num * q1 * q1 / (q15 * q * q) - 1.5 * num * q2 / (q15 * q))
-        ubar_t = 0.5 * q1 / ubar
-        gc = cc_t / ubar                     # d cc / ds
 
         # --- Errors (5.1) ------------------------------------------------------------
         vt_true = math.hypot(u, v)
@@ -414,12 +401,11 @@ class AUVPathFollowing:
         vt_dot = (u * udot + v * vdot) / vt
 
         # --- Kinematic stage (5.3)-(5.9), (5.16) ------------------------------------------
-        s_dot = k1 * xe + vt_true * cpe
+        # s_dot (5.16) and the error rates (5.2)
+        s_dot, xe_dot, ye_dot, psie_dot = frenet_error_rates(k1, cc, xe, ye, vt_true, cpe, spe,
+                                                             r + beta_dot)
         tau_dot = s_dot / ubar
         cc_dot = cc_t * tau_dot
-        xe_dot = -s_dot * (1.0 - cc * ye) + vt_true * cpe
-        ye_dot = -cc * s_dot * xe + vt_true * spe
-        psie_dot = r + beta_dot - cc * s_dot
         s_ddot = k1 * xe_dot + vt_dot * cpe - vt_true * spe * psie_dot
         tau_ddot = (s_ddot - ubar_t * tau_dot * tau_dot) / ubar
         cc_ddot = cc_tt * tau_dot * tau_dot + cc_t * tau_ddot

@@ -125,6 +125,7 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
+from .frenet import frame, tracking_error_rates
 from .models import AUVParams
 from .paths import Path
 from .transition import Actuation, transition_factor
@@ -277,19 +278,13 @@ def _geometry(path: Path, tau: float):
     """Scalar path geometry at ``tau`` (4.14-4.17, 5.44-5.45), from ``path.scalar_derivatives``.
 
     Returns ``(x_r, y_r, psi_r, vbar, wbar, vbar', wbar', vbar'')`` (primes: d/dtau);
-    the same formulas as :meth:`Path.point`, plus ``vbar''`` which the jerk of the speed
-    law needs.
+    :func:`autopilot.frenet.frame` (as :meth:`Path.point`), plus ``vbar''`` which the
+    jerk of the speed law needs.
     """
     x, y, x1, y1, x2, y2, x3, y3 = path.scalar_derivatives(tau)[:8]
-    q = x1 * x1 + y1 * y1
-    ub = math.sqrt(q)
-    num = x1 * y2 - x2 * y1
-    g = x1 * x2 + y1 * y2
-    wb = num / q
-    wbp = ((x1 * y3 - x3 * y1) * q - 2.0 * num * g) / (q * q)
-    ubp = g / ub
+    psi, ub, wb, _cc, _gc, ubp, wbp = frame(x1, y1, x2, y2, x3, y3)
     ubpp = (x2 * x2 + y2 * y2 + x1 * x3 + y1 * y3) / ub - ubp * ubp / ub
-    return x, y, math.atan2(y1, x1), ub, wb, ubp, wbp, ubpp
+    return x, y, psi, ub, wb, ubp, wbp, ubpp
 
 
 def lyapunov_kinematic(xe: float, ye: float, psie: float, tau: float, tau_d: float,
@@ -477,9 +472,7 @@ class AUVPathTracking:
         vt_dot = e0 + a1 * A1 + K_vt
         betadot = b0 + b1 * vt_dot
         wW = r + betadot
-        xe_dot = wW * ye - vt + vb * taudot * c
-        ye_dot = -wW * xe + vb * taudot * s
-        psie_dot = wb * taudot - wW
+        xe_dot, ye_dot, psie_dot = tracking_error_rates(wW, xe, ye, vt, vb, taudot, c, s, wb)
         raw_dot = e0r + a1r * wW
 
         # --- course-rate channel (5.56) ---------------------------------------------

@@ -55,7 +55,8 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from autopilot.paths import Path, PathPoint, StraightLine, _point_from
+from autopilot.frenet import frame, heading_rates
+from autopilot.paths import Path, PathPoint, StraightLine
 
 __all__ = [
     "Wave",
@@ -188,15 +189,7 @@ def _upto3_m(d, m):
     ``E' = i p1 E``, ``E'' = (i p2 - p1^2) E``, ``E''' = (i p3 - 3 p1 p2 - i p1^3) E``.
     """
     x, y, x1, y1, x2, y2, x3, y3, x4, y4 = d
-    q = x1 * x1 + y1 * y1
-    n = x1 * y2 - x2 * y1
-    q1 = 2.0 * (x1 * x2 + y1 * y2)
-    n1 = x1 * y3 - x3 * y1
-    q2 = 2.0 * (x2 * x2 + y2 * y2 + x1 * x3 + y1 * y3)
-    n2 = x1 * y4 - x4 * y1 + x2 * y3 - x3 * y2
-    p1 = n / q
-    p2 = (n1 * q - n * q1) / (q * q)
-    p3 = (n2 * q - n * q2) / (q * q) - 2.0 * q1 * (n1 * q - n * q1) / (q * q * q)
+    q, p1, p2, p3 = heading_rates(x1, y1, x2, y2, x3, y3, x4, y4)
     E = (x1 + 1j * y1) / q ** 0.5
     m0, m1, m2, m3 = m
     j = 1j
@@ -278,7 +271,8 @@ class FormationPath(Path):
         # point() needs orders up to 3 only
         if self._line is not None:
             return self._line._point_scalar(tau)
-        return _point_from(tau, *self._scalar3(tau))
+        d = self._scalar3(tau)
+        return PathPoint(tau, d[0], d[1], d[2], d[3], *frame(*d[2:]))
 
     def _array3(self, tau: np.ndarray) -> np.ndarray:
         d = self.base.derivatives(tau)

@@ -30,6 +30,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .frenet import frame as _frame
+
 __all__ = [
     "PathPoint",
     "Path",
@@ -64,21 +66,12 @@ class PathPoint:
 
 def _point_from(tau, x, y, x1, y1, x2, y2, x3, y3, sqrt=math.sqrt,
                 atan2=math.atan2) -> PathPoint:
-    """:class:`PathPoint` from derivatives (the formulas of the module doc).
+    """:class:`PathPoint` from derivatives (the formulas of the module doc, in
+    :func:`autopilot.frenet.frame`).
 
     Scalars by default; pass ``sqrt=np.sqrt, atan2=np.arctan2`` for arrays.
     """
-    q = x1 * x1 + y1 * y1
-    ubar = sqrt(q)
-    num = x1 * y2 - x2 * y1
-    wbar = num / q
-    q_p = 2.0 * (x1 * x2 + y1 * y2)
-    num_p = x1 * y3 - x3 * y1
-    wbar_p = (num_p * q - num * q_p) / (q * q)
-    ubar_p = 0.5 * q_p / ubar
-    cc = wbar / ubar
-    gc = (wbar_p * ubar - wbar * ubar_p) / q / ubar
-    return PathPoint(tau, x, y, x1, y1, atan2(y1, x1), ubar, wbar, cc, gc, ubar_p, wbar_p)
+    return PathPoint(tau, x, y, x1, y1, *_frame(x1, y1, x2, y2, x3, y3, sqrt, atan2))
 
 
 class Path:
@@ -125,7 +118,7 @@ class Path:
 
     def _point_scalar(self, tau: float) -> PathPoint:
         x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)[:8]
-        return _point_from(tau, x, y, x1, y1, x2, y2, x3, y3)
+        return PathPoint(tau, x, y, x1, y1, *_frame(x1, y1, x2, y2, x3, y3))
 
     def position(self, tau) -> np.ndarray:
         """``[x, y]`` at ``tau``."""

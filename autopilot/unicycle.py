@@ -58,6 +58,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from autopilot.frenet import frenet_error_rates, tracking_error_rates
 from autopilot.guidance import approach_angle
 from autopilot.models import AUVParams, UnicycleParams
 from autopilot.types import ControlOutput, Reference, VehicleState
@@ -345,9 +346,12 @@ class UnicycleTT:
         ur_v, wr_v = ub * tdd, wb * tdd
         UR = _D(ur_v, ub_p * tdd * tdd + ub * tddd)
         WR = _D(wr_v, wb_p * tdd * tdd + wb * tddd)
-        XE = _D(xe, wr_v * ye - ur_v + u * math.cos(the))
-        YE = _D(ye, -wr_v * xe + u * math.sin(the))
-        TH = _D(the, r - wr_v)
+        # (4.2): the reference's frame seen from the vehicle's point
+        xe_d, ye_d, th_d = tracking_error_rates(wr_v, xe, ye, ur_v, u, 1.0, math.cos(the),
+                                                math.sin(the), r)
+        XE = _D(xe, xe_d)
+        YE = _D(ye, ye_d)
+        TH = _D(the, th_d)
         cth, sth = _cos(TH), _sin(TH)
         P = XE * cth + YE * sth
         AU = UR * cth - g.k1 * P
@@ -478,16 +482,18 @@ class UnicyclePF:
         ye = -sf * dx + cf * dy
         pse = _wrap(state.psi - psf)
         cpe, spe = math.cos(pse), math.sin(pse)
-        sd = u * cpe + g.k_x * xe
+        sd, _xe_d, ye_d, pse_d = frenet_error_rates(g.k_x, cc, xe, ye, u, cpe, spe, r)  # (4.10)
         # Surge: alpha_u = u_d (4.11), F (4.13).
         AU = _clip(_D(ref.u_d, ref.u_d_dot), g.u_min_m_s, g.u_max_m_s)
         zu = u - AU.v
         F = m * AU.d - g.k3 * zu
         # Yaw: alpha_r (4.9) on duals; udot = F/m closes alphadot_r.
         U = _D(u, F / m)
+        # xe_dot as printed in (4.6): frenet_error_rates' AUV arrangement (5.2) rounds
+        # differently, and this one is what the figures were made with
         XE = _D(xe, cc * sd * ye - sd + u * cpe)
-        YE = _D(ye, -cc * sd * xe + u * spe)
-        PSI = _D(pse, r - cc * sd)
+        YE = _D(ye, ye_d)
+        PSI = _D(pse, pse_d)
         CC = _D(cc, gc * sd)
         SD = U * _cos(PSI) + g.k_x * XE
         YED = -(CC * SD * XE) + U * _sin(PSI)
@@ -678,9 +684,10 @@ class UnicyclePT:
             tau_dot = tdd + w
             w_dot = -g.lambda_f * (w + g.mu * phi)
         # Duals seeded with the true rates (4.18), measured u and r.
-        XE = _D(xe, r * ye - u + ub * tau_dot * cth)
-        YE = _D(ye, -r * xe + ub * tau_dot * sth)
-        TH = _D(the, wb * tau_dot - r)
+        xe_d, ye_d, th_d = tracking_error_rates(r, xe, ye, u, ub, tau_dot, cth, sth, wb)
+        XE = _D(xe, xe_d)
+        YE = _D(ye, ye_d)
+        TH = _D(the, th_d)
         UB = _D(ub, ub_p * tau_dot)
         WB = _D(wb, wb_p * tau_dot)
         TDD = _D(tdd, ref.tau_d_ddot)

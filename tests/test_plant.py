@@ -9,7 +9,7 @@ import pytest
 from autopilot.allocation import Thruster, ThrusterTable, allocate, default_table
 from autopilot.models import SIRENE, INFANTE, UNICYCLE_CH4
 from autopilot.types import ControlOutput, VehicleState
-from vehicle_sim.plant import derivatives
+from vehicle_sim.plant import derivatives, eta_dot, rk4_step
 from vehicle_sim.thrusters import DEFAULT_TIME_CONSTANT_S, ThrusterBank
 from vehicle_sim.world import (
     DEFAULT_PHYSICS_DT_S,
@@ -296,3 +296,19 @@ def test_bad_inputs_name_the_field():
         mismatched(SIRENE, name=2.0)
     with pytest.raises(ValueError, match=r"factors\['X_uu'\]: expected a finite factor > 0"):
         mismatched(SIRENE, X_uu=-1.0)
+
+
+def test_kinematics_and_rk4_have_one_home_3_17():
+    """``eta_dot`` is the kinematics of both plants, ``rk4_step`` the one integrator: on a
+    list (the world's hot path) and on an array it gives the same bits."""
+    assert eta_dot(0.0, 1.5, 0.2, 0.1, -0.3) == (1.6, -0.09999999999999998)
+    assert eta_dot(math.pi / 2, 1.0, 0.0) == pytest.approx((0.0, 1.0), abs=1e-16)
+
+    def f(x):
+        return [x[1], -x[0]]
+    lst = rk4_step(f, [1.0, 0.0], 0.1)
+    arr = rk4_step(f, np.array([1.0, 0.0]), 0.1)
+    assert type(lst) is list and isinstance(arr, np.ndarray)
+    assert lst == arr.tolist() == [0.9950041666666667, -0.09983333333333333]
+    w = SimVehicle(SIRENE, (0.0, 0.0, 0.3, 1.5, 0.1, 0.0), current_m_s=(0.2, -0.1))
+    assert w.ground_velocity_ned() == eta_dot(0.3, 1.5, 0.1, 0.2, -0.1)

@@ -5,8 +5,8 @@ in local NED (m, m, rad), the body velocities *through the water* (m/s, m/s, rad
 when a thruster bank is fitted, the thrust each thruster delivers (N). The equations are
 those of :mod:`vehicle_sim.plant` (kinematics (3.17), :func:`vehicle_sim.plant.eta_dot`,
 plus the model's ``nu_dot``, (5.10) and (5.28), or (3.15) for the unicycle), on plain
-floats for speed; a test checks them against :func:`vehicle_sim.plant.derivatives`. The model may differ from the
-controller's (:class:`ParamMismatch`).
+floats for speed; a test checks them against :func:`vehicle_sim.plant.derivatives`. The
+model may differ from the controller's (:class:`ParamMismatch`).
 
 Ocean current: constant and irrotational, ``(Vc_x, Vc_y)`` in NED m/s. The hydrodynamics
 see the water-relative velocities kept in the state; the current adds to the kinematics
