@@ -271,8 +271,9 @@ class FormationPath(Path):
         # point() needs orders up to 3 only
         if self._line is not None:
             return self._line._point_scalar(tau)
-        d = self._scalar3(tau)
-        return PathPoint(tau, d[0], d[1], d[2], d[3], *frame(*d[2:]))
+        x, y, x1, y1, x2, y2, x3, y3 = self._scalar3(tau)
+        psi, ubar, wbar, cc, gc, ubar_p, wbar_p = frame(x1, y1, x2, y2, x3, y3)
+        return PathPoint(tau, x, y, x1, y1, psi, ubar, wbar, cc, gc, ubar_p, wbar_p)
 
     def _array3(self, tau: np.ndarray) -> np.ndarray:
         d = self.base.derivatives(tau)

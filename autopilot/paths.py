@@ -118,7 +118,8 @@ class Path:
 
     def _point_scalar(self, tau: float) -> PathPoint:
         x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)[:8]
-        return PathPoint(tau, x, y, x1, y1, *_frame(x1, y1, x2, y2, x3, y3))
+        psi, ubar, wbar, cc, gc, ubar_p, wbar_p = _frame(x1, y1, x2, y2, x3, y3)
+        return PathPoint(tau, x, y, x1, y1, psi, ubar, wbar, cc, gc, ubar_p, wbar_p)
 
     def position(self, tau) -> np.ndarray:
         """``[x, y]`` at ``tau``."""
