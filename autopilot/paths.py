@@ -30,7 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .frenet import frame as _frame
+from .frenet import frame as _frame, heading_rates as _heading_rates
 
 __all__ = [
     "PathPoint",
@@ -486,15 +486,7 @@ class OffsetPath(Path):
     def _upto3(self, tau):
         d = self.base.derivatives(tau)
         x1, y1, x2, y2, x3, y3, x4, y4 = d[1, 0], d[1, 1], d[2, 0], d[2, 1], d[3, 0], d[3, 1], d[4, 0], d[4, 1]
-        q = x1 * x1 + y1 * y1
-        n = x1 * y2 - x2 * y1
-        q1 = 2 * (x1 * x2 + y1 * y2)
-        n1 = x1 * y3 - x3 * y1
-        q2 = 2 * (x2 * x2 + y2 * y2 + x1 * x3 + y1 * y3)
-        n2 = x1 * y4 - x4 * y1 + x2 * y3 - x3 * y2
-        p1 = n / q                                    # psi'
-        p2 = (n1 * q - n * q1) / q**2                 # psi''
-        p3 = (n2 * q - n * q2) / q**2 - 2 * q1 * (n1 * q - n * q1) / q**3  # psi'''
+        _, p1, p2, p3 = _heading_rates(x1, y1, x2, y2, x3, y3, x4, y4)  # psi', psi'', psi'''
         psi = np.arctan2(y1, x1)
         c, s = np.cos(psi), np.sin(psi)
         ox = c * self.lx - s * self.ly                # R(psi) l
