@@ -20,7 +20,10 @@ Error kinematics:
 
 Every function is plain arithmetic on its arguments (scalars, numpy arrays, or the
 dual numbers of :mod:`autopilot.unicycle`), in the operation order its callers have always
-used: moving a formula here changed no result by a bit. Where the thesis prints the
+used: moving a formula here changed no result by a bit (one exception: OffsetPath
+computed the heading's second and third derivatives with ``q**2``, ``q**3``, which round
+differently from the ``q*q``, ``q*q*q`` of :func:`heading_rates` in the last bit). Where
+the thesis prints the
 same equation in two arrangements (``xe_dot`` of (4.6) and of the AUV case), rounding
 differs between them; :func:`frenet_error_rates` uses the AUV one.
 """
