@@ -23,9 +23,9 @@ dual numbers of :mod:`autopilot.unicycle`), in the operation order its callers h
 used: moving a formula here changed no result by a bit (one exception: OffsetPath
 computed the heading's second and third derivatives with ``q**2``, ``q**3``, which round
 differently from the ``q*q``, ``q*q*q`` of :func:`heading_rates` in the last bit). Where
-the thesis prints the
-same equation in two arrangements (``xe_dot`` of (4.6) and of the AUV case), rounding
-differs between them; :func:`frenet_error_rates` uses the AUV one.
+the thesis prints the same equation in two arrangements (``xe_dot`` of (4.6) and of
+(5.2)), rounding differs between them; :func:`frenet_error_rates` uses (5.2), and the
+unicycle's path following keeps its (4.6) ``xe_dot`` beside the call.
 """
 from __future__ import annotations
 
