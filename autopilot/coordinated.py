@@ -33,8 +33,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Iterable
 
-from .coordination import (CoordinationKind, CoordMemory, CoordOutput, Neighbour, OwnState,
-                           PredictMode)
+from .coordination import (CoordinationKind, CoordinationLaw, CoordMemory, CoordOutput,
+                           Neighbour, OwnState, PredictMode)
 from .formation import Formation
 from .neighbours import NeighbourTable, next_seq
 from .types import ControlOutput, Reference, VehicleState

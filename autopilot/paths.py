@@ -30,6 +30,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .frenet import frame as _frame, heading_rates as _heading_rates
+
 __all__ = [
     "PathPoint",
     "Path",
@@ -64,22 +66,13 @@ class PathPoint:
 
 def _point_from(tau, x, y, x1, y1, x2, y2, x3, y3, sqrt=math.sqrt,
                 atan2=math.atan2) -> PathPoint:
-    """:class:`PathPoint` from derivatives (the formulas of the module doc).
+    """:class:`PathPoint` from derivatives (the formulas of the module doc, in
+    :func:`autopilot.frenet.frame`).
 
     Scalars by default; pass ``sqrt=np.sqrt, atan2=np.arctan2`` for arrays.
     """
-    q = x1 * x1 + y1 * y1
     # (4.17): ubar and wbar
-    ubar = sqrt(q)
-    num = x1 * y2 - x2 * y1
-    wbar = num / q
-    q_p = 2.0 * (x1 * x2 + y1 * y2)
-    num_p = x1 * y3 - x3 * y1
-    wbar_p = (num_p * q - num * q_p) / (q * q)
-    ubar_p = 0.5 * q_p / ubar
-    cc = wbar / ubar
-    gc = (wbar_p * ubar - wbar * ubar_p) / q / ubar
-    return PathPoint(tau, x, y, x1, y1, atan2(y1, x1), ubar, wbar, cc, gc, ubar_p, wbar_p)
+    return PathPoint(tau, x, y, x1, y1, *_frame(x1, y1, x2, y2, x3, y3, sqrt, atan2))
 
 
 class Path:
@@ -126,7 +119,8 @@ class Path:
 
     def _point_scalar(self, tau: float) -> PathPoint:
         x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)[:8]
-        return _point_from(tau, x, y, x1, y1, x2, y2, x3, y3)
+        psi, ubar, wbar, cc, gc, ubar_p, wbar_p = _frame(x1, y1, x2, y2, x3, y3)
+        return PathPoint(tau, x, y, x1, y1, psi, ubar, wbar, cc, gc, ubar_p, wbar_p)
 
     def position(self, tau) -> np.ndarray:
         """``[x, y]`` at ``tau``."""
@@ -409,6 +403,7 @@ class WaypointPath(Path):
     """
 
     def __init__(self, waypoints_m, closed: bool = False):
+        # lazy: scipy.interpolate costs about 0.5 s to import; only waypoint paths need it
         from scipy.interpolate import CubicSpline
 
         pts = np.asarray(waypoints_m, dtype=float)
@@ -493,15 +488,7 @@ class OffsetPath(Path):
     def _upto3(self, tau):
         d = self.base.derivatives(tau)
         x1, y1, x2, y2, x3, y3, x4, y4 = d[1, 0], d[1, 1], d[2, 0], d[2, 1], d[3, 0], d[3, 1], d[4, 0], d[4, 1]
-        q = x1 * x1 + y1 * y1
-        n = x1 * y2 - x2 * y1
-        q1 = 2 * (x1 * x2 + y1 * y2)
-        n1 = x1 * y3 - x3 * y1
-        q2 = 2 * (x2 * x2 + y2 * y2 + x1 * x3 + y1 * y3)
-        n2 = x1 * y4 - x4 * y1 + x2 * y3 - x3 * y2
-        p1 = n / q                                    # psi'
-        p2 = (n1 * q - n * q1) / q**2                 # psi''
-        p3 = (n2 * q - n * q2) / q**2 - 2 * q1 * (n1 * q - n * q1) / q**3  # psi'''
+        _, p1, p2, p3 = _heading_rates(x1, y1, x2, y2, x3, y3, x4, y4)  # psi', psi'', psi'''
         psi = np.arctan2(y1, x1)
         c, s = np.cos(psi), np.sin(psi)
         ox = c * self.lx - s * self.ly                # R(psi) l
