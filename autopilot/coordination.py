@@ -520,7 +520,7 @@ class LeaderFollowerPF(CoordinationLaw):
 
     def reference_rate(self, tau: float) -> float:
         """The common rate of the coordination value, per s: ``u_dL / ubar_0(tau)``."""
-        return self.gains.speed_m_s / float(self.baseline.point(float(tau)).ubar)
+        return self.gains.speed_m_s / self.baseline.ubar(float(tau))
 
     def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
              own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:
@@ -637,7 +637,7 @@ class DecentralizedPF(CoordinationLaw):
 
     def reference_rate(self, tau: float) -> float:
         """``u_d0 / ubar_0(tau)``, per s."""
-        return self.gains.speed_m_s / float(self.baseline.point(float(tau)).ubar)
+        return self.gains.speed_m_s / self.baseline.ubar(float(tau))
 
     def step(self, t: float, dt: float, own: OwnState, neighbours: Mapping[int, Neighbour],
              own_path: Path, memory: CoordMemory) -> tuple[CoordOutput, CoordMemory]:

@@ -117,6 +117,15 @@ class Path:
         return _point_from(tau, d[0, 0], d[0, 1], d[1, 0], d[1, 1], d[2, 0], d[2, 1],
                            d[3, 0], d[3, 1], sqrt=np.sqrt, atan2=np.arctan2)
 
+    def ubar(self, tau: float) -> float:
+        """``ubar = |p'(tau)|`` at one scalar ``tau`` (m per unit tau): ``point(tau).ubar``
+        bit for bit, without building the whole :class:`PathPoint` (the coordination laws'
+        reference rate asks for it every control period)."""
+        if type(self)._point_scalar is not Path._point_scalar:
+            return float(self._point_scalar(float(tau)).ubar)
+        x1, y1 = self.scalar_derivatives(tau)[2:4]
+        return math.sqrt(x1 * x1 + y1 * y1)
+
     def _point_scalar(self, tau: float) -> PathPoint:
         x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)[:8]
         psi, ubar, wbar, cc, gc, ubar_p, wbar_p = _frame(x1, y1, x2, y2, x3, y3)

@@ -206,7 +206,7 @@ class Vehicle:
             _coord.admit(st, heard)
             out, cout = _coord.control(task.coordination, st, self.id,
                                        task.controllers[Mode.COORDINATED], meas, tf, dt)
-            self._state = replace(self._state, memory=st.memory)
+            # the law's memory stays in the coordination state (``coord.memory``)
             tau = (out.tau_u, out.tau_v, out.tau_r)
             ref = cout.ref
         else:

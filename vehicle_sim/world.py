@@ -142,7 +142,7 @@ class SimVehicle:
         Initial delivered thrusts (default 0).
     """
 
-    __slots__ = ("model", "bank", "mode", "physics_dt_s", "_cx", "_cy", "_x", "_t",
+    __slots__ = ("model", "bank", "mode", "physics_dt_s", "_cx", "_cy", "_x", "_meas", "_t",
                  "_cmd", "_tau", "_nu_dot", "_gf", "_tc")
 
     def __init__(self, model: AUVParams | UnicycleParams,
@@ -205,6 +205,7 @@ class SimVehicle:
                 raise ValueError("thrust0_n: given, but the vehicle has no thrusters")
             thr = list(self.bank.clip(thrust0_n))
         self._x = vals + thr
+        self._meas: VehicleState | None = None     # measure()'s cache, until the state moves
         self._cmd = tuple(thr)
         self._t = _check_finite("t0_s", t0_s)
         self._tau = self._gf(thr, vals[3]) if self._gf is not None else (0.0, 0.0, 0.0)
@@ -254,6 +255,8 @@ class SimVehicle:
         default; equal to ground-relative without current) or ground-relative (GROUND:
         plus the current resolved in the body frame).
         """
+        if frame is VelocityFrame.WATER and self._meas is not None:
+            return self._meas       # the state has not moved since (step and reset clear it)
         x, y, psi, u, v, r = self._x[:6]
         if frame is VelocityFrame.GROUND and (self._cx or self._cy):
             c, s = math.cos(psi), math.sin(psi)
@@ -263,7 +266,10 @@ class SimVehicle:
         w = math.fmod(psi + math.pi, 2.0 * math.pi)
         if w <= 0.0:
             w += 2.0 * math.pi
-        return VehicleState(x=x, y=y, psi=w - math.pi, u=u, v=v, r=r)
+        m = VehicleState(x=x, y=y, psi=w - math.pi, u=u, v=v, r=r)
+        if frame is VelocityFrame.WATER:
+            self._meas = m
+        return m
 
     # --- dynamics ---------------------------------------------------------------------
     def derivative(self, x: Sequence[float], tau: tuple[float, float, float] | None = None
@@ -315,6 +321,7 @@ class SimVehicle:
             non-finite values.
         """
         h0 = self.physics_dt_s
+        self._meas = None
         if dt_s is None:
             nsub, h = 1, h0
         else:
