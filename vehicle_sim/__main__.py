@@ -55,9 +55,11 @@ __all__ = ["main", "build_parser", "default_mission", "build_setup", "DEFAULT_PO
 
 #: Vehicle N listens on 127.0.0.1:(DEFAULT_PORT_BASE + N) by default.
 DEFAULT_PORT_BASE = 14560
-#: The paced loop's wake-up period, wall s: a lone vehicle, a fleet member.
-LONE_PACE_QUANTUM_S = 0.1
-FLEET_PACE_QUANTUM_S = 0.25
+#: The paced loop's wake-up period, wall s. A longer one (0.25 s) saves about 12 % of a
+#: fleet member's CPU at real time, but its telemetry then comes in bursts of more than one
+#: heartbeat at speed-ups of 4 and more, and the supervisor's heartbeat-period estimate
+#: (hence its LOST detection) is fooled: tests/test_fleet_run.py failed with it.
+PACE_QUANTUM_S = 0.1
 
 
 def default_mission(vehicle_id: int) -> dict:
@@ -129,9 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mission upload: re-requests before giving up (5)")
     p.add_argument("--pace-quantum", type=_nonneg_float, default=None, metavar="S",
                    help="wall-clock seconds between the paced loop's wake-ups; the simulation "
-                        "runs ahead of the wall clock by at most this (default 0.1; 0.25 for a "
-                        "fleet member, whose commands come through the fleet's clock anyway: "
-                        "fewer wake-ups, about 12 %% less CPU per vehicle at real time)")
+                        "runs ahead of the wall clock by at most this (default 0.1)")
     p.add_argument("--print-params", action="store_true",
                    help="print the parameter table (Markdown) and exit")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
@@ -241,9 +241,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 duration_s=args.duration, signing_key=key,
                                 mission_timeout_s=args.mission_timeout,
                                 mission_retries=args.mission_retries,
-                                pace_quantum_s=(args.pace_quantum if args.pace_quantum is not None
-                                                else FLEET_PACE_QUANTUM_S if coordinated
-                                                else LONE_PACE_QUANTUM_S), **extra)
+                                pace_quantum_s=(PACE_QUANTUM_S if args.pace_quantum is None
+                                                else args.pace_quantum), **extra)
     except ValueError as exc:
         print(f"auv-sitl: {exc}", file=sys.stderr)
         return 2
