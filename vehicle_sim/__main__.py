@@ -284,10 +284,14 @@ def _run(setup: VehicleSetup, settings: SitlSettings, args: argparse.Namespace, 
         print(f"auv-sitl: {exc}", file=sys.stderr)
         return 1
     sitl.install_signal_handlers()
-    # Waypoint paths need scipy.interpolate (about 0.5 s to import): load it beside the
-    # running loop rather than stalling the loop on the first mission upload.
-    threading.Thread(target=importlib.import_module, args=("scipy.interpolate",),
-                     daemon=True).start()
+    if setup.link is None:
+        # Waypoint paths need scipy.interpolate (about 0.5 s of CPU to import): a lone
+        # vehicle loads it beside the running loop rather than stalling the loop on the first
+        # mission upload. A fleet member does not: its fleet starts all at once, and 48
+        # processes importing it beside their loops starved the first vehicles' loops
+        # (the supervisor's configuration commands went unanswered in bench_fleet_sitl).
+        threading.Thread(target=importlib.import_module, args=("scipy.interpolate",),
+                         daemon=True).start()
     print(f"auv-sitl: vehicle {args.id} ({setup.name}) on {listen}{where}, speed-up "
           f"{args.speedup:g}", file=sys.stderr, flush=True)
     return sitl.run_loop()
