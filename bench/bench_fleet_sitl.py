@@ -192,6 +192,11 @@ def run_fleet(mission_text: str, speedup: float, tag: str):
                 own_steps += c1[0] - steps0[vid][0]
                 own_late += c1[1] - steps0[vid][1]
         lost = sorted({e["vehicle"] for e in sup.events if e["kind"] == "lost"})
+        if os.environ.get("BENCH_LOST_EVENTS"):     # when and why each was marked lost
+            for e in sup.events:
+                if e["kind"] in ("lost", "regained"):
+                    print(f"  {e['kind']} vehicle {e['vehicle']} t_mission {e['t_mission_s']}: "
+                          f"{e.get('text', '')}", file=sys.stderr)
         # mission seconds per wall second: each vehicle's sim time over the wall time of
         # arrival of its samples within the mission (start to duration), the slowest
         # vehicle's; and the fleet's, from the start burst to the last vehicle's last
