@@ -54,22 +54,25 @@ class InProcessLink:
     Parameters
     ----------
     spec : CoordinationSpec
-        The mission's coordination (the channel's link model and the graph).
+        The mission's coordination (the channel's link model).
     seed : int
         The channel's seed (the mission's).
+    rigs : sequence of vehicle_sim.rig.Rig
+        The fleet (senders, receivers, and their true positions for the range model).
     """
 
-    def __init__(self, spec: CoordinationSpec, seed: int) -> None:
-        self.spec = spec
+    def __init__(self, spec: CoordinationSpec, seed: int, rigs) -> None:
         self.channel = AcousticChannel(ChannelConfig(spec.channel.link), seed=int(seed))
-        self.graph = spec.graph
-        self.decode_errors: dict[int, int] = {}
+        self.rigs = list(rigs)
+        self._by_id = {r.vehicle.id: r for r in self.rigs}
+        self.decode_errors: dict[int, int] = {vid: 0 for vid in self._by_id}
 
-    def send(self, t: float, rigs, dt: float) -> None:
-        """Every rig's record due at ``t``, offered once per neighbour with the true
+    def send(self, t: float, dt: float) -> None:
+        """Every vehicle's record due at ``t``, offered once per neighbour with the true
         distance."""
         channel = self.channel
-        for rig in rigs:
+        by_id = self._by_id
+        for rig in self.rigs:
             out = rig.broadcast(t, dt)
             if out is None:
                 continue
@@ -77,13 +80,8 @@ class InProcessLink:
                                             clip_aux(out.aux)))
             x0, y0 = rig.world.state[:2]
             for j in rig.vehicle.task.coordination.neighbours:
-                xj, yj = self._by_id[j].world.state[:2]
+                xj, yj = by_id[j].world.state[:2]
                 channel.offer(t, out.sender, j, payload, math.hypot(xj - x0, yj - y0))
-
-    def bind(self, rigs) -> None:
-        """The rigs of the fleet (for the distances)."""
-        self._by_id = {r.vehicle.id: r for r in rigs}
-        self.decode_errors = {vid: 0 for vid in self._by_id}
 
     def deliver(self, t: float) -> dict[int, list[tuple[CoordRecord, float]]]:
         """The records delivered by ``t``, decoded, per receiver: ``(record, t_received)``."""

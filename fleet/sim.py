@@ -114,8 +114,7 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
     spec_c = mission.coordination
     link = None
     if spec_c is not None:
-        link = InProcessLink(spec_c, mission.seed)
-        link.bind(rigs)
+        link = InProcessLink(spec_c, mission.seed, rigs)
     dt = mission.sim.control_dt_s
     n_steps = int(round(mission.duration_s / dt))
     per_log = max(1, int(round(mission.sim.log_dt_s / dt)))
@@ -131,7 +130,7 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
         t = k * dt
         if link is not None:
             if k < n_steps:
-                link.send(t, rigs, dt)
+                link.send(t, dt)
             heard = link.deliver(t)
             for rig in rigs:
                 rig.control(t, dt, heard.get(rig.vehicle.id, none))

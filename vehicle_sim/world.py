@@ -279,26 +279,25 @@ class SimVehicle:
         ``tau`` given: those generalized forces act and the thrusts are frozen;
         otherwise the thrusters act (``B(u) @ T``) and follow the held command.
         """
-        px, py, psi, u, v, r = x[0], x[1], x[2], x[3], x[4], x[5]
+        psi, u, v, r = x[2], x[3], x[4], x[5]
+        # (3.17), plus the current
         xd, yd = eta_dot(psi, u, v, self._cx, self._cy)
         if tau is None:
             T = x[6:]
             tu, tv, tr = self._gf(T, u)
             ud, vd, rd = self._nu_dot(u, v, r, tu, tv, tr)
-            # (3.17), plus the current (eta_dot)
             out = [xd, yd, r, float(ud), float(vd), float(rd)]
             for t, cm, tc in zip(T, self._cmd, self._tc):
                 out.append((cm - t) / tc if tc > 0.0 else 0.0)
             return out
         ud, vd, rd = self._nu_dot(u, v, r, tau[0], tau[1], tau[2])
-        # (3.17), plus the current (eta_dot)
         out = [xd, yd, r, float(ud), float(vd), float(rd)]
         out.extend([0.0] * (len(x) - 6))
         return out
 
     def _kin(self, x: Sequence[float]) -> list[float]:
         psi, u, v, r = x[2], x[3], x[4], x[5]
-        # (3.17), plus the current (eta_dot)
+        # (3.17), plus the current
         xd, yd = eta_dot(psi, u, v, self._cx, self._cy)
         out = [xd, yd, r, 0.0, 0.0, 0.0]
         out.extend([0.0] * (len(x) - 6))
