@@ -60,6 +60,8 @@ from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_ren
 from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
                      merge_extra, write_outputs)
 from .supervisor import RunError, RunOptions, Supervisor
+from .web_cli import add_view_subcommand, add_web_options, print_url
+from .web_map import LiveSource, WebMap, WebMapError
 
 __all__ = [
     "add_subcommands",
@@ -358,7 +360,15 @@ def _cmd_watch(args) -> int:
     lines = 0
     n = 0
     stop = threading.Event()
+    web = None
     try:
+        if args.web:
+            try:
+                web = WebMap(LiveSource(gcs, ids, _watched_mission(args)), port=args.web_port)
+            except WebMapError as exc:
+                _err("watch", str(exc))
+                return EXIT_INVALID
+            print_url(web, "live")
         while not stop.is_set():
             table = format_status(status_rows(gcs, ids))
             if tty and lines:
@@ -376,8 +386,25 @@ def _cmd_watch(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        if web is not None:
+            web.close()
         gcs.close()
     return EXIT_OK
+
+
+def _watched_mission(args):
+    """The mission of the watched fleet, for the map's path and formation: ``--mission``,
+    or the one ``fleet launch`` recorded in its registry (None when neither is readable)."""
+    files = [args.mission] if args.mission else [
+        r.get("mission") for r in _registries()
+        if not args.fleet or r.get("name") == args.fleet]
+    for f in files:
+        if f:
+            try:
+                return load_mission(f)
+            except MissionError:
+                return None
+    return None
 
 
 def read_waypoint_file(path: str) -> tuple[list, float | None]:
@@ -729,7 +756,8 @@ def _cmd_run(args) -> int:
         out_dir = check_out_dir(args.out)
         opts = RunOptions(speedup=args.speedup, base_port=args.base_port, restart=args.restart,
                           live=(False if args.quiet else (True if args.live else None)),
-                          tlogs=not args.no_tlogs, faults=tuple(args.fault or ()))
+                          tlogs=not args.no_tlogs, faults=tuple(args.fault or ()),
+                          web_port=args.web_port if args.web else None)
     except (OutputDirError, ValueError) as exc:
         _err("run", str(exc))
         return EXIT_INVALID
@@ -768,6 +796,8 @@ def _cmd_run(args) -> int:
         tl = ", ".join(f"vehicle_{v.id}.tlog" for v in mission.vehicles) if not args.no_tlogs else ""
         print(f"\noutputs: {out}/telemetry.csv, {out}/summary.json, {out}/plots/"
               + (f", {tl}" if tl else ""))
+        if args.web:
+            print(f"replay the map: fleet view {out}")
     return EXIT_OK
 
 
@@ -797,6 +827,7 @@ def add_subcommands(sub) -> None:
     p.add_argument("--json", action="store_true", help="print summary.json")
     p.add_argument("--no-plots", action="store_true", help="skip plots/*.png")
     p.add_argument("--no-tlogs", action="store_true", help="skip the .tlog files")
+    add_web_options(p)
     p.set_defaults(gcs_handler=_cmd_run)
 
     p = sub.add_parser("launch", help="start a fleet of SITL processes and keep it running",
@@ -866,4 +897,7 @@ def add_subcommands(sub) -> None:
     _add_targets(p)
     p.add_argument("--interval", type=float, default=0.5, metavar="S")
     p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N redraws")
+    add_web_options(p)
     p.set_defaults(gcs_handler=_cmd_watch)
+
+    add_view_subcommand(sub)

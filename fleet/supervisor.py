@@ -96,6 +96,7 @@ from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_ren
 from .live_view import LiveView
 from .report import TELEMETRY_COLUMNS
 from .telemetry_store import TelemetryLog
+from .web_map import LiveSource, WebMap, WebMapError
 
 __all__ = [
     "RunOptions",
@@ -155,6 +156,9 @@ class RunOptions:
     faults : tuple of (float, int, str)
         Injected faults for tests and demonstrations: ``(mission time s, vehicle id,
         "kill" | "freeze")``.
+    web_port : int or None
+        Serve the live map (:mod:`fleet.web_map`) on 127.0.0.1 at this port (0: a free
+        one) while the fleet runs; None: no map.
     """
 
     speedup: float = 1.0
@@ -170,6 +174,7 @@ class RunOptions:
     grace_s: float = 3.0
     wall_timeout_s: float | None = None
     faults: tuple = ()
+    web_port: int | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.speedup, (int, float)) and math.isfinite(self.speedup)
@@ -244,6 +249,7 @@ class Supervisor:
             live = bool(isatty and isatty())
         self.view = LiveView(self.stream, live, mission.duration_s, mission.name)
         self.t_wall_start: float | None = None
+        self.web_url: str | None = None
 
     # ------------------------------------------------------------------ events
     def _event(self, kind: str, vid: int | None, text: str, **extra) -> None:
@@ -664,6 +670,8 @@ class Supervisor:
                 except LaunchError as exc:
                     raise RunError(str(exc), exc.vehicle_id) from None
                 self._wait_heartbeats(self.ids, self._hb_timeout(len(self.ids)))
+                if opt.web_port is not None:
+                    self._serve_map(stack)
                 eps = self.launcher.endpoints()
                 self._event("ready", None, f"{len(self.ids)} vehicle(s) answering: "
                             + ", ".join(f"{vid}@127.0.0.1:{eps[vid][1]} (pid "
@@ -699,6 +707,18 @@ class Supervisor:
             raise RunError("stopped by SIGTERM (every vehicle process was stopped)")
         extra = self._extra(telemetry)
         return RunResult(telemetry, extra, self.events, self.tlog_dir if opt.tlogs else None)
+
+    def _serve_map(self, stack: contextlib.ExitStack) -> None:
+        """The live map in the browser, for as long as the vehicles run."""
+        try:
+            web = WebMap(LiveSource(self.gcs, self.ids, self.mission, self.log,
+                                    fleet_mean=self.coordination is not None),
+                         port=self.opt.web_port)
+        except WebMapError as exc:
+            raise RunError(str(exc)) from None
+        stack.callback(web.close)
+        self.web_url = web.url
+        self._event("web", None, f"live map at {web.url}", url=web.url)
 
     def _supervise(self) -> None:
         opt, mission = self.opt, self.mission
