@@ -36,7 +36,7 @@ from typing import Any, Iterable
 from .coordination import (CoordinationKind, CoordinationLaw, CoordMemory, CoordOutput,
                            Neighbour, OwnState, PredictMode)
 from .formation import Formation
-from .neighbours import NeighbourTable, next_seq
+from .neighbours import NeighbourTable, Plausibility, next_seq
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["CoordinationConfig", "CoordState", "Outgoing", "start", "compose", "admit",
@@ -187,8 +187,32 @@ def start(cfg: CoordinationConfig, vid: int, ctrl: Any, meas: VehicleState, t: f
     seq = (int(t / (cfg.period_steps * dt)) + 16) % 65536 if t > 0 else 0
     formation = cfg.formation
     static = formation.path(vid, 0.0) if getattr(formation, "_static", False) else None
-    return CoordState(law, cmem, NeighbourTable(vid, cfg.neighbours), memory, path, seq,
-                      int(round(t / dt)), static)
+    table = NeighbourTable(vid, cfg.neighbours, plausibility=plausibility(cfg, dt))
+    return CoordState(law, cmem, table, memory, path, seq, int(round(t / dt)), static)
+
+
+#: A neighbour's coordination value moves at most this many times the law's nominal rate
+#: (:meth:`autopilot.coordination.CoordinationLaw.reference_rate`), over the time between
+#: its records plus PLAUSIBLE_SLACK_S; records beyond are dropped as VALUE_JUMP. Measured
+#: margin: 0 drops in every example of examples/ (tests/test_plausibility.py).
+PLAUSIBLE_RATE_FACTOR = 10.0
+PLAUSIBLE_SLACK_S = 5.0
+
+
+def plausibility(cfg: CoordinationConfig, dt: float) -> Plausibility:
+    """What a neighbour of this fleet can have sent (:class:`autopilot.neighbours.
+    Plausibility`): its record period, and ten times the law's nominal rate of the value."""
+    rate = cfg.law.reference_rate
+
+    def max_rate(value: float) -> float:
+        try:
+            r = abs(float(rate(float(value))))
+        except (ValueError, ZeroDivisionError, OverflowError):
+            return math.inf
+        return PLAUSIBLE_RATE_FACTOR * r if math.isfinite(r) and r > 0.0 else math.inf
+
+    return Plausibility(record_period_s=cfg.period_steps * dt, max_rate=max_rate,
+                        slack_s=PLAUSIBLE_SLACK_S)
 
 
 def compose(cfg: CoordinationConfig, st: CoordState, vid: int, t: float) -> Outgoing | None:

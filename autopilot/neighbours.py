@@ -28,6 +28,8 @@ __all__ = [
     "Admission",
     "NeighbourEntry",
     "NeighbourTable",
+    "Plausibility",
+    "RecordScreen",
 ]
 
 SENDER_MIN = 1
@@ -64,6 +66,14 @@ class Admission(enum.Enum):
     """The receiver's own id (an echo or an id clash)."""
     UNKNOWN_SENDER = "unknown_sender"
     """Not one of the declared neighbours."""
+    FUTURE = "future"
+    """Sent (its sim time) later than the receiver's clock plus the link's bound."""
+    SEQ_JUMP = "seq_jump"
+    """Its seq is further ahead of the sender's last one than the sender can have sent in
+    the time between them."""
+    VALUE_JUMP = "value_jump"
+    """Its value moved further from the sender's last one than the sender can move in the
+    time between them."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,6 +110,104 @@ class NeighbourEntry:
     missed: int
 
 
+@dataclass(frozen=True, slots=True)
+class Plausibility:
+    """What a sender can physically have sent: the bounds of :class:`RecordScreen`.
+
+    Attributes
+    ----------
+    max_ahead_s : float
+        How far a record's sim time may be ahead of the receiver's clock (s): the fleet's
+        clock tolerance plus the link's delay bound (inf: not checked).
+    record_period_s : float or None
+        The senders' record period (s): between two records ``dt`` apart a sender's seq
+        advances by about ``dt / period``; more than ``1.5 dt / period + 32`` is a
+        ``SEQ_JUMP`` (a restarted vehicle restarts its seq at ``t / period + 16``,
+        :func:`autopilot.coordinated.start`, which stays inside). None: not checked.
+    max_rate : callable or None
+        ``max_rate(value)``: the fastest the coordination value can move at ``value``
+        (per s); a record further than ``max_rate * (dt + slack_s)`` from the sender's
+        last is a ``VALUE_JUMP``. None: not checked.
+    slack_s : float
+        Seconds of ``max_rate`` allowed on top of ``dt``.
+    """
+
+    max_ahead_s: float = math.inf
+    record_period_s: float | None = None
+    max_rate: Any = None
+    slack_s: float = 0.0
+
+
+class RecordScreen:
+    """Per-sender plausibility of coordination records (issue of forged or corrupted
+    records that pass the CRC): a record is checked against the last one that passed from
+    the same sender.
+
+    A record that fails becomes the sender's *candidate*; when the sender's next record is
+    consistent with the candidate but not with the last accepted one, the sender is
+    re-based on the candidate series (a restart or a clock step the bounds did not
+    foresee costs one record; a lone forgery costs nothing, since the sender's next true
+    record is consistent with its previous one and clears the candidate).
+    """
+
+    __slots__ = ("bounds", "_last", "_cand", "rebased")
+
+    def __init__(self, bounds: Plausibility) -> None:
+        self.bounds = bounds
+        self._last: dict[int, tuple[int, float, float]] = {}     # sender -> (seq, t_s, value)
+        self._cand: dict[int, tuple[int, float, float]] = {}
+        self.rebased = 0
+
+    def _verdict(self, ref: tuple[int, float, float], seq: int, t_s: float, value: float
+                 ) -> Admission | None:
+        b = self.bounds
+        seq0, t0, v0 = ref
+        dt = t_s - t0
+        if dt <= 0.0:
+            return None                 # ordering is the table's (STALE / REORDERED)
+        if b.record_period_s:
+            gap = (seq - seq0) & 0xFFFF
+            if gap > 1.5 * dt / b.record_period_s + 32:
+                return Admission.SEQ_JUMP
+        if b.max_rate is not None:
+            if not abs(value - v0) <= b.max_rate(v0) * (dt + b.slack_s):
+                return Admission.VALUE_JUMP
+        return None
+
+    def check(self, sender: int, seq: int, t_s: float, value: float,
+              t_now: float | None = None) -> Admission | None:
+        """None when the record is plausible (and remembered as the sender's last);
+        otherwise why not (FUTURE, SEQ_JUMP or VALUE_JUMP)."""
+        if t_now is not None and t_s - t_now > self.bounds.max_ahead_s:
+            return Admission.FUTURE
+        if not math.isfinite(value):
+            return Admission.VALUE_JUMP
+        ref = self._last.get(sender)
+        rec = (seq, t_s, value)
+        if ref is None:
+            self._last[sender] = rec
+            return None
+        why = self._verdict(ref, seq, t_s, value)
+        if why is None:
+            self._cand.pop(sender, None)
+            if t_s > ref[1]:
+                self._last[sender] = rec
+            return None
+        cand = self._cand.get(sender)
+        if cand is not None and self._verdict(cand, seq, t_s, value) is None \
+                and t_s > cand[1]:
+            self._last[sender] = rec
+            self._cand.pop(sender, None)
+            self.rebased += 1
+            return None
+        self._cand[sender] = rec
+        return why
+
+    def forget(self, sender: int) -> None:
+        self._last.pop(sender, None)
+        self._cand.pop(sender, None)
+
+
 class NeighbourTable:
     """Last accepted value per neighbour, with drop counting, prediction and silence.
 
@@ -114,6 +222,9 @@ class NeighbourTable:
     max_age_s : float
         A record whose age at reception (``t_recv - rec.t_s``) exceeds this is dropped as
         ``STALE``. Default: no age limit.
+    plausibility : Plausibility, optional
+        Bounds on what a sender can have sent (:class:`RecordScreen`): records outside
+        are dropped as ``FUTURE``, ``SEQ_JUMP`` or ``VALUE_JUMP``. Default: none.
 
     Notes
     -----
@@ -124,10 +235,12 @@ class NeighbourTable:
     (9 h at 1 Hz) a sender's records look older; :meth:`forget` resets a neighbour.
     """
 
-    __slots__ = ("own_id", "_neighbours", "max_age_s", "_entries", "_counts", "_last_heard")
+    __slots__ = ("own_id", "_neighbours", "max_age_s", "_entries", "_counts", "_last_heard",
+                 "_screen")
 
     def __init__(self, own_id: int, neighbours: Iterable[int] | None = None,
-                 max_age_s: float = math.inf) -> None:
+                 max_age_s: float = math.inf, plausibility: Plausibility | None = None
+                 ) -> None:
         _check_int_value("own_id", own_id, SENDER_MIN, SENDER_MAX)
         if not (isinstance(max_age_s, (int, float)) and max_age_s > 0 and not math.isnan(max_age_s)):
             raise ValueError(f"max_age_s = {max_age_s!r}: expected a positive time in s (inf for none)")
@@ -145,6 +258,7 @@ class NeighbourTable:
         self._entries: dict[int, NeighbourEntry] = {}
         self._counts: dict[Admission, int] = {a: 0 for a in Admission}
         self._last_heard = -math.inf
+        self._screen = RecordScreen(plausibility) if plausibility is not None else None
 
     @property
     def neighbours(self) -> frozenset[int] | None:
@@ -182,6 +296,11 @@ class NeighbourTable:
                 return self._count(Admission.REORDERED)
             if t_s <= old.t_s:
                 return self._count(Admission.STALE)
+        if self._screen is not None:
+            why = self._screen.check(j, rec.seq, t_s, rec.value, t_recv)
+            if why is not None:
+                return self._count(why)
+        if old is not None:
             missed = old.missed + ((rec.seq - old.seq) & 0xFFFF) - 1
             accepted = old.accepted + 1
         self._entries[j] = NeighbourEntry(j, rec.value, rec.aux, t_s, rec.seq, t_recv,
@@ -273,6 +392,8 @@ class NeighbourTable:
     def forget(self, sender: int) -> None:
         """Drop what is known of ``sender`` (e.g. after it restarted its sequence)."""
         self._entries.pop(sender, None)
+        if self._screen is not None:
+            self._screen.forget(sender)
         self._last_heard = max((e.t_heard for e in self._entries.values()), default=-math.inf)
 
 

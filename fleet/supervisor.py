@@ -83,10 +83,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.allocation import default_table, unicycle_table
 from autopilot.loop import Mode
 from autopilot.models import UnicycleParams
+from autopilot.neighbours import Plausibility, RecordScreen
 from comms.coordination import CoordRecord
 from comms.gcs import GcsError, GroundStation, LinkState, Timing, UnreachableError
 from comms.mavlink_codec import pwm_to_thrust
 from vehicle_sim.mission import PlantKind
+from vehicle_sim.fleet_link import FLEET_MAX_LAG_S
 from vehicle_sim.gain_params import gain_param_name
 from vehicle_sim.mission_plan import MAX_SPEED_M_S
 
@@ -226,6 +228,11 @@ class Supervisor:
         self.log = TelemetryLog(options.speedup)
         self.events: list[dict] = []
         self.records: dict[int, list[int]] = {}
+        self.records_implausible: dict[int, dict[str, int]] = {}
+        period = (self.coordination.channel.message_period_s if self.coordination is not None
+                  else None)
+        self._screen = RecordScreen(Plausibility(
+            max_ahead_s=options.speedup * FLEET_MAX_LAG_S + 2.0, record_period_s=period))
         self.w0_wall: float | None = None
         self.params_set: dict[int, int] = {}
         self.pids: dict[int, list[int]] = {}
@@ -282,7 +289,17 @@ class Supervisor:
             self._event("regained", sysid, f"vehicle {sysid} heard again")
 
     def _on_record(self, item) -> None:
-        """The supervisor hears every vehicle's coordination records (counted)."""
+        """The supervisor hears every vehicle's coordination records (counted); records a
+        vehicle cannot have sent (seq far ahead of its last, or a time far ahead of the
+        fleet's clock: :class:`autopilot.neighbours.RecordScreen`) are counted apart, as
+        ``records_implausible``, not as the vehicle's."""
+        r = item.record
+        t_now = self.fleet_time() if self.w0_wall is not None else None
+        why = self._screen.check(r.sender, r.seq, r.t_ms * 1e-3, r.value, t_now)
+        if why is not None:
+            k = self.records_implausible.setdefault(r.sender, {})
+            k[why.value] = k.get(why.value, 0) + 1
+            return
         c = self.records.setdefault(item.record.sender, [0, 0])
         c[0] += 1
         c[1] += len(item.payload)
@@ -934,6 +951,7 @@ class Supervisor:
                 vehicles[vid].update({
                     "messages_heard_by_supervisor": n,
                     "bytes_heard_by_supervisor": b,
+                    "records_implausible": dict(self.records_implausible.get(vid, {})),
                     "bytes_per_s": b / dur if dur > 0 else None,
                     "final_formation_error_m": _last_finite(fe),
                     "max_formation_error_after_transient_m":

@@ -240,7 +240,8 @@ def test_table_drops_reordered_duplicate_stale_own_unknown():
     assert tab.entry(2).value == 5.0 and tab.entry(2).seq == 10
     c = tab.counts
     assert c == {Admission.ACCEPTED: 1, Admission.REORDERED: 1, Admission.DUPLICATE: 1,
-                 Admission.STALE: 2, Admission.OWN: 1, Admission.UNKNOWN_SENDER: 1}
+                 Admission.STALE: 2, Admission.OWN: 1, Admission.UNKNOWN_SENDER: 1,
+                 Admission.FUTURE: 0, Admission.SEQ_JUMP: 0, Admission.VALUE_JUMP: 0}
     assert tab.dropped == 6
 
 

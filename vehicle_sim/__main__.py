@@ -250,7 +250,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if coordinated:
         cs = mission.coordination
         link = FleetLink(args.id, cs.graph.neighbours(args.id), cs.channel.link, mission.seed,
-                         speedup=args.speedup, mission_time0=args.mission_time)
+                         speedup=args.speedup, mission_time0=args.mission_time,
+                         duration_s=mission.duration_s)
     setup = build_setup(mission, spec, has_path=bool(args.mission), coordinated=coordinated,
                         link=link)
     if args.print_params:

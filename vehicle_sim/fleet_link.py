@@ -94,11 +94,27 @@ class FleetLink:
         Mission time at the mode's start until the first FRP record, s.
     clock : callable
         Wall clock, s (``time.monotonic``).
+    duration_s : float
+        The mission's duration: an FRP record whose time is outside ``[0, duration_s +
+        60]`` is dropped (``dropped["frp_range"]``).
+
+    Notes
+    -----
+    Plausibility (besides the neighbour table's own, :class:`autopilot.neighbours.
+    RecordScreen`): a neighbour's record stamped more than :attr:`max_ahead_s` after this
+    vehicle's fleet clock (``K * FLEET_MAX_LAG_S + 2`` s plus the link's largest delay: a
+    vehicle that fell behind catches up within ``FLEET_MAX_LAG_S`` wall seconds) is
+    dropped before the channel model holds it back (``dropped["future"]``): held, it would
+    hold back every later record of that sender too. An FRP record whose clock offset is
+    ahead of the best one so far by more than ``K * FLEET_MAX_LAG_S`` is dropped
+    (``dropped["frp_future"]``): true records only ever fall behind the best (they are
+    read late, never early).
     """
 
     def __init__(self, vehicle_id: int, neighbours, link, seed: int, *, speedup: float = 1.0,
                  mission_time0: float = 0.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 duration_s: float = math.inf) -> None:
         self.vid = vehicle_id
         self.neighbours = frozenset(neighbours)
         self.channel = AcousticChannel(ChannelConfig(link), seed=int(seed))
@@ -116,12 +132,26 @@ class FleetLink:
         self._c: float | None = None
         self._w0 = math.inf
         self._last_offer: dict[int, float] = {}
+        self.duration_s = float(duration_s)
+        self.max_ahead_s = (self.speedup * FLEET_MAX_LAG_S + 2.0
+                            + float(getattr(link, "delay_s", 0.0))
+                            + float(getattr(link, "jitter_s", 0.0)))
+        self.dropped = {"future": 0, "frp_future": 0, "frp_range": 0}
 
     # records arrive on a zenoh thread
     def on_record(self, item) -> None:
         """The transport's callback: an FRP record sets the clock, others are queued."""
         if item.kind is RecordKind.FRP:
-            self._frp = (item.record.t_ms * 1e-3, item.t_wall)
+            t = item.record.t_ms * 1e-3
+            if not 0.0 <= t <= self.duration_s + 60.0:
+                self.dropped["frp_range"] += 1
+                return
+            K = self.speedup
+            if self._best > -math.inf and (t - K * item.t_wall) - self._best > \
+                    K * FLEET_MAX_LAG_S:
+                self.dropped["frp_future"] += 1
+                return
+            self._frp = (t, item.t_wall)
             return
         with self._lock:
             self._inbox.append(item)
@@ -167,6 +197,9 @@ class FleetLink:
             rec = item.record
             j = rec.sender
             if j not in self.neighbours:
+                continue
+            if rec.t_ms * 1e-3 - t_fleet > self.max_ahead_s:
+                self.dropped["future"] += 1
                 continue
             # offered at the sender's time: a record from a neighbour whose clock is ahead
             # is delivered when this vehicle's clock gets there (never from its future)
