@@ -100,6 +100,7 @@ __all__ = [
     "default_table",
     "unicycle_table",
     "allocate",
+    "room_along",
 ]
 
 
@@ -524,6 +525,13 @@ def _room(T: list[float], c: list[float], lo, hi, n: int) -> float:
         if room < s:
             s = room
     return s if s > 0.0 else 0.0
+
+
+def room_along(table: "ThrusterTable", thrust_n, step_n) -> float:
+    """Largest s in [0, 1] with ``thrust_n + s step_n`` within the table's limits
+    (``thrust_n`` itself within them): the solver's own step rule, for callers that move
+    a thrust vector along a line (:mod:`autopilot.thrust_lag`)."""
+    return _room(list(thrust_n), list(step_n), table._lo, table._hi, table.n)
 
 
 _DOFS = (DOF.SURGE, DOF.SWAY, DOF.YAW)

@@ -38,6 +38,7 @@ from .allocation import Allocation, ThrusterTable, allocate
 from .coordinated import CoordState, Outgoing
 from .coordination import CoordOutput
 from .loop import LoopState, Mode, Task, loop_step, set_mode
+from .thrust_lag import ThrustLag, compensate
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["Vehicle", "StepOutput"]
@@ -90,12 +91,18 @@ class Vehicle:
         A kinematic vehicle: the command is the law's ``u_cmd, r_cmd``.
     mode : Mode
         The mode at t = 0, started at t = 0 (default IDLE).
+    thrust_lag : ThrustLag, optional
+        The vehicle's model of its thrusters' lag: the allocated thrusts are then
+        commanded with the lead that reaches them within a period
+        (:mod:`autopilot.thrust_lag`). None: commanded as allocated.
     """
 
-    __slots__ = ("id", "_task", "_state", "_coord", "table", "kinematic", "_out")
+    __slots__ = ("id", "_task", "_state", "_coord", "table", "kinematic", "_out",
+                 "thrust_lag", "_thrust_est")
 
     def __init__(self, vehicle_id: int, task: Task, *, table: ThrusterTable | None = None,
-                 kinematic: bool = False, mode: Mode = Mode.IDLE) -> None:
+                 kinematic: bool = False, mode: Mode = Mode.IDLE,
+                 thrust_lag: ThrustLag | None = None) -> None:
         if isinstance(vehicle_id, bool) or not isinstance(vehicle_id, int) \
                 or not 1 <= vehicle_id <= 250:
             raise ValueError(f"vehicle_id: expected an integer in 1..250, got {vehicle_id!r}")
@@ -106,6 +113,8 @@ class Vehicle:
         self.table = table
         self.kinematic = bool(kinematic)
         self._out = StepOutput(mode, _ZERO)
+        self.thrust_lag = thrust_lag        # thruster-lag compensation (thrust_lag.py)
+        self._thrust_est: tuple[float, ...] | None = None
 
     # ----------------------------------------------------------------- reading --------
     @property
@@ -215,6 +224,9 @@ class Vehicle:
         allocation = None
         if self.table is not None and not self.kinematic:
             allocation = allocate(self.table, tau[0], tau[1], tau[2], meas.u)
+            if self.thrust_lag is not None:     # lead against the thrusters' lag
+                allocation, self._thrust_est = compensate(
+                    self.table, self.thrust_lag, self._thrust_est, allocation, dt)
         res = StepOutput(mode, tau, out, allocation, ref, cout)
         self._out = res
         return res

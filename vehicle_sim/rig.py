@@ -25,6 +25,7 @@ from autopilot.allocation import default_table, unicycle_table
 from autopilot.coordinated import CoordinationConfig, Outgoing
 from autopilot.loop import Mode
 from autopilot.models import UnicycleParams
+from autopilot.thrust_lag import ThrustLag
 from autopilot.types import ControlOutput, VehicleState
 from autopilot.vehicle import StepOutput, Vehicle
 
@@ -138,7 +139,7 @@ def build_rig(mission: Mission, spec: VehicleSpec, *, mode: Mode | None = None,
     if mode is None:
         mode = Mode.COORDINATED if coordinated else spec.mode
     th = mission.world.thrusters
-    table = bank = None
+    table = bank = lag = None
     if th.enabled and mission.sim.plant is PlantKind.DYNAMIC:
         if isinstance(spec.model, UnicycleParams):
             table = unicycle_table(spec.model)
@@ -146,10 +147,16 @@ def build_rig(mission: Mission, spec: VehicleSpec, *, mode: Mode | None = None,
             table = default_table(spec.model, with_tunnel=th.tunnel,
                                   tunnel_u_half_m_s=th.tunnel_u_half_m_s)
         bank = ThrusterBank(table, th.time_constant_s)
+        onboard_tc = th.onboard_time_constant_s
+        if onboard_tc is None:
+            onboard_tc = th.time_constant_s     # the data sheet's value: the truth's
+        if onboard_tc > 0.0:
+            lag = ThrustLag.uniform(table, onboard_tc)
     kinematic = mission.sim.plant is PlantKind.KINEMATIC
     world = SimVehicle(spec.plant_model, spec.start, thrusters=bank,
                        current_m_s=mission.world.current_m_s,
                        mode=PlantMode.KINEMATIC if kinematic else PlantMode.DYNAMIC,
                        physics_dt_s=mission.sim.physics_dt_s)
-    vehicle = Vehicle(spec.id, task, table=table, kinematic=kinematic, mode=mode)
+    vehicle = Vehicle(spec.id, task, table=table, kinematic=kinematic, mode=mode,
+                      thrust_lag=lag)
     return Rig(vehicle, world)

@@ -150,12 +150,17 @@ class ThrusterSettings:
         (``autopilot.allocation.default_table(..., with_tunnel=...)``).
     tunnel_u_half_m_s : float
         Surge speed at which the tunnel thruster's side force has halved (m/s, > 0).
+    onboard_time_constant_s : float or None
+        The lag the autopilot believes its thrusters have and compensates
+        (``autopilot.thrust_lag``; s, >= 0; 0: no compensation; None, the default: the
+        same as ``time_constant_s``, the data sheet's value).
     """
 
     enabled: bool = False
     time_constant_s: float = 0.0
     tunnel: bool = True
     tunnel_u_half_m_s: float = 0.5
+    onboard_time_constant_s: float | None = None
 
 
 @dataclass(frozen=True)

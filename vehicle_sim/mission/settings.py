@@ -54,6 +54,7 @@ def _read_world(root: _Table) -> WorldSettings:
         time_constant_s=th.number("time_constant_s", 0.0, lo=0.0, unit="s"),
         tunnel=th.boolean("tunnel", True),
         tunnel_u_half_m_s=th.number("tunnel_u_half_m_s", 0.5, lo=0.0, lo_open=True, unit="m/s"),
+        onboard_time_constant_s=th.number("onboard_time_constant_s", None, lo=0.0, unit="s"),
     )
     th.finish()
     t.finish()
