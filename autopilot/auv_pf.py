@@ -122,6 +122,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from .current import add_current, crab_angle, in_path_frame
 from .frenet import curvature_rates, frenet_error_rates
 from .guidance import los_angle, los_lookahead
 from .models import AUVParams
@@ -404,6 +405,11 @@ class AUVPathFollowing:
         # s_dot (5.16) and the error rates (5.2)
         s_dot, xe_dot, ye_dot, psie_dot = frenet_error_rates(k1, cc, xe, ye, vt_true, cpe, spe,
                                                              r + beta_dot)
+        c_n, c_e = state.current_n_m_s, state.current_e_m_s    # on-board estimate
+        if c_n or c_e:      # the current in the error kinematics (autopilot.current)
+            vc_t, vc_n = in_path_frame(c_n, c_e, cF, sF)
+            s_dot, xe_dot, ye_dot, psie_dot = add_current(s_dot, xe_dot, ye_dot, psie_dot,
+                                                          cc, xe, ye, vc_t, vc_n)
         tau_dot = s_dot / ubar
         cc_dot = cc_t * tau_dot
         s_ddot = k1 * xe_dot + vt_dot * cpe - vt_true * spe * psie_dot
@@ -424,6 +430,9 @@ class AUVPathFollowing:
         Nl_dot = -ye_ddot * Delta + ye * Delta_ddot
         Dl_dot = 2.0 * (Delta * Delta_dot + ye * ye_dot)
         psilos_ddot = (Nl_dot * Dl - Nl * Dl_dot) / (Dl * Dl)
+        if c_n or c_e:      # crab angle: the course over ground on the LOS (autopilot.current)
+            d_c, d_c_dot = crab_angle(vc_t, vc_n, psilos, psilos_dot, cc * s_dot, vt, vt_dot)
+            psilos, psilos_dot = psilos + d_c, psilos_dot + d_c_dot
 
         e = psie - psilos
         e_dot = psie_dot - psilos_dot

@@ -22,7 +22,11 @@ __all__ = ["VehicleState", "Reference", "ControlOutput", "Controller"]
 
 @dataclass(frozen=True, slots=True)
 class VehicleState:
-    """What the autopilot measures (or estimates): pose and body velocities."""
+    """What the autopilot measures (or estimates): pose and body velocities.
+
+    ``current_n_m_s, current_e_m_s``: the on-board estimate of the ocean current (NED,
+    m/s; :mod:`autopilot.current`), 0 when the vehicle has no current observer.
+    """
 
     x: float
     y: float
@@ -30,6 +34,8 @@ class VehicleState:
     u: float
     v: float = 0.0
     r: float = 0.0
+    current_n_m_s: float = 0.0
+    current_e_m_s: float = 0.0
 
     @property
     def beta(self) -> float:

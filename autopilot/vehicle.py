@@ -39,6 +39,7 @@ from .coordinated import CoordState, Outgoing
 from .coordination import CoordOutput
 from .loop import LoopState, Mode, Task, loop_step, set_mode
 from .thrust_lag import ThrustLag, compensate
+from .current import CurrentEstimate, CurrentObserverGains, observe
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["Vehicle", "StepOutput"]
@@ -95,14 +96,19 @@ class Vehicle:
         The vehicle's model of its thrusters' lag: the allocated thrusts are then
         commanded with the lead that reaches them within a period
         (:mod:`autopilot.thrust_lag`). None: commanded as allocated.
+    current_observer : CurrentObserverGains, optional
+        Estimate the ocean current from navigation and water-relative velocity
+        (:mod:`autopilot.current`) and hand it to the laws in the measurement. None: no
+        estimate (the laws see a current as a disturbance).
     """
 
     __slots__ = ("id", "_task", "_state", "_coord", "table", "kinematic", "_out",
-                 "thrust_lag", "_thrust_est")
+                 "thrust_lag", "_thrust_est", "current_observer", "_current")
 
     def __init__(self, vehicle_id: int, task: Task, *, table: ThrusterTable | None = None,
                  kinematic: bool = False, mode: Mode = Mode.IDLE,
-                 thrust_lag: ThrustLag | None = None) -> None:
+                 thrust_lag: ThrustLag | None = None,
+                 current_observer: CurrentObserverGains | None = None) -> None:
         if isinstance(vehicle_id, bool) or not isinstance(vehicle_id, int) \
                 or not 1 <= vehicle_id <= 250:
             raise ValueError(f"vehicle_id: expected an integer in 1..250, got {vehicle_id!r}")
@@ -115,6 +121,8 @@ class Vehicle:
         self._out = StepOutput(mode, _ZERO)
         self.thrust_lag = thrust_lag        # thruster-lag compensation (thrust_lag.py)
         self._thrust_est: tuple[float, ...] | None = None
+        self.current_observer = current_observer    # current estimate (current.py)
+        self._current: CurrentEstimate | None = None
 
     # ----------------------------------------------------------------- reading --------
     @property
@@ -206,6 +214,10 @@ class Vehicle:
         ``heard`` holds the delivered records with their receive times, ``(record, t_s)``;
         they are used in COORDINATED only.
         """
+        if self.current_observer is not None:     # the current estimate, to the laws
+            ce = self._current = observe(self.current_observer, self._current, meas.x,
+                                         meas.y, meas.psi, meas.u, meas.v, dt)
+            meas = replace(meas, current_n_m_s=ce.c_n, current_e_m_s=ce.c_e)
         state = self._state
         mode = state.mode
         task = self._task

@@ -13,6 +13,7 @@ from autopilot import paths as _paths
 from autopilot.coordination import (LAW_GAINS, CoordinationKind, DecentralizedPF, DecentralizedPT,
                                     FRPFormationPT, IndividualFormationPT, LeaderFollowerPF,
                                     PredictMode, tau_weight)
+from autopilot.current import CurrentObserverGains
 from autopilot.formation import Formation
 from autopilot.graph import Graph
 from autopilot.loop import Mode, Schedule, SpeedProfile, Task
@@ -222,6 +223,12 @@ class VehicleSpec:
     mismatch : mapping of str to float
         The scale factors that made ``plant_model`` from ``model`` (field name to factor;
         the same as ``vehicle_sim.world.ParamMismatch(mismatch).apply(model)``).
+    current_observer : CurrentObserverGains or None
+        The on-board current observer (``autopilot.current``), or None (key
+        ``current_observer``).
+    plant_model_name : str or None
+        The preset the truth plant is built on when it is not the controller's (key
+        ``plant_model``, e.g. ``"infante-full"``); None: the controller's model.
     """
 
     id: int
@@ -239,6 +246,8 @@ class VehicleSpec:
     reference: ReferenceSpec
     options: Mapping[str, Any] = field(default_factory=dict)
     mismatch: Mapping[str, float] = field(default_factory=dict)
+    current_observer: CurrentObserverGains | None = None
+    plant_model_name: str | None = None
 
     @property
     def law(self) -> LawInfo:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
+from autopilot.current import CurrentObserverGains
 from autopilot.loop import Schedule, SpeedProfile
 from autopilot.models import PRESETS, VehicleKind
 from autopilot.transition import Actuation
@@ -18,7 +19,8 @@ from .table import _key_in_message, _Table
 
 #: Keys of [defaults] (each may be overridden per vehicle).
 _DEFAULT_KEYS = ("model", "controller", "actuation", "gains", "options", "reference",
-                 "model_overrides", "mismatch")
+                 "model_overrides", "mismatch", "plant_model", "current_observer")
+_OBSERVER_KEYS = ("bandwidth_rad_s", "damping", "max_current_m_s")
 _MODEL_FIELDS_EXCLUDED = ("name", "notes")
 
 
@@ -139,7 +141,7 @@ def _read_kind(veh: _Table, dflt: _Table) -> tuple[str, bool, ControllerKind, bo
 
 
 def _read_model(veh: _Table, dflt: _Table, vid: int, model_name: str, from_defaults: bool,
-                kind: ControllerKind) -> tuple[Any, Any, dict[str, float]]:
+                kind: ControllerKind) -> tuple[Any, Any, dict[str, float], str | None]:
     """The controller's model (preset plus overrides), the truth plant's (scaled by the
     mismatch factors) and the factors; [defaults] applies when the vehicle keeps its model."""
     model, model_key = PRESETS[model_name], (veh if not from_defaults else dflt).key("model")
@@ -153,7 +155,8 @@ def _read_model(veh: _Table, dflt: _Table, vid: int, model_name: str, from_defau
                          (veh.table("mismatch"), True)):
         if applies and tab.data:
             factors.update(_read_mismatch(tab, model))  # the vehicle's factor wins
-    plant = _apply_mismatch(model, factors)
+    plant_base, plant_name = _read_plant_model(veh, dflt, model, model_name)
+    plant = _apply_mismatch(plant_base, factors)
     if LAWS[kind].vehicle is VehicleKind.AUV and not model.m_u < model.m_v:
         raise MissionError(
             veh.file, model_key,
@@ -162,7 +165,45 @@ def _read_model(veh: _Table, dflt: _Table, vid: int, model_name: str, from_defau
             f"m_u = {model.m_u:g} kg >= m_v = {model.m_v:g} kg "
             f"(m_u/m_v = {model.m_u / model.m_v:.4f})",
             expected="m - X_udot < m - Y_vdot")
-    return model, plant, factors
+    return model, plant, factors, plant_name
+
+
+def _read_plant_model(veh: _Table, dflt: _Table, model, model_name: str):
+    """The truth plant's own preset (``plant_model``, vehicle over [defaults]): a model
+    the laws were not designed on, e.g. ``"infante-full"`` (Table 6.1 with the couplings
+    the design model drops). Absent: the controller's model."""
+    src = _Layered(veh, dflt).source("plant_model")
+    if src is None:
+        return model, None
+    name = src.string("plant_model", choices=sorted(PRESETS))
+    plant = PRESETS[name]
+    if plant.kind is not model.kind:
+        raise src.error("plant_model", f"the plant model '{name}' is a {plant.kind.value}, "
+                        f"but the controller's model '{model_name}' is a "
+                        f"{model.kind.value}", value=name,
+                        expected="a " + model.kind.value + " preset: " + ", ".join(
+                            k for k, p in sorted(PRESETS.items()) if p.kind is model.kind))
+    return plant, name
+
+
+def _read_current_observer(veh: _Table, dflt: _Table) -> CurrentObserverGains | None:
+    """``current_observer``: true / false, or a table of :class:`CurrentObserverGains`
+    fields (vehicle over [defaults])."""
+    src = _Layered(veh, dflt).source("current_observer")
+    if src is None:
+        return None
+    value = src.data["current_observer"]
+    if isinstance(value, bool):
+        src.boolean("current_observer")
+        return CurrentObserverGains() if value else None
+    if not isinstance(value, dict):
+        raise src.error("current_observer", "wrong type", value=value,
+                        expected="true, false or a table with " + ", ".join(_OBSERVER_KEYS))
+    tab = src.table("current_observer")
+    vals = {k: tab.number(k, lo=0.0, lo_open=True, unit=u) for k, u in
+            zip(_OBSERVER_KEYS, ("rad/s", "", "m/s")) if tab.has(k)}
+    tab.finish()
+    return CurrentObserverGains(**vals)
 
 
 def _read_actuation(veh: _Table, dflt: _Table,
@@ -206,7 +247,8 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table) -> VehicleSpec
     veh.note = f"vehicle id {vid}"
     name = veh.string("name", f"v{vid}")
     model_name, model_from_defaults, kind, ctrl_from_defaults = _read_kind(veh, dflt)
-    model, plant, factors = _read_model(veh, dflt, vid, model_name, model_from_defaults, kind)
+    model, plant, factors, plant_name = _read_model(veh, dflt, vid, model_name,
+                                                    model_from_defaults, kind)
     actuation, act_src = _read_actuation(veh, dflt, kind)
     # gains and options: [defaults] applies when the vehicle keeps the default controller
     inject = _actuation_injection(kind, actuation, act_src or dflt)
@@ -223,7 +265,9 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table) -> VehicleSpec
                        model_name=model_name, model=model, plant_model=plant, controller=kind,
                        mode=LAWS[kind].mode, actuation=actuation, gains=gains,
                        reference=reference, options=options,
-                       mismatch=dict(sorted(factors.items())))
+                       mismatch=dict(sorted(factors.items())),
+                       current_observer=_read_current_observer(veh, dflt),
+                       plant_model_name=plant_name)
 
 
 def _check_defaults(dflt: _Table) -> None:
@@ -253,4 +297,7 @@ def _check_defaults(dflt: _Table) -> None:
         dflt.string("actuation", choices=[a.value for a in Actuation])
     ref = dflt.table("reference")
     _read_reference(_Table(dflt.file, {}, "vehicle[?].reference"), ref)
+    if dflt.has("plant_model") and model is not None:
+        _read_plant_model(_Table(dflt.file, {}, "vehicle[?]"), dflt, model, dflt.data["model"])
+    _read_current_observer(_Table(dflt.file, {}, "vehicle[?]"), dflt)
 
