@@ -20,9 +20,23 @@ case of the same interface with ``tau_u = F``, ``tau_r = N`` and no sway.
 
 What the INFANTE preset keeps: Table 6.1 lists the couplings Y_r, N_v, N_|v|v and X_vv.
 The simplified model (5.10), on which every law of chapter 5 and 6 is designed, has no
-such terms, so they are *not* used here (the preset drops them, and says so in
+such terms, so the design preset ``INFANTE`` drops them (and says so in
 ``AUVParams.notes``). INFANTE's table has no linear surge damping (X_u = 0) and no
 quadratic yaw damping (N_|r|r = 0).
+
+The full model (``INFANTE_FULL``, preset ``"infante-full"``): the truth plant of a
+study that shows the laws on a model they were not designed on. It is (5.28) plus the
+four couplings, each multiplying the velocity product that the table's unit gives it
+(Y_r in kg: ``u r``; N_v in kg: ``u v``; N_|v|v in kg: ``|v| v``; X_vv in kg/m: ``v^2``),
+as in the speed-scaled manoeuvring models of Fossen (2011, ch. 7) and Silvestre (2000)::
+
+    m_u udot = tau_u + m_v v r - d_u u + X_vv v^2
+    m_v vdot = tau_v - m_u u r - d_v v + Y_r u r
+    m_r rdot = tau_r + m_uv u v - d_r r + N_v u v + N_|v|v |v| v
+
+The linear damping terms are kept as in (5.10) (``Y_v v``, ``N_r r``: the project's
+reading of the table, unchanged), so the full model differs from the design model by
+exactly the four terms the issue names.
 """
 from __future__ import annotations
 
@@ -41,6 +55,7 @@ __all__ = [
     "UNICYCLE_CH6",
     "SIRENE",
     "INFANTE",
+    "INFANTE_FULL",
     "PRESETS",
     "preset",
 ]
@@ -151,6 +166,11 @@ class AUVParams:
         Label used in logs and reports.
     notes : str
         What the preset kept and dropped from its source table.
+    Y_r, N_v, N_vv, X_vv : float
+        The couplings of the full model (module docstring), any sign, default 0 (the
+        simplified model 5.10): sway force per ``u r`` (kg), yaw moment per ``u v`` (kg),
+        yaw moment per ``|v| v`` (N_|v|v, kg) and surge force per ``v^2`` (kg/m). Only
+        the truth plant uses them (:meth:`nu_dot`); the laws are designed without.
     """
 
     mass_kg: float
@@ -167,6 +187,10 @@ class AUVParams:
     length_m: float = 4.0
     name: str = "auv"
     notes: str = field(default="", compare=False)
+    Y_r: float = 0.0
+    N_v: float = 0.0
+    N_vv: float = 0.0
+    X_vv: float = 0.0
 
     kind = VehicleKind.AUV
 
@@ -182,6 +206,13 @@ class AUVParams:
                     f"{name}: expected a value <= 0 (SNAME sign convention for added mass "
                     f"and damping), got {value!r}"
                 )
+        for name in ("Y_r", "N_v", "N_vv", "X_vv"):
+            _check_finite(name, getattr(self, name))
+
+    @property
+    def is_full(self) -> bool:
+        """Whether any coupling of the full model (Y_r, N_v, N_|v|v, X_vv) is not 0."""
+        return bool(self.Y_r or self.N_v or self.N_vv or self.X_vv)
 
     # Lumped coefficients (5.10) ---------------------------------------------------
     @property
@@ -231,6 +262,10 @@ class AUVParams:
     def nu_dot(self, u, v, r, tau_u, tau_v, tau_r):
         """Body accelerations ``(udot, vdot, rdot)`` of (5.28); works on scalars or arrays."""
         # (5.28); with tau_v = 0 it is (5.10)
+        if self.is_full:    # plus the couplings of the full model (module docstring)
+            tau_u = tau_u + self.X_vv * v * v
+            tau_v = tau_v + self.Y_r * u * r
+            tau_r = tau_r + self.N_v * u * v + self.N_vv * np.abs(v) * v
         udot = (tau_u + self.m_v * v * r - self.d_u(u) * u) / self.m_u
         vdot = (tau_v - self.m_u * u * r - self.d_v(v) * v) / self.m_v
         rdot = (tau_r + self.m_uv * u * v - self.d_r(r) * r) / self.m_r
@@ -245,6 +280,18 @@ class AUVParams:
         nXu, Xuu = -self.X_u, self.X_uu
         nYv, Yvv = -self.Y_v, self.Y_vv
         nNr, Nrr = -self.N_r, self.N_rr
+        if self.is_full:
+            Xvv, Yr, Nv, Nvv = self.X_vv, self.Y_r, self.N_v, self.N_vv
+
+            def full_nu_dot(u, v, r, tau_u, tau_v, tau_r):
+                # (5.28) plus the full model's couplings, the same operations as nu_dot
+                tau_u = tau_u + Xvv * v * v
+                tau_v = tau_v + Yr * u * r
+                tau_r = tau_r + Nv * u * v + Nvv * abs(v) * v
+                return ((tau_u + mv * v * r - (nXu - Xuu * abs(u)) * u) / mu,
+                        (tau_v - mu * u * r - (nYv - Yvv * abs(v)) * v) / mv,
+                        (tau_r + muv * u * v - (nNr - Nrr * abs(r)) * r) / mr)
+            return full_nu_dot
 
         def nu_dot(u, v, r, tau_u, tau_v, tau_r):
             # (5.28), the same operations as nu_dot
@@ -309,11 +356,24 @@ INFANTE = AUVParams(
     ),
 )
 
+#: INFANTE AUV, Table 6.1 complete: the design model plus Y_r, N_v, N_|v|v and X_vv (a
+#: truth plant for the laws designed on :data:`INFANTE`; module docstring). Same name, so
+#: the thruster sizing and the envelopes keyed by it apply.
+INFANTE_FULL = replace(
+    INFANTE, Y_r=435.0, N_v=-686.0, N_vv=443.0, X_vv=-128.4,
+    notes=(
+        "Table 6.1 complete: (5.28) plus Y_r u r (Y_r = 435 kg), N_v u v (N_v = -686 kg), "
+        "N_|v|v |v| v (443 kg) and X_vv v^2 (-128.4 kg/m); X_u = N_|r|r = 0 (not in the "
+        "table). Length 4.5 m."
+    ),
+)
+
 PRESETS: dict[str, UnicycleParams | AUVParams] = {
     "unicycle-ch4": UNICYCLE_CH4,
     "unicycle-ch6": UNICYCLE_CH6,
     "sirene": SIRENE,
     "infante": INFANTE,
+    "infante-full": INFANTE_FULL,
 }
 
 

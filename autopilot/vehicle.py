@@ -40,6 +40,8 @@ from .coordination import CoordOutput
 from .loop import LoopState, Mode, Task, loop_step, set_mode
 from .thrust_lag import ThrustLag, compensate
 from .current import CurrentEstimate, CurrentObserverGains, observe
+from .disturbance import DisturbanceEstimate, DisturbanceObserverGains, applied
+from .disturbance import observe as observe_disturbance
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["Vehicle", "StepOutput"]
@@ -100,15 +102,20 @@ class Vehicle:
         Estimate the ocean current from navigation and water-relative velocity
         (:mod:`autopilot.current`) and hand it to the laws in the measurement. None: no
         estimate (the laws see a current as a disturbance).
+    disturbance_observer : DisturbanceObserverGains, optional
+        Estimate the surge force and yaw moment the design model misses and subtract
+        them from the laws' demand (:mod:`autopilot.disturbance`; AUVs). None: no.
     """
 
     __slots__ = ("id", "_task", "_state", "_coord", "table", "kinematic", "_out",
-                 "thrust_lag", "_thrust_est", "current_observer", "_current")
+                 "thrust_lag", "_thrust_est", "current_observer", "_current",
+                 "disturbance_observer", "_dist")
 
     def __init__(self, vehicle_id: int, task: Task, *, table: ThrusterTable | None = None,
                  kinematic: bool = False, mode: Mode = Mode.IDLE,
                  thrust_lag: ThrustLag | None = None,
-                 current_observer: CurrentObserverGains | None = None) -> None:
+                 current_observer: CurrentObserverGains | None = None,
+                 disturbance_observer: DisturbanceObserverGains | None = None) -> None:
         if isinstance(vehicle_id, bool) or not isinstance(vehicle_id, int) \
                 or not 1 <= vehicle_id <= 250:
             raise ValueError(f"vehicle_id: expected an integer in 1..250, got {vehicle_id!r}")
@@ -123,6 +130,8 @@ class Vehicle:
         self._thrust_est: tuple[float, ...] | None = None
         self.current_observer = current_observer    # current estimate (current.py)
         self._current: CurrentEstimate | None = None
+        self.disturbance_observer = disturbance_observer   # disturbance.py
+        self._dist: DisturbanceEstimate | None = None
 
     # ----------------------------------------------------------------- reading --------
     @property
@@ -233,12 +242,21 @@ class Vehicle:
         else:
             lo, self._state = loop_step(task, meas, t, state, dt)
             out, tau, ref, cout = lo.control, lo.tau, lo.reference, None
+        dob = self.disturbance_observer
+        if dob is not None and not self.kinematic:   # cancel what the model misses
+            de = self._dist = observe_disturbance(dob, task.model, self._dist, meas.u,
+                                                  meas.v, meas.r, dt)
+            if out is not None:
+                tau = (tau[0] - de.d_u, tau[1], tau[2] - de.d_r)
         allocation = None
         if self.table is not None and not self.kinematic:
             allocation = allocate(self.table, tau[0], tau[1], tau[2], meas.u)
             if self.thrust_lag is not None:     # lead against the thrusters' lag
                 allocation, self._thrust_est = compensate(
                     self.table, self.thrust_lag, self._thrust_est, allocation, dt)
+        if dob is not None and not self.kinematic:
+            ach = allocation.tau_achieved if allocation is not None else tau
+            self._dist = applied(self._dist, ach[0], ach[2])
         res = StepOutput(mode, tau, out, allocation, ref, cout)
         self._out = res
         return res

@@ -158,5 +158,6 @@ def build_rig(mission: Mission, spec: VehicleSpec, *, mode: Mode | None = None,
                        mode=PlantMode.KINEMATIC if kinematic else PlantMode.DYNAMIC,
                        physics_dt_s=mission.sim.physics_dt_s)
     vehicle = Vehicle(spec.id, task, table=table, kinematic=kinematic, mode=mode,
-                      thrust_lag=lag, current_observer=spec.current_observer)
+                      thrust_lag=lag, current_observer=spec.current_observer,
+                      disturbance_observer=spec.disturbance_observer)
     return Rig(vehicle, world)

@@ -14,6 +14,7 @@ from autopilot.coordination import (LAW_GAINS, CoordinationKind, DecentralizedPF
                                     FRPFormationPT, IndividualFormationPT, LeaderFollowerPF,
                                     PredictMode, tau_weight)
 from autopilot.current import CurrentObserverGains
+from autopilot.disturbance import DisturbanceObserverGains
 from autopilot.formation import Formation
 from autopilot.graph import Graph
 from autopilot.loop import Mode, Schedule, SpeedProfile, Task
@@ -226,6 +227,9 @@ class VehicleSpec:
     current_observer : CurrentObserverGains or None
         The on-board current observer (``autopilot.current``), or None (key
         ``current_observer``).
+    disturbance_observer : DisturbanceObserverGains or None
+        The on-board force-disturbance observer (``autopilot.disturbance``), or None
+        (key ``disturbance_observer``).
     plant_model_name : str or None
         The preset the truth plant is built on when it is not the controller's (key
         ``plant_model``, e.g. ``"infante-full"``); None: the controller's model.
@@ -247,6 +251,7 @@ class VehicleSpec:
     options: Mapping[str, Any] = field(default_factory=dict)
     mismatch: Mapping[str, float] = field(default_factory=dict)
     current_observer: CurrentObserverGains | None = None
+    disturbance_observer: DisturbanceObserverGains | None = None
     plant_model_name: str | None = None
 
     @property

@@ -6,6 +6,7 @@ import dataclasses
 from typing import Any, Mapping
 
 from autopilot.current import CurrentObserverGains
+from autopilot.disturbance import DisturbanceObserverGains
 from autopilot.loop import Schedule, SpeedProfile
 from autopilot.models import PRESETS, VehicleKind
 from autopilot.transition import Actuation
@@ -19,8 +20,15 @@ from .table import _key_in_message, _Table
 
 #: Keys of [defaults] (each may be overridden per vehicle).
 _DEFAULT_KEYS = ("model", "controller", "actuation", "gains", "options", "reference",
-                 "model_overrides", "mismatch", "plant_model", "current_observer")
-_OBSERVER_KEYS = ("bandwidth_rad_s", "damping", "max_current_m_s")
+                 "model_overrides", "mismatch", "plant_model", "current_observer",
+                 "disturbance_observer")
+_OBSERVERS = {
+    "current_observer": (CurrentObserverGains, {"bandwidth_rad_s": "rad/s", "damping": "",
+                                                "max_current_m_s": "m/s"}),
+    "disturbance_observer": (DisturbanceObserverGains, {"bandwidth_rad_s": "rad/s",
+                                                        "max_force_n": "N",
+                                                        "max_moment_n_m": "N m"}),
+}
 _MODEL_FIELDS_EXCLUDED = ("name", "notes")
 
 
@@ -186,24 +194,31 @@ def _read_plant_model(veh: _Table, dflt: _Table, model, model_name: str):
     return plant, name
 
 
-def _read_current_observer(veh: _Table, dflt: _Table) -> CurrentObserverGains | None:
-    """``current_observer``: true / false, or a table of :class:`CurrentObserverGains`
-    fields (vehicle over [defaults])."""
-    src = _Layered(veh, dflt).source("current_observer")
+def _read_observer(veh: _Table, dflt: _Table, key: str, model=None):
+    """``current_observer`` / ``disturbance_observer``: true / false, or a table of the
+    gains class's fields (vehicle over [defaults]); AUV models only."""
+    cls, units = _OBSERVERS[key]
+    src = _Layered(veh, dflt).source(key)
     if src is None:
         return None
-    value = src.data["current_observer"]
+    value = src.data[key]
     if isinstance(value, bool):
-        src.boolean("current_observer")
-        return CurrentObserverGains() if value else None
-    if not isinstance(value, dict):
-        raise src.error("current_observer", "wrong type", value=value,
-                        expected="true, false or a table with " + ", ".join(_OBSERVER_KEYS))
-    tab = src.table("current_observer")
-    vals = {k: tab.number(k, lo=0.0, lo_open=True, unit=u) for k, u in
-            zip(_OBSERVER_KEYS, ("rad/s", "", "m/s")) if tab.has(k)}
-    tab.finish()
-    return CurrentObserverGains(**vals)
+        src.boolean(key)
+        gains = cls() if value else None
+    elif isinstance(value, dict):
+        tab = src.table(key)
+        vals = {k: tab.number(k, lo=0.0, lo_open=True, unit=u) for k, u in units.items()
+                if tab.has(k)}
+        tab.finish()
+        gains = cls(**vals)
+    else:
+        raise src.error(key, "wrong type", value=value,
+                        expected="true, false or a table with " + ", ".join(units))
+    if gains is not None and model is not None and model.kind is not VehicleKind.AUV:
+        raise src.error(key, f"an observer for AUV models, but the model is "
+                        f"'{model.name}' ({model.kind.value})", value=value,
+                        expected="false (or no key)")
+    return gains
 
 
 def _read_actuation(veh: _Table, dflt: _Table,
@@ -266,7 +281,9 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table) -> VehicleSpec
                        mode=LAWS[kind].mode, actuation=actuation, gains=gains,
                        reference=reference, options=options,
                        mismatch=dict(sorted(factors.items())),
-                       current_observer=_read_current_observer(veh, dflt),
+                       current_observer=_read_observer(veh, dflt, "current_observer", model),
+                       disturbance_observer=_read_observer(veh, dflt, "disturbance_observer",
+                                                           model),
                        plant_model_name=plant_name)
 
 
@@ -299,5 +316,6 @@ def _check_defaults(dflt: _Table) -> None:
     _read_reference(_Table(dflt.file, {}, "vehicle[?].reference"), ref)
     if dflt.has("plant_model") and model is not None:
         _read_plant_model(_Table(dflt.file, {}, "vehicle[?]"), dflt, model, dflt.data["model"])
-    _read_current_observer(_Table(dflt.file, {}, "vehicle[?]"), dflt)
+    for key in _OBSERVERS:
+        _read_observer(_Table(dflt.file, {}, "vehicle[?]"), dflt, key)
 
