@@ -48,7 +48,7 @@ onto ``psi_los + delta`` with the crab angle
 
 which makes the velocity *over ground* point along the LOS direction:
 ``vt sin(psi_los + delta) + V_n = U_g sin psi_los`` with ``U_g = vt cos delta + V_par > 0``,
-``V_par = V_t cos psi_los + V_n sin psi_los``. The cross-track term of (5.15) becomes
+``V_par = V_t cos psi_los + V_n sin psi_los``. The cross-track term of eq. 5.15 becomes
 ``-U_g ye^2 / sqrt(ye^2 + Delta^2)``: ye goes to zero under a constant current (the
 thesis's argument with the speed over ground in place of vt). ``delta_dot`` is exact;
 ``delta_ddot`` and the current's share of ``s_ddot`` and ``ye_ddot`` are left out of the
