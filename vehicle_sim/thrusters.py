@@ -18,8 +18,13 @@ IEEE J. Oceanic Eng. 20(4), 1995); a first-order lag is the usual simplification
 default time constant :data:`DEFAULT_TIME_CONSTANT_S` = 0.2 s is an assumed value of the
 right order for small AUV thrusters, not a fit: it is about an order of magnitude faster
 than the vehicles' own surge response (SIRENE at 1.5 m/s, linearized:
-``m_u / (-X_u - 2 X_|u|u u)`` = 4290 / 2775 = 1.5 s), so it changes the closed loop only
-slightly. A time constant of 0 means an ideal thruster (``T = sat(c)`` at once).
+``m_u / (-X_u - 2 X_|u|u u)`` = 4290 / 2775 = 1.5 s). It is not harmless for the yaw
+loop, though: the AUV path-following laws with the thesis's gains leave a yaw pair with
+a damping ratio of 0.064 at 1.4 rad/s (INFANTE, 50 Hz), which a 0.2 s lag (16 degrees of
+phase there) destabilizes; the autopilot compensates the lag it knows of
+(:mod:`autopilot.thrust_lag`, ``[world.thrusters] onboard_time_constant_s``;
+docs/robust-laws-current.md). A time constant of 0 means an ideal thruster
+(``T = sat(c)`` at once).
 
 The bank holds no state: the delivered thrusts are part of the state vector that
 ``vehicle_sim.world.SimVehicle`` integrates.
