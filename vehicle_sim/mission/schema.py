@@ -13,6 +13,8 @@ from autopilot import paths as _paths
 from autopilot.coordination import (LAW_GAINS, CoordinationKind, DecentralizedPF, DecentralizedPT,
                                     FRPFormationPT, IndividualFormationPT, LeaderFollowerPF,
                                     PredictMode, tau_weight)
+from autopilot.current import CurrentObserverGains
+from autopilot.disturbance import DisturbanceObserverGains
 from autopilot.formation import Formation
 from autopilot.graph import Graph
 from autopilot.loop import Mode, Schedule, SpeedProfile, Task
@@ -150,12 +152,17 @@ class ThrusterSettings:
         (``autopilot.allocation.default_table(..., with_tunnel=...)``).
     tunnel_u_half_m_s : float
         Surge speed at which the tunnel thruster's side force has halved (m/s, > 0).
+    onboard_time_constant_s : float or None
+        The lag the autopilot believes its thrusters have and compensates
+        (``autopilot.thrust_lag``; s, >= 0; 0: no compensation; None, the default: the
+        same as ``time_constant_s``, the data sheet's value).
     """
 
     enabled: bool = False
     time_constant_s: float = 0.0
     tunnel: bool = True
     tunnel_u_half_m_s: float = 0.5
+    onboard_time_constant_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -217,6 +224,15 @@ class VehicleSpec:
     mismatch : mapping of str to float
         The scale factors that made ``plant_model`` from ``model`` (field name to factor;
         the same as ``vehicle_sim.world.ParamMismatch(mismatch).apply(model)``).
+    current_observer : CurrentObserverGains or None
+        The on-board current observer (``autopilot.current``), or None (key
+        ``current_observer``).
+    disturbance_observer : DisturbanceObserverGains or None
+        The on-board force-disturbance observer (``autopilot.disturbance``), or None
+        (key ``disturbance_observer``).
+    plant_model_name : str or None
+        The preset the truth plant is built on when it is not the controller's (key
+        ``plant_model``, e.g. ``"infante-full"``); None: the controller's model.
     """
 
     id: int
@@ -234,6 +250,9 @@ class VehicleSpec:
     reference: ReferenceSpec
     options: Mapping[str, Any] = field(default_factory=dict)
     mismatch: Mapping[str, float] = field(default_factory=dict)
+    current_observer: CurrentObserverGains | None = None
+    disturbance_observer: DisturbanceObserverGains | None = None
+    plant_model_name: str | None = None
 
     @property
     def law(self) -> LawInfo:

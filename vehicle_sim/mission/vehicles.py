@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
+from autopilot.current import CurrentObserverGains
+from autopilot.disturbance import DisturbanceObserverGains
 from autopilot.loop import Schedule, SpeedProfile
 from autopilot.models import PRESETS, VehicleKind
 from autopilot.transition import Actuation
@@ -18,7 +20,15 @@ from .table import _key_in_message, _Table
 
 #: Keys of [defaults] (each may be overridden per vehicle).
 _DEFAULT_KEYS = ("model", "controller", "actuation", "gains", "options", "reference",
-                 "model_overrides", "mismatch")
+                 "model_overrides", "mismatch", "plant_model", "current_observer",
+                 "disturbance_observer")
+_OBSERVERS = {
+    "current_observer": (CurrentObserverGains, {"bandwidth_rad_s": "rad/s", "damping": "",
+                                                "max_current_m_s": "m/s"}),
+    "disturbance_observer": (DisturbanceObserverGains, {"bandwidth_rad_s": "rad/s",
+                                                        "max_force_n": "N",
+                                                        "max_moment_n_m": "N m"}),
+}
 _MODEL_FIELDS_EXCLUDED = ("name", "notes")
 
 
@@ -139,7 +149,7 @@ def _read_kind(veh: _Table, dflt: _Table) -> tuple[str, bool, ControllerKind, bo
 
 
 def _read_model(veh: _Table, dflt: _Table, vid: int, model_name: str, from_defaults: bool,
-                kind: ControllerKind) -> tuple[Any, Any, dict[str, float]]:
+                kind: ControllerKind) -> tuple[Any, Any, dict[str, float], str | None]:
     """The controller's model (preset plus overrides), the truth plant's (scaled by the
     mismatch factors) and the factors; [defaults] applies when the vehicle keeps its model."""
     model, model_key = PRESETS[model_name], (veh if not from_defaults else dflt).key("model")
@@ -153,7 +163,8 @@ def _read_model(veh: _Table, dflt: _Table, vid: int, model_name: str, from_defau
                          (veh.table("mismatch"), True)):
         if applies and tab.data:
             factors.update(_read_mismatch(tab, model))  # the vehicle's factor wins
-    plant = _apply_mismatch(model, factors)
+    plant_base, plant_name = _read_plant_model(veh, dflt, model, model_name)
+    plant = _apply_mismatch(plant_base, factors)
     if LAWS[kind].vehicle is VehicleKind.AUV and not model.m_u < model.m_v:
         raise MissionError(
             veh.file, model_key,
@@ -162,7 +173,52 @@ def _read_model(veh: _Table, dflt: _Table, vid: int, model_name: str, from_defau
             f"m_u = {model.m_u:g} kg >= m_v = {model.m_v:g} kg "
             f"(m_u/m_v = {model.m_u / model.m_v:.4f})",
             expected="m - X_udot < m - Y_vdot")
-    return model, plant, factors
+    return model, plant, factors, plant_name
+
+
+def _read_plant_model(veh: _Table, dflt: _Table, model, model_name: str):
+    """The truth plant's own preset (``plant_model``, vehicle over [defaults]): a model
+    the laws were not designed on, e.g. ``"infante-full"`` (Table 6.1 with the couplings
+    the design model drops). Absent: the controller's model."""
+    src = _Layered(veh, dflt).source("plant_model")
+    if src is None:
+        return model, None
+    name = src.string("plant_model", choices=sorted(PRESETS))
+    plant = PRESETS[name]
+    if plant.kind is not model.kind:
+        raise src.error("plant_model", f"the plant model '{name}' is a {plant.kind.value}, "
+                        f"but the controller's model '{model_name}' is a "
+                        f"{model.kind.value}", value=name,
+                        expected="a " + model.kind.value + " preset: " + ", ".join(
+                            k for k, p in sorted(PRESETS.items()) if p.kind is model.kind))
+    return plant, name
+
+
+def _read_observer(veh: _Table, dflt: _Table, key: str, model=None):
+    """``current_observer`` / ``disturbance_observer``: true / false, or a table of the
+    gains class's fields (vehicle over [defaults]); AUV models only."""
+    cls, units = _OBSERVERS[key]
+    src = _Layered(veh, dflt).source(key)
+    if src is None:
+        return None
+    value = src.data[key]
+    if isinstance(value, bool):
+        src.boolean(key)
+        gains = cls() if value else None
+    elif isinstance(value, dict):
+        tab = src.table(key)
+        vals = {k: tab.number(k, lo=0.0, lo_open=True, unit=u) for k, u in units.items()
+                if tab.has(k)}
+        tab.finish()
+        gains = cls(**vals)
+    else:
+        raise src.error(key, "wrong type", value=value,
+                        expected="true, false or a table with " + ", ".join(units))
+    if gains is not None and model is not None and model.kind is not VehicleKind.AUV:
+        raise src.error(key, f"an observer for AUV models, but the model is "
+                        f"'{model.name}' ({model.kind.value})", value=value,
+                        expected="false (or no key)")
+    return gains
 
 
 def _read_actuation(veh: _Table, dflt: _Table,
@@ -206,7 +262,8 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table) -> VehicleSpec
     veh.note = f"vehicle id {vid}"
     name = veh.string("name", f"v{vid}")
     model_name, model_from_defaults, kind, ctrl_from_defaults = _read_kind(veh, dflt)
-    model, plant, factors = _read_model(veh, dflt, vid, model_name, model_from_defaults, kind)
+    model, plant, factors, plant_name = _read_model(veh, dflt, vid, model_name,
+                                                    model_from_defaults, kind)
     actuation, act_src = _read_actuation(veh, dflt, kind)
     # gains and options: [defaults] applies when the vehicle keeps the default controller
     inject = _actuation_injection(kind, actuation, act_src or dflt)
@@ -223,7 +280,11 @@ def _read_vehicle(file: str, index: int, data: Any, dflt: _Table) -> VehicleSpec
                        model_name=model_name, model=model, plant_model=plant, controller=kind,
                        mode=LAWS[kind].mode, actuation=actuation, gains=gains,
                        reference=reference, options=options,
-                       mismatch=dict(sorted(factors.items())))
+                       mismatch=dict(sorted(factors.items())),
+                       current_observer=_read_observer(veh, dflt, "current_observer", model),
+                       disturbance_observer=_read_observer(veh, dflt, "disturbance_observer",
+                                                           model),
+                       plant_model_name=plant_name)
 
 
 def _check_defaults(dflt: _Table) -> None:
@@ -253,4 +314,8 @@ def _check_defaults(dflt: _Table) -> None:
         dflt.string("actuation", choices=[a.value for a in Actuation])
     ref = dflt.table("reference")
     _read_reference(_Table(dflt.file, {}, "vehicle[?].reference"), ref)
+    if dflt.has("plant_model") and model is not None:
+        _read_plant_model(_Table(dflt.file, {}, "vehicle[?]"), dflt, model, dflt.data["model"])
+    for key in _OBSERVERS:
+        _read_observer(_Table(dflt.file, {}, "vehicle[?]"), dflt, key)
 
