@@ -62,6 +62,19 @@ needed by 6.34) and each copy moves toward the mean of those it hears,
 ``+ k_sync mean_j (tau0_j - tau0_i)``, which is zero when the copies agree (so ideal
 communication gives 6.33 exactly) and makes them agree otherwise.
 
+FRP deadlock. Proposition 6.2.3's proof ends with "the path is persistent exciting such
+that lim tau0_dot != 0": the lateral error of a unicycle leaves ``V`` only through
+``ye ubar tau0_dot sin(delta)`` (6.32). (6.33) with ``k_f >= 1`` lets ``tau0_dot`` fall to 0
+while ``E = sum_i Pe_i^T W Pe_i`` is large (``1 - tanh(E) < 2 exp(-2E)``), and then every
+point with ``xe = 0``, ``th_e = delta``, ``Phi_Ei = 0`` and ``ye != 0`` is an equilibrium: a
+vehicle beside or ahead of its target (``u >= 0``) waits for a target that waits for the
+FRP, which waits for the error to fall (measured on the triangle of sec. 6.3.2.1 with
+``k_f = 1``, ``W = I``: every ``u`` falls to 0, ``tau0`` stops at 0.05 and the largest
+error stays 5.2). :attr:`FRPGains.rate_floor` keeps ``tau0_dot >= rate_floor omega_0``
+(default 0.5), which restores the proof's condition; ``rate_floor = 0`` is (6.33) as
+printed, and the mission validator refuses it with ``k_f >= 1``
+(:meth:`FRPGains.deadlock_reason`).
+
 :class:`IndividualFormationPT` (6.39): the formation feedback acts on every
 vehicle's target instead of on the FRP. (6.39) as printed, ``tau_i_dot = tau0_dot - k_v
 sum_j Phi_Ej``, gives *every* vehicle the same correction, so ``d/dt (tau_i - tau_j) = 0``:
@@ -693,18 +706,47 @@ class FRPGains:
         copy moves toward the mean of the copies it hears,
         ``+ k_sync mean_j (tau0_j - tau0_i)``. 0 keeps the thesis's (6.33) alone, whose
         copies drift apart under loss and delay (module doc).
+    rate_floor : float
+        The least fraction of ``omega_0`` the FRP keeps, in [0, 1) (beyond the thesis):
+        ``tau0_dot = omega_0 max(1 - k_f tanh(E), rate_floor)``. Proposition 6.2.3's proof
+        needs ``tau0_dot`` to stay away from 0 (the path's persistent excitation); with
+        ``k_f >= 1`` and a large formation error (6.33) stops the FRP and the formation
+        deadlocks (module doc, "FRP deadlock"). Default 0.5; 0 is (6.33) as printed, which
+        the mission validator refuses with ``k_f >= 1``. It acts only where
+        ``1 - k_f tanh(E) < rate_floor``, so for ``k_f <= 1 - rate_floor`` the law is (6.33).
     """
 
     omega0: float = 1.0
     k_f: float = 0.5
     W: tuple[float, float, float] = (1.0, 1.0, 1.0)
     k_sync: float = 0.5
+    rate_floor: float = 0.5
 
     def __post_init__(self) -> None:
         _num("omega0", self.omega0, lo=0.0, lo_open=True)
         _num("k_f", self.k_f, lo=0.0)
         _num("k_sync", self.k_sync, lo=0.0)
+        rf = _num("rate_floor", self.rate_floor, lo=0.0)
+        if not rf < 1.0:
+            raise ValueError(f"rate_floor: expected a fraction of omega0 in [0, 1), got {rf!r}")
         object.__setattr__(self, "W", _weights(self.W))
+
+    def deadlock_reason(self) -> str | None:
+        """Why (6.33) with these gains can stop the formation for good, or None.
+
+        With ``rate_floor = 0`` and ``k_f >= 1``, ``tau0_dot = omega_0 (1 - k_f tanh(E))``
+        falls to 0 (below ``2 omega_0 exp(-2E)`` for ``k_f = 1``) while the formation error
+        ``E`` is large, and Proposition 6.2.3 then has equilibria with the errors not zero."""
+        if self.rate_floor > 0.0 or self.k_f < 1.0:
+            return None
+        return (f"k_f = {self.k_f:g} >= 1 with rate_floor = 0: the FRP's rate omega0 (1 - k_f "
+                f"tanh(sum_i Pe_i^T W Pe_i)) (6.33) falls to {'0' if self.k_f > 1 else 'about 2 omega0 exp(-2 E)'} "
+                "while the formation error E is large, so every path-tracking target stops "
+                "(tau_i_dot = tau0_dot - k_v tanh(Phi_Ei), 6.34) and a unicycle beside or ahead "
+                "of its target cannot close its error: the formation deadlocks (Proposition "
+                "6.2.3's proof needs tau0_dot to stay away from 0); expected k_f < 1 "
+                "(the thesis: 0 < k_f < 1, and k_v < omega0 (1 - k_f) for targets that always "
+                "move forward) or rate_floor > 0 (default 0.5)")
 
 
 @dataclass(frozen=True)
@@ -729,8 +771,8 @@ class FRPFormationPT(CoordinationLaw):
         for nb in neighbours.values():
             e += nb.aux
             sync += nb.tau - memory.tau0          # neighbours' values are their FRP copies
-        # (6.33)
-        tau0_dot = g.omega0 * (1.0 - g.k_f * math.tanh(e))
+        # (6.33), kept at or above rate_floor omega_0 (FRPGains.rate_floor)
+        tau0_dot = g.omega0 * max(1.0 - g.k_f * math.tanh(e), g.rate_floor)
         if neighbours and g.k_sync:
             tau0_dot += g.k_sync * sync / len(neighbours)
         ref = Reference(t=t, tau_d=memory.tau0, tau_d_dot=tau0_dot)

@@ -34,6 +34,26 @@ kinematic commands ``u_cmd``, ``r_cmd`` (and the clipped command's derivative is
 while it is clipped). ``-inf``/``inf`` disable them. The Lyapunov results of the
 thesis hold only while no limit is active; the tests of those results disable them.
 
+Two variants (:class:`Variant`, the gains' ``variant`` field; derivations in
+docs/coordination-laws.md, "Where the project departs from the thesis, and why"):
+
+- ``Variant.BOUNDED`` (default): the limits hold in the closed loop, on the vehicle's
+  actual ``u`` and ``r``, not only on the commands, and the backstepping gains respect
+  the control period. (i) The forces are filtered so that ``m udot <= k_b m (u_max - u)``,
+  ``m udot >= k_b m (u_min - u)`` and the same for ``r`` within ``+-r_max``
+  (:func:`_hold`; a control barrier: the comparison lemma keeps ``u`` in its band, and with
+  ``k_b dt <= 1`` so does the zero-order hold). (ii) The surge force of the TT and PT laws
+  drops the cross term (``xe`` in 4.40, ``P`` in the TT stage) that pushed the robot at
+  15 N past its limit; the composite function ``V + m z_u^2/(2 k_x k3) + I z_w^2/2`` still
+  decreases (``extras['V_dyn']``). (iii) The PT law's reference rate is capped,
+  ``taud_dot_r = min(taud_dot, u_max/ubar(tau))``, so the kinematic law never asks for a
+  speed along the path beyond ``u_max``. (iv) ``k3``, ``k4`` act as
+  ``min(k3, m/dt)``, ``min(k4, I/dt)``: the sampled velocity-error loop
+  ``z_{k+1} = (1 - k dt/m) z_k`` diverges for ``k dt/m > 2`` (the ch. 6 robot, I = 0.1 kg m^2,
+  k4 = 1, at 5 Hz sits on that bound) and oscillates above 1.
+- ``Variant.THESIS``: the laws as printed, (4.4), (4.13), (4.40) with the clipped
+  commands only. :func:`sampled_stability` says when its sampled loop cannot converge.
+
 Frames: the thesis's right-handed formulas are used unchanged in local NED (x north,
 y east, heading from x toward y); ``atan2(y', x')`` gives the path heading.
 
@@ -66,6 +86,8 @@ from autopilot.types import ControlOutput, Reference, VehicleState
 __all__ = [
     "TauLaw",
     "SurgeLaw",
+    "Variant",
+    "sampled_stability",
     "UnicycleTTGains",
     "UnicycleTTMemory",
     "UnicycleTT",
@@ -94,6 +116,13 @@ class SurgeLaw(Enum):
 
     LINEAR = "linear"  #: u = k_x xe + ubar taud_dot cos th_e        (4.28, 4.31)
     TANH = "tanh"      #: u = k_x tanh(xe) + ubar taud_dot cos th_e  (4.32), bounded
+
+
+class Variant(Enum):
+    """Which form of the backstepping stage and references runs (module doc)."""
+
+    BOUNDED = "bounded"  #: limits held in the closed loop, rate-aware gains (default)
+    THESIS = "thesis"    #: (4.4), (4.13), (4.40) as printed; limits clip the commands only
 
 
 # --------------------------------------------------------------------------------------
@@ -136,6 +165,107 @@ def _limits(obj) -> None:
     rm = _number("r_max_rad_s", obj.r_max_rad_s)
     if not rm > 0.0:
         raise ValueError(f"r_max_rad_s: expected a value > 0 (inf disables), got {rm!r}")
+
+
+def _variant(obj) -> None:
+    if not isinstance(obj.variant, Variant):
+        raise ValueError(f"variant: expected a Variant, got {obj.variant!r}")
+
+
+def _rate_gain(k: float, inertia: float, dt: float) -> float:
+    """``min(k, inertia/dt)``: the largest gain whose sampled error loop
+    ``z_{k+1} = (1 - k dt/inertia) z_k`` decays without alternating sign (``dt = 0``: ``k``)."""
+    return min(k, inertia / dt) if dt > 0.0 else k
+
+
+def _hold(force: float, v: float, lo: float, hi: float, inertia: float, k: float) -> float:
+    """Clip ``force`` so that the velocity ``v`` it drives (``inertia vdot = force``) stays in
+    ``[lo, hi]``: ``force <= k (hi - v)``, ``force >= k (lo - v)`` (module doc, BOUNDED (i)).
+
+    ``k`` is the rate-aware gain (N s/m or N m s), so ``k/inertia`` is the barrier's rate,
+    at most ``1/dt``."""
+    if hi < math.inf:
+        force = min(force, k * (hi - v))
+    if lo > -math.inf:
+        force = max(force, k * (lo - v))
+    return force
+
+
+def _sampled_radius(K: float, c: float, k: float, inertia: float, dt: float) -> float:
+    """Spectral radius of one backstepping channel sampled with a zero-order hold.
+
+    Linearized on a straight path with the target ahead (module doc of :func:`sampled_stability`):
+    error ``x`` (``xe`` or the heading error), velocity ``v`` (``u - ubar taud_dot`` or ``r``),
+    ``xdot = -v``, the force ``F = (c + k K) x - (inertia K + k) v`` held over ``dt``,
+    ``inertia vdot = F``: exactly ``x+ = x - v dt - F dt^2/(2 inertia)``, ``v+ = v + F dt/inertia``.
+    """
+    a, b = c + k * K, inertia * K + k
+    h = dt / inertia
+    m11, m12 = 1.0 - 0.5 * a * dt * h, -dt + 0.5 * b * dt * h
+    m21, m22 = a * h, 1.0 - b * h
+    tr, det = m11 + m22, m11 * m22 - m12 * m21
+    disc = tr * tr - 4.0 * det
+    if disc >= 0.0:
+        sq = math.sqrt(disc)
+        return max(abs(0.5 * (tr + sq)), abs(0.5 * (tr - sq)))
+    return math.sqrt(det)
+
+
+def sampled_stability(model, gains, dt: float) -> str | None:
+    """Why the backstepping stage of a unicycle law cannot converge when its forces are
+    held over the control period ``dt`` (s), or None when it can.
+
+    Each channel (surge, yaw) is linearized where the Lyapunov argument ends (errors
+    small, straight path): for (4.40) the surge channel has ``K = k_x``, ``c = 1``,
+    ``k = k3``, inertia ``m``; the yaw channel ``K = k_theta``, ``c = 1/gamma``, ``k = k4``,
+    inertia ``I`` (TT 4.4: ``k1``, ``k2`` and ``c = 1``; PF 4.13: the surge channel is
+    ``z(k+1) = (1 - k3 dt/m) z(k)``), and its exact zero-order-hold map
+    (:func:`_sampled_radius`) must have a spectral radius below 1. ``Variant.BOUNDED``
+    checks its rate-aware gains ``min(k, inertia/dt)``, ``Variant.THESIS`` the gains as
+    given. The thesis's ch. 6 robot (I = 0.1 kg m^2, k_theta = gamma = k4 = 1) has yaw
+    radius 1.24 at 5 Hz as printed, 0.32 with the rate-aware k4 = 0.5.
+    """
+    if not dt > 0.0:
+        return None
+    bounded = getattr(gains, "variant", Variant.BOUNDED) is Variant.BOUNDED
+    m, inertia = model.m_u, model.m_r
+    if isinstance(gains, UnicycleTTGains):
+        channels = (("surge", "k3", gains.k1, 1.0, gains.k3, m, "m"),
+                    ("yaw", "k4", gains.k2, 1.0, gains.k4, inertia, "I"))
+    elif isinstance(gains, UnicyclePFGains):
+        channels = (("surge", "k3", 0.0, 0.0, gains.k3, m, "m"),
+                    ("yaw", "k4", gains.k_theta, 1.0, gains.k4, inertia, "I"))
+    else:
+        channels = (("surge", "k3", gains.k_x, 1.0, gains.k3, m, "m"),
+                    ("yaw", "k4", gains.k_theta, 1.0 / gains.gamma, gains.k4, inertia, "I"))
+    for what, name, K, c, k, mass, sym in channels:
+        k_used = _rate_gain(k, mass, dt) if bounded else k
+        if c == 0.0:
+            rho = abs(1.0 - k_used * dt / mass)
+        else:
+            rho = _sampled_radius(K, c, k_used, mass, dt)
+        if rho >= 1.0:
+            lo = dt
+            while lo > 1e-4:        # the longest period that converges (halving, then bisection)
+                lo *= 0.5
+                kk = _rate_gain(k, mass, lo) if bounded else k
+                if (abs(1.0 - kk * lo / mass) if c == 0.0
+                        else _sampled_radius(K, c, kk, mass, lo)) < 1.0:
+                    break
+            hi = dt
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                kk = _rate_gain(k, mass, mid) if bounded else k
+                r_mid = (abs(1.0 - kk * mid / mass) if c == 0.0
+                         else _sampled_radius(K, c, kk, mass, mid))
+                lo, hi = (mid, hi) if r_mid < 1.0 else (lo, mid)
+            return (f"the {what} backstepping loop ({'rate-aware ' if bounded else ''}"
+                    f"{name} = {k_used:g}, {sym} = {mass:g}) held over {dt:g} s "
+                    f"({1.0 / dt:g} Hz) has spectral radius {rho:.3g} >= 1 and diverges; "
+                    f"expected a control rate above {1.0 / lo:.3g} Hz"
+                    + ("" if bounded else f", {name} < {2.0 * mass / dt:.3g} at least, or "
+                       'variant = "bounded"'))
+    return None
 
 
 def _check_dt(dt: float) -> None:
@@ -270,6 +400,8 @@ class UnicycleTTGains:
     u_min_m_s, u_max_m_s, r_max_rad_s : float
         Limits on the kinematic commands (sec. 4.4: 0, 1.2 m/s, 1.5 pi rad/s);
         ``-inf``/``inf`` disable them.
+    variant : Variant
+        ``BOUNDED`` (default) or ``THESIS`` (module doc).
     """
 
     k1: float = 1.5
@@ -279,11 +411,13 @@ class UnicycleTTGains:
     u_min_m_s: float = 0.0
     u_max_m_s: float = _U_MAX_CH4
     r_max_rad_s: float = _R_MAX_CH4
+    variant: Variant = Variant.BOUNDED
 
     def __post_init__(self) -> None:
         for name in ("k1", "k2", "k3", "k4"):
             _positive(name, getattr(self, name))
         _limits(self)
+        _variant(self)
 
 
 @dataclass(frozen=True)
@@ -364,14 +498,22 @@ class UnicycleTT:
         AW = _clip(AW, -g.r_max_rad_s, g.r_max_rad_s)
         m, inertia = self.model.m_u, self.model.m_r
         zu, zw = u - AU.v, r - AW.v
-        F = m * AU.d - P.v - g.k3 * zu
-        N = inertia * AW.d - the - g.k4 * zw
         V = 0.5 * (xe * xe + ye * ye + the * the)
+        if g.variant is Variant.THESIS:
+            F = m * AU.d - P.v - g.k3 * zu
+            N = inertia * AW.d - the - g.k4 * zw
+            v_dyn = V + 0.5 * (m * zu * zu + inertia * zw * zw)
+        else:
+            k3, k4 = _rate_gain(g.k3, m, dt), _rate_gain(g.k4, inertia, dt)
+            F = _hold(m * AU.d - P.v - k3 * zu, u, g.u_min_m_s, g.u_max_m_s, m, k3)
+            N = _hold(inertia * AW.d - the - k4 * zw, r, -g.r_max_rad_s, g.r_max_rad_s,
+                      inertia, k4)
+            v_dyn = V + 0.5 * (m * zu * zu + inertia * zw * zw)
         out = ControlOutput(
             tau_u=F, tau_v=0.0, tau_r=N, xe=xe, ye=ye, psie=the,
             path_param=ref.tau_d, path_param_ref=ref.tau_d, lyapunov=V,
             u_cmd=AU.v, r_cmd=AW.v,
-            extras={"V_dyn": V + 0.5 * (m * zu * zu + inertia * zw * zw),
+            extras={"V_dyn": v_dyn,
                     "alpha_u_dot": AU.d, "alpha_r_dot": AW.d, "z_u": zu, "z_r": zw,
                     "u_r": ur_v, "omega_r": wr_v},
         )
@@ -399,6 +541,8 @@ class UnicyclePFGains:
         Backstepping gains (4.13) (> 0; Table 4.2 gives 1 for the dynamic cases).
     u_min_m_s, u_max_m_s, r_max_rad_s : float
         Limits on the kinematic commands (sec. 4.4); ``-inf``/``inf`` disable them.
+    variant : Variant
+        ``BOUNDED`` (default) or ``THESIS`` (module doc).
     """
 
     k_x: float = 1.5
@@ -410,12 +554,14 @@ class UnicyclePFGains:
     u_min_m_s: float = 0.0
     u_max_m_s: float = _U_MAX_CH4
     r_max_rad_s: float = _R_MAX_CH4
+    variant: Variant = Variant.BOUNDED
 
     def __post_init__(self) -> None:
         for name in ("k_x", "k_theta", "k3", "k4"):
             _positive(name, getattr(self, name))
         _approach(self)
         _limits(self)
+        _variant(self)
 
 
 @dataclass(frozen=True)
@@ -492,7 +638,12 @@ class UnicyclePF:
         # Surge: alpha_u = u_d (4.11), F (4.13).
         AU = _clip(_D(ref.u_d, ref.u_d_dot), g.u_min_m_s, g.u_max_m_s)
         zu = u - AU.v
-        F = m * AU.d - g.k3 * zu
+        bounded = g.variant is Variant.BOUNDED
+        k3 = _rate_gain(g.k3, m, dt) if bounded else g.k3
+        k4 = _rate_gain(g.k4, inertia, dt) if bounded else g.k4
+        F = m * AU.d - k3 * zu
+        if bounded:
+            F = _hold(F, u, g.u_min_m_s, g.u_max_m_s, m, k3)
         # Yaw: alpha_r (4.9) on duals; udot = F/m closes alphadot_r.
         U = _D(u, F / m)
         # (4.6), on duals: xe_dot as printed there; frenet_error_rates' AUV arrangement
@@ -508,7 +659,9 @@ class UnicyclePF:
         AR = _clip(AR, -g.r_max_rad_s, g.r_max_rad_s)
         zr = r - AR.v
         eh = pse - DEL.v
-        N = inertia * AR.d - eh - g.k4 * zr
+        N = inertia * AR.d - eh - k4 * zr
+        if bounded:
+            N = _hold(N, r, -g.r_max_rad_s, g.r_max_rad_s, inertia, k4)
         # (4.12), V1 + V2
         v1 = 0.5 * eh * eh
         v2 = 0.5 * (xe * xe + ye * ye)
@@ -564,6 +717,8 @@ class UnicyclePTGains:
         Floor of ``c = 1 - xe d delta/d ye`` (module doc), in (0, 1].
     u_min_m_s, u_max_m_s, r_max_rad_s : float
         Limits on the kinematic commands (sec. 4.4); ``-inf``/``inf`` disable them.
+    variant : Variant
+        ``BOUNDED`` (default) or ``THESIS`` (module doc).
     """
 
     k_x: float = 1.5
@@ -583,6 +738,7 @@ class UnicyclePTGains:
     u_min_m_s: float = 0.0
     u_max_m_s: float = _U_MAX_CH4
     r_max_rad_s: float = _R_MAX_CH4
+    variant: Variant = Variant.BOUNDED
 
     def __post_init__(self) -> None:
         for name in ("k_x", "k_theta", "gamma", "k_tau", "k3", "k4", "lambda_f", "mu"):
@@ -597,6 +753,7 @@ class UnicyclePTGains:
         if not 0.0 < c <= 1.0:
             raise ValueError(f"c_min: expected 0 < c_min <= 1, got {c!r}")
         _limits(self)
+        _variant(self)
 
 
 @dataclass(frozen=True)
@@ -674,6 +831,13 @@ class UnicyclePT:
         u, r = state.u, state.r
         m, inertia = self.model.m_u, self.model.m_r
         tdd = ref.tau_d_dot
+        bounded = g.variant is Variant.BOUNDED
+        # BOUNDED (iii): the reference rate the kinematic law uses, capped so that the
+        # speed it asks along the path, ubar taud_dot_r, is at most u_max
+        tdd_r = tdd
+        capped = bounded and ub > 0.0 and tdd > g.u_max_m_s / ub
+        if capped:
+            tdd_r = g.u_max_m_s / ub
         c, s = math.cos(state.psi), math.sin(state.psi)
         dx, dy = xr - state.x, yr - state.y
         # (4.15)
@@ -682,15 +846,15 @@ class UnicyclePT:
         the = _wrap(thr - state.psi)
         cth, sth = math.cos(the), math.sin(the)
         tau_err = memory.tau - ref.tau_d
-        delta, _ = approach_angle(ye, 0.0, tdd, g.theta_a, g.k_delta)
+        delta, _ = approach_angle(ye, 0.0, tdd_r, g.theta_a, g.k_delta)
         phi = xe * ub * cth + ye * ub * sth + (the - delta) * wb / g.gamma + g.k_tau * tau_err
         w = memory.w_tau
         if g.tau_law is TauLaw.STATIC:
             # (4.28)
-            tau_dot = tdd - g.k_v * math.tanh(phi)
+            tau_dot = tdd_r - g.k_v * math.tanh(phi)
             w_dot = 0.0
         else:
-            tau_dot = tdd + w
+            tau_dot = tdd_r + w
             # (4.38)
             w_dot = -g.lambda_f * (w + g.mu * phi)
         # Duals seeded with the true rates (4.18), measured u and r.
@@ -700,15 +864,19 @@ class UnicyclePT:
         TH = _D(the, th_d)
         UB = _D(ub, ub_p * tau_dot)
         WB = _D(wb, wb_p * tau_dot)
-        TDD = _D(tdd, ref.tau_d_ddot)
-        DEL, DS = _delta_dual(YE, tdd, g.theta_a, g.k_delta)
+        if capped:
+            # d/dt (u_max/ubar(tau)) = -(u_max/ubar) ubar' taudot / ubar
+            TDD = _D(tdd_r, -tdd_r * ub_p * tau_dot / ub)
+        else:
+            TDD = _D(tdd, ref.tau_d_ddot)
+        DEL, DS = _delta_dual(YE, tdd_r, g.theta_a, g.k_delta)
         CTH, STH = _cos(TH), _sin(TH)
         if g.tau_law is TauLaw.STATIC:
             PHI = (XE * UB * CTH + YE * UB * STH + (TH - DEL) * WB / g.gamma
                    + g.k_tau * _D(tau_err, tau_dot - tdd))
             TD = TDD - g.k_v * _tanh(PHI)
         else:
-            TD = _D(tau_dot, ref.tau_d_ddot + w_dot)
+            TD = _D(tau_dot, TDD.d + w_dot)
         CF = 1.0 - DS * XE
         if CF.v < g.c_min:
             CF = _D(g.c_min, 0.0)
@@ -725,11 +893,19 @@ class UnicyclePT:
         AW = _clip(AW, -g.r_max_rad_s, g.r_max_rad_s)
         zu, zw = u - AU.v, r - AW.v
         eh = EH.v
-        # (4.40), with c = 1 - D xe in N (module doc)
-        F = m * AU.d + xe - g.k3 * zu
-        N = inertia * AW.d + CF.v * eh / g.gamma - g.k4 * zw
         # (4.23)
         V = 0.5 * (xe * xe + ye * ye + eh * eh / g.gamma + g.k_tau * tau_err * tau_err)
+        k3, k4 = g.k3, g.k4
+        if bounded:
+            # rate-aware gains (module doc, BOUNDED (iii))
+            k3, k4 = _rate_gain(k3, m, dt), _rate_gain(k4, inertia, dt)
+        # (4.40), with c = 1 - D xe in N (module doc)
+        F = m * AU.d + xe - k3 * zu
+        N = inertia * AW.d + CF.v * eh / g.gamma - k4 * zw
+        if bounded:
+            # forces held inside the limits (BOUNDED (i))
+            F = _hold(F, u, g.u_min_m_s, g.u_max_m_s, m, k3)
+            N = _hold(N, r, -g.r_max_rad_s, g.r_max_rad_s, inertia, k4)
         if g.tau_law is TauLaw.STATIC:
             lyap = V
             w_new = 0.0
@@ -744,6 +920,7 @@ class UnicyclePT:
             u_cmd=AU.v, r_cmd=AW.v,
             extras={"V": V, "V_dyn": lyap + 0.5 * (m * zu * zu + inertia * zw * zw),
                     "phi_e": phi, "delta": delta, "tau_dot": tau_dot, "w_tau_dot": w_dot,
+                    "tau_d_dot_r": tdd_r,
                     "c": CF.v, "alpha_u_dot": AU.d, "alpha_r_dot": AW.d, "z_u": zu, "z_r": zw},
         )
         return out, UnicyclePTMemory(tau=tau_new, w_tau=w_new)

@@ -35,11 +35,13 @@ from autopilot.unicycle import (
     UnicycleTT,
     UnicycleTTGains,
     UnicycleTTMemory,
+    Variant,
 )
 from vehicle_sim.plant import derivatives, rk4_step
 
 INF = math.inf
 NO_LIMITS = dict(u_min_m_s=-INF, u_max_m_s=INF, r_max_rad_s=INF)
+THESIS = Variant.THESIS    # the laws as printed (the default BOUNDED: tests/test_robust_coord.py)
 SEEDS = range(10)
 SINUSOID = Sinusoid()      # Fig. 1.12 / 4.7: x = tau, y = -6 + 6 cos(0.04 pi tau)
 LINE = StraightLine()      # Fig. 4.6: x = tau, y = 0
@@ -264,12 +266,13 @@ def test_pf_4_11_lyapunov_cascade(seed):
 # Dynamic stage: backstepping Lyapunov functions and exact alpha-dot
 # --------------------------------------------------------------------------------------
 DYN_CASES = [
-    ("TT 4.4", lambda: UnicycleTT(UNICYCLE_CH4, UnicycleTTGains(**NO_LIMITS))),
-    ("PT 4.40 static", lambda: UnicyclePT(UNICYCLE_CH4, UnicyclePTGains(**NO_LIMITS))),
+    ("TT 4.4", lambda: UnicycleTT(UNICYCLE_CH4, UnicycleTTGains(variant=THESIS, **NO_LIMITS))),
+    ("PT 4.40 static", lambda: UnicyclePT(UNICYCLE_CH4, UnicyclePTGains(variant=THESIS,
+                                                                          **NO_LIMITS))),
     ("PT 4.40 filtered", lambda: UnicyclePT(
-        UNICYCLE_CH4, UnicyclePTGains(tau_law=TauLaw.FILTERED, **NO_LIMITS))),
+        UNICYCLE_CH4, UnicyclePTGains(tau_law=TauLaw.FILTERED, variant=THESIS, **NO_LIMITS))),
     ("PT 4.40 tanh 4.32", lambda: UnicyclePT(
-        UNICYCLE_CH4, UnicyclePTGains(surge_law=SurgeLaw.TANH, **NO_LIMITS))),
+        UNICYCLE_CH4, UnicyclePTGains(surge_law=SurgeLaw.TANH, variant=THESIS, **NO_LIMITS))),
 ]
 
 
@@ -411,10 +414,12 @@ def test_fig_4_6_aggressiveness(fig_4_6):
 # --------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def fig_4_7():
+    """(4.40) as printed (Variant.THESIS): the limits clip the kinematic commands only."""
     state0 = [10.0, -15.0, math.pi / 2, 1.0, 0.0, 0.0]
-    L = _dyn_sim(UnicyclePT(UNICYCLE_CH4, UnicyclePTGains()), SINUSOID, state0, 1.0, 100.0, 0.05)
-    Lf = _dyn_sim(UnicyclePT(UNICYCLE_CH4, UnicyclePTGains(u_max_m_s=1.3)), SINUSOID, state0,
-                  1.0, 100.0, 0.05)
+    L = _dyn_sim(UnicyclePT(UNICYCLE_CH4, UnicyclePTGains(variant=THESIS)), SINUSOID, state0,
+                 1.0, 100.0, 0.05)
+    Lf = _dyn_sim(UnicyclePT(UNICYCLE_CH4, UnicyclePTGains(u_max_m_s=1.3, variant=THESIS)),
+                  SINUSOID, state0, 1.0, 100.0, 0.05)
     return L, Lf
 
 
@@ -574,6 +579,8 @@ def test_bad_options_and_dt():
         UnicyclePTGains(tau_law="static")
     with pytest.raises(ValueError, match="^surge_law: expected a SurgeLaw"):
         UnicyclePTGains(surge_law="tanh")
+    with pytest.raises(ValueError, match="^variant: expected a Variant"):
+        UnicyclePTGains(variant="thesis")
     with pytest.raises(ValueError, match="^u_max_m_s: expected a value > u_min_m_s = 1.0"):
         UnicyclePFGains(u_min_m_s=1.0, u_max_m_s=0.5)
     with pytest.raises(TypeError, match="^k_v: expected a number"):
