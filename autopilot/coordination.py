@@ -739,14 +739,12 @@ class FRPGains:
         ``E`` is large, and Proposition 6.2.3 then has equilibria with the errors not zero."""
         if self.rate_floor > 0.0 or self.k_f < 1.0:
             return None
-        return (f"k_f = {self.k_f:g} >= 1 with rate_floor = 0: the FRP's rate omega0 (1 - k_f "
-                f"tanh(sum_i Pe_i^T W Pe_i)) (6.33) falls to {'0' if self.k_f > 1 else 'about 2 omega0 exp(-2 E)'} "
+        return (f"with rate_floor = 0 the FRP's rate omega0 (1 - k_f tanh(sum_i Pe_i^T W "
+                f"Pe_i)) (6.33) falls to {'0' if self.k_f > 1 else 'about 2 omega0 exp(-2 E)'} "
                 "while the formation error E is large, so every path-tracking target stops "
                 "(tau_i_dot = tau0_dot - k_v tanh(Phi_Ei), 6.34) and a unicycle beside or ahead "
                 "of its target cannot close its error: the formation deadlocks (Proposition "
-                "6.2.3's proof needs tau0_dot to stay away from 0); expected k_f < 1 "
-                "(the thesis: 0 < k_f < 1, and k_v < omega0 (1 - k_f) for targets that always "
-                "move forward) or rate_floor > 0 (default 0.5)")
+                "6.2.3's proof needs tau0_dot to stay away from 0)")
 
 
 @dataclass(frozen=True)

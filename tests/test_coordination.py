@@ -84,7 +84,9 @@ def out_with(xe=0.0, ye=0.0, psie=0.0, phi=0.0):
 
 
 def test_frp_formation_feedback_6_33():
-    law = FRPFormationPT(FRPGains(omega0=0.1, k_f=1.0, W=(1.0, 2.0, 0.5), k_sync=0.5))
+    # (6.33) as printed (rate_floor = 0; the default floor: tests/test_robust_coord.py)
+    law = FRPFormationPT(FRPGains(omega0=0.1, k_f=1.0, W=(1.0, 2.0, 0.5), k_sync=0.5,
+                                  rate_floor=0.0))
     mem = law.init_memory(0.0, tau0=-3.0)
     own = OwnState(tau=-2.9, last=out_with(0.3, -0.2, 0.1))
     e_own = 0.09 + 2 * 0.04 + 0.5 * 0.01

@@ -4,16 +4,23 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from autopilot import paths as _paths
-from autopilot.coordination import LAW_GAINS, CoordinationKind
+from autopilot.coordination import LAW_GAINS, CoordinationKind, FRPGains
+from autopilot.unicycle import TauLaw, sampled_stability
 
 from .channel import _read_channel
 from .formation import _read_formation
 from .gains import _convert_gain, _gain_types, _unknown_field
 from .graph import _read_graph
 from .laws import ControllerKind, _init_fields
-from .schema import MAX_VEHICLE_ID, CoordinationSpec, SimSettings, VehicleSpec
+from .schema import MAX_VEHICLE_ID, CoordinationSpec, PlantKind, SimSettings, VehicleSpec
 from .table import _key_in_message, _plain, _Table
+
+#: The unicycle laws (their backstepping stage is checked at the control rate).
+_UNICYCLE_CONTROLLERS = (ControllerKind.UNICYCLE_TT, ControllerKind.UNICYCLE_PF,
+                         ControllerKind.UNICYCLE_PT)
 
 #: Controllers each family of coordination law can drive.
 _PF_CONTROLLERS = (ControllerKind.UNICYCLE_PF, ControllerKind.AUV_PF)
@@ -79,6 +86,62 @@ def _read_leader(ft: _Table, law: CoordinationKind, ids: list[int]) -> int | Non
     return leader
 
 
+def _check_frp(ft: _Table, law: CoordinationKind, gains: dict[str, Any]) -> None:
+    """(6.33) with ``k_f >= 1`` and no rate floor deadlocks (FRPGains.deadlock_reason)."""
+    if law is not CoordinationKind.FRP_PT:
+        return
+    reason = FRPGains(**gains).deadlock_reason()
+    if reason:
+        key = "rate_floor" if "rate_floor" in gains else "k_f"
+        raise ft.table("gains").error(key, reason, value=gains.get(key, FRPGains().k_f),
+                                      expected="k_f < 1 (the thesis: 0 < k_f < 1) or "
+                                      "rate_floor > 0 (default 0.5)")
+
+
+def _check_sampled(root: _Table, law: CoordinationKind, gains: dict[str, Any], graph,
+                   vehicles: list[VehicleSpec], sim: SimSettings) -> None:
+    """Refuse control rates at which the mission cannot converge (the reason and numbers).
+
+    - Decentralized PT (6.47), (6.48) at the control period ``dt``: in the Laplacian's mode of
+      largest eigenvalue ``lambda_max`` the filtered update (``tau+ = tau + dt w``, the
+      filter exact) has ``det = e + dt (1 - e) mu k_c lambda_max`` with ``e = exp(-lambda_f dt)``,
+      so it needs ``dt mu k_c lambda_max < 1``; the static update
+      ``tau+ = tau - dt k_v k_c L tau`` needs ``dt k_v k_c lambda_max < 2``. The vehicles'
+      own path terms only add to the stiffness, so both are necessary conditions.
+    - The unicycle laws' backstepping stage on the dynamic plant
+      (:func:`autopilot.unicycle.sampled_stability`).
+    """
+    dt = sim.control_dt_s
+    st = root.table("sim")
+    rate = sim.control_rate_hz
+    if law is CoordinationKind.DECENTRALIZED_PT:
+        k_c = float(gains.get("k_c", LAW_GAINS[law]().k_c))
+        lam = float(np.max(np.linalg.eigvalsh(graph.laplacian())))
+        for v in vehicles:
+            g = v.build_controller().gains
+            filtered = getattr(g, "tau_law", TauLaw.STATIC) is TauLaw.FILTERED
+            k, name, bound = (g.mu, "mu", 1.0) if filtered else (g.k_v, "k_v", 2.0)
+            x = dt * k * k_c * lam
+            if x >= bound:
+                raise st.error(
+                    "control_rate_hz",
+                    f"decentralized path tracking (6.48) cannot converge at this rate: "
+                    f"vehicle id {v.id}'s {'filtered' if filtered else 'static'} target update "
+                    f"has dt {name} k_c lambda_max = {dt:g} * {k:g} * {k_c:g} * {lam:.4g} = "
+                    f"{x:.3g} >= {bound:g} (lambda_max: the graph Laplacian's largest "
+                    f"eigenvalue), so the consensus mode of lambda_max diverges", value=rate,
+                    expected=f"control_rate_hz > {k * k_c * lam / bound:.3g} Hz, or "
+                    f"{name} k_c < {bound / (dt * lam):.3g}")
+    if sim.plant is not PlantKind.DYNAMIC:
+        return
+    for v in vehicles:
+        if v.controller not in _UNICYCLE_CONTROLLERS:
+            continue
+        reason = sampled_stability(v.model, v.build_controller().gains, dt)
+        if reason:
+            raise st.error("control_rate_hz", f"vehicle id {v.id}: {reason}", value=rate)
+
+
 def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleSpec],
                        path: _paths.Path, sim: SimSettings) -> CoordinationSpec:
     """The coordination of a mission with ``[formation]``; tables are read in the order
@@ -87,11 +150,13 @@ def _read_coordination(root: _Table, raw_vehicles: list, vehicles: list[VehicleS
     ft = root.table("formation")
     law = _read_law(ft, vehicles)
     gains = _read_law_gains(ft, law)
+    _check_frp(ft, law, gains)
     leader = _read_leader(ft, law, ids)
     tau0 = ft.number("tau0", 0.0, unit="path parameter of the formation reference point")
     transient = ft.number("transient_s", 0.0, lo=0.0, unit="s")
     formation = _read_formation(ft, raw_vehicles, vehicles, path, tau0)
     graph = _read_graph(root, law, ids, leader)
     channel = _read_channel(root, law, sim.control_dt_s)
+    _check_sampled(root, law, gains, graph, vehicles, sim)
     return CoordinationSpec(law=law, gains=gains, graph=graph, formation=formation,
                             channel=channel, leader=leader, tau0=tau0, transient_s=transient)
