@@ -39,18 +39,19 @@ docs/coordination-laws.md, "Where the project departs from the thesis, and why")
 
 - ``Variant.BOUNDED`` (default): the limits hold in the closed loop, on the vehicle's
   actual ``u`` and ``r``, not only on the commands, and the backstepping gains respect
-  the control period. (i) The forces are filtered so that ``m udot <= k_b m (u_max - u)``,
-  ``m udot >= k_b m (u_min - u)`` and the same for ``r`` within ``+-r_max``
-  (:func:`_hold`; a control barrier: the comparison lemma keeps ``u`` in its band, and with
-  ``k_b dt <= 1`` so does the zero-order hold). (ii) The surge force of the TT and PT laws
-  drops the cross term (``xe`` in 4.40, ``P`` in the TT stage) that pushed the robot at
-  15 N past its limit; the composite function ``V + m z_u^2/(2 k_x k3) + I z_w^2/2`` still
-  decreases (``extras['V_dyn']``). (iii) The PT law's reference rate is capped,
-  ``taud_dot_r = min(taud_dot, u_max/ubar(tau))``, so the kinematic law never asks for a
-  speed along the path beyond ``u_max``. (iv) ``k3``, ``k4`` act as
+  the control period. (i) The forces of (4.4), (4.13), (4.40) are clipped so that
+  ``k (u_min - u) <= m udot <= k (u_max - u)``, and the same for ``r`` within ``+-r_max``
+  (:func:`_hold`, a control barrier: by the comparison lemma ``u`` stays in its band, and
+  with ``k dt/m <= 1`` so does the sampled loop). Where the clip is inactive the law is
+  the thesis's and its Lyapunov function decreases as proved; where it is active the
+  velocity error decays as ``exp(-k t/m)`` (a cascade; the 15 N of 4.40's cross term ``xe``
+  at Fig. 4.7's start no longer drive the 1 kg robot to 8.56 m/s). (ii) The PT law's
+  reference rate is capped, ``taud_dot_r = min(taud_dot, u_max/ubar(tau))``, so the
+  kinematic law never asks for a speed along the path beyond ``u_max`` (the PT target
+  waits when the TT target is faster than the robot can go). (iii) ``k3``, ``k4`` act as
   ``min(k3, m/dt)``, ``min(k4, I/dt)``: the sampled velocity-error loop
-  ``z_{k+1} = (1 - k dt/m) z_k`` diverges for ``k dt/m > 2`` (the ch. 6 robot, I = 0.1 kg m^2,
-  k4 = 1, at 5 Hz sits on that bound) and oscillates above 1.
+  ``z(k+1) = (1 - k dt/m) z(k)`` would alternate in sign above 1 (the ch. 6 robot,
+  I = 0.1 kg m^2, k4 = 1, diverges at 5 Hz: :func:`sampled_stability`).
 - ``Variant.THESIS``: the laws as printed, (4.4), (4.13), (4.40) with the clipped
   commands only. :func:`sampled_stability` says when its sampled loop cannot converge.
 
@@ -832,7 +833,7 @@ class UnicyclePT:
         m, inertia = self.model.m_u, self.model.m_r
         tdd = ref.tau_d_dot
         bounded = g.variant is Variant.BOUNDED
-        # BOUNDED (iii): the reference rate the kinematic law uses, capped so that the
+        # BOUNDED (ii): the reference rate the kinematic law uses, capped so that the
         # speed it asks along the path, ubar taud_dot_r, is at most u_max
         tdd_r = tdd
         capped = bounded and ub > 0.0 and tdd > g.u_max_m_s / ub

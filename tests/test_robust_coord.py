@@ -30,8 +30,8 @@ from autopilot.models import UNICYCLE_CH4, UNICYCLE_CH6
 from autopilot.paths import Sinusoid
 from autopilot.types import ControlOutput, Reference, VehicleState
 from autopilot.unicycle import (TauLaw, UnicyclePF, UnicyclePFGains, UnicyclePT,
-                                UnicyclePTGains, UnicycleTT, UnicycleTTGains, Variant,
-                                sampled_stability)
+                                UnicyclePTGains, UnicyclePTMemory, UnicycleTT,
+                                UnicycleTTGains, Variant, sampled_stability)
 from fleet.sim import run_mission
 from vehicle_sim.mission import MissionError, parse_mission
 from vehicle_sim.plant import derivatives, rk4_step
@@ -292,3 +292,32 @@ def test_validator_refuses_the_literal_frp_with_k_f_1():
         "(the thesis: 0 < k_f < 1) or rate_floor > 0 (default 0.5)")
     # k_f < 1 with the literal law is the thesis's own condition: accepted
     assert parse_mission(_triangle_frp(k_f=0.9, rate_floor=0.0), "tri.toml").coordination
+
+
+@pytest.mark.parametrize("tau_law", [TauLaw.STATIC, TauLaw.FILTERED])
+def test_capped_reference_rate_keeps_alpha_dot_exact(tau_law):
+    """Where taud_dot_r = u_max/ubar(tau) < taud_dot (u_max 1 m/s on the sinusoid's slopes)
+    the dual-number alphadot still equals a central difference along the vector field."""
+    ctrl = UnicyclePT(UNICYCLE_CH4, UnicyclePTGains(u_min_m_s=-math.inf, u_max_m_s=1.0,
+                                                    r_max_rad_s=math.inf, tau_law=tau_law))
+    path = Sinusoid()
+
+    def field(z, t, tau_d0):
+        st = VehicleState(*z[:6])
+        ref = Reference(t=t, tau_d=tau_d0 + t, tau_d_dot=1.0)
+        out, _ = ctrl.step(st, path, ref, UnicyclePTMemory(z[6], z[7]), 0.0)
+        zd = np.empty(8)
+        zd[:6] = derivatives(UNICYCLE_CH4, np.asarray(z[:6]), (out.tau_u, 0.0, out.tau_r))
+        zd[6], zd[7] = out.extras["tau_dot"], out.extras["w_tau_dot"]
+        return zd, out
+
+    for tau in (10.0, 12.0, 30.0):
+        z = np.array([tau + 0.5, -5.0, 0.3, 0.6, 0.0, 0.1, tau, 0.2])
+        zd, out = field(z, 0.0, tau - 0.3)
+        assert out.extras["tau_d_dot_r"] < 0.95
+        h = 1e-5
+        _, plus = field(z + h * zd, h, tau - 0.3)
+        _, minus = field(z - h * zd, -h, tau - 0.3)
+        for key, cmd in (("alpha_u_dot", "u_cmd"), ("alpha_r_dot", "r_cmd")):
+            fd = (getattr(plus, cmd) - getattr(minus, cmd)) / (2 * h)
+            assert abs(out.extras[key] - fd) < 1e-6 * (1 + abs(fd)), (tau_law, tau, key)
