@@ -64,7 +64,7 @@ communication gives 6.33 exactly) and makes them agree otherwise.
 
 FRP deadlock. Proposition 6.2.3's proof ends with "the path is persistent exciting such
 that lim tau0_dot != 0": the lateral error of a unicycle leaves ``V`` only through
-``ye ubar tau0_dot sin(delta)`` (6.32). (6.33) with ``k_f >= 1`` lets ``tau0_dot`` fall to 0
+``ye ubar tau0_dot sin(delta)`` (eq. 6.32). (6.33) with ``k_f >= 1`` lets ``tau0_dot`` fall to 0
 while ``E = sum_i Pe_i^T W Pe_i`` is large (``1 - tanh(E) < 2 exp(-2E)``), and then every
 point with ``xe = 0``, ``th_e = delta``, ``Phi_Ei = 0`` and ``ye != 0`` is an equilibrium: a
 vehicle beside or ahead of its target (``u >= 0``) waits for a target that waits for the
