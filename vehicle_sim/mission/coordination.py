@@ -132,8 +132,18 @@ def _check_sampled(root: _Table, law: CoordinationKind, gains: dict[str, Any], g
                     f"eigenvalue), so the consensus mode of lambda_max diverges", value=rate,
                     expected=f"control_rate_hz > {k * k_c * lam / bound:.3g} Hz, or "
                     f"{name} k_c < {bound / (dt * lam):.3g}")
+    check_backstepping(root, vehicles, sim)
+
+
+def check_backstepping(root: _Table, vehicles: list[VehicleSpec], sim: SimSettings) -> None:
+    """Refuse a unicycle law whose backstepping stage diverges when its forces are held
+    over the control period on the dynamic plant (:func:`autopilot.unicycle.sampled_stability`,
+    the reason with its numbers under ``sim.control_rate_hz``). Called for coordinated
+    missions; a single-vehicle mission needs the same call after its vehicles are read."""
     if sim.plant is not PlantKind.DYNAMIC:
         return
+    st = root.table("sim")
+    rate, dt = sim.control_rate_hz, sim.control_dt_s
     for v in vehicles:
         if v.controller not in _UNICYCLE_CONTROLLERS:
             continue
