@@ -500,21 +500,19 @@ class UnicycleTT:
         m, inertia = self.model.m_u, self.model.m_r
         zu, zw = u - AU.v, r - AW.v
         V = 0.5 * (xe * xe + ye * ye + the * the)
-        if g.variant is Variant.THESIS:
-            F = m * AU.d - P.v - g.k3 * zu
-            N = inertia * AW.d - the - g.k4 * zw
-            v_dyn = V + 0.5 * (m * zu * zu + inertia * zw * zw)
-        else:
-            k3, k4 = _rate_gain(g.k3, m, dt), _rate_gain(g.k4, inertia, dt)
-            F = _hold(m * AU.d - P.v - k3 * zu, u, g.u_min_m_s, g.u_max_m_s, m, k3)
-            N = _hold(inertia * AW.d - the - k4 * zw, r, -g.r_max_rad_s, g.r_max_rad_s,
-                      inertia, k4)
-            v_dyn = V + 0.5 * (m * zu * zu + inertia * zw * zw)
+        bounded = g.variant is Variant.BOUNDED
+        k3 = _rate_gain(g.k3, m, dt) if bounded else g.k3
+        k4 = _rate_gain(g.k4, inertia, dt) if bounded else g.k4
+        F = m * AU.d - P.v - k3 * zu
+        N = inertia * AW.d - the - k4 * zw
+        if bounded:
+            F = _hold(F, u, g.u_min_m_s, g.u_max_m_s, m, k3)
+            N = _hold(N, r, -g.r_max_rad_s, g.r_max_rad_s, inertia, k4)
         out = ControlOutput(
             tau_u=F, tau_v=0.0, tau_r=N, xe=xe, ye=ye, psie=the,
             path_param=ref.tau_d, path_param_ref=ref.tau_d, lyapunov=V,
             u_cmd=AU.v, r_cmd=AW.v,
-            extras={"V_dyn": v_dyn,
+            extras={"V_dyn": V + 0.5 * (m * zu * zu + inertia * zw * zw),
                     "alpha_u_dot": AU.d, "alpha_r_dot": AW.d, "z_u": zu, "z_r": zw,
                     "u_r": ur_v, "omega_r": wr_v},
         )
@@ -802,7 +800,10 @@ class UnicyclePT:
 
     (``c`` as above; the thesis's ``c = 1`` keeps ``delta_dot`` as a signal), so
     ``V_dyn = V + (m z_u^2 + I z_w^2)/2`` decreases as eq. 4.27 minus
-    ``k3 z_u^2 + k4 z_w^2``.
+    ``k3 z_u^2 + k4 z_w^2``. ``Variant.BOUNDED`` (default; module doc) uses
+    ``taud_dot_r = min(taud_dot, u_max/ubar)`` in place of ``taud_dot`` in the kinematic
+    law (``extras['tau_d_dot_r']``), rate-aware ``k3``, ``k4``, and clips ``F``, ``N`` so
+    that ``u`` and ``r`` stay within their limits; ``Variant.THESIS`` is the above as printed.
 
     The target's ``tau`` is integrated over ``dt`` (explicit Euler); the filter state is
     advanced exactly for ``Phi_e`` held over ``dt``.
