@@ -6,7 +6,7 @@ import tomllib
 from pathlib import Path as FsPath
 from typing import Any, Mapping
 
-from .coordination import _read_coordination
+from .coordination import _read_coordination, check_backstepping
 from .errors import MissionError
 from .path import _read_path
 from .schema import RESERVED_TABLES, Mission, VehicleSpec
@@ -82,6 +82,7 @@ def parse_mission(data: Mapping[str, Any], file: str = "<string>") -> Mission:
         coordination = _read_coordination(root, raw_vehicles, vehicles, path, sim)
     else:
         _refuse_offsets_without_formation(file, raw_vehicles)
+        check_backstepping(root, vehicles, sim)
     root.finish(known_elsewhere=RESERVED_TABLES)
     return Mission(file=file, info=info, sim=sim, path_spec=path_spec, path=path, world=world,
                    report=report, vehicles=tuple(vehicles), coordination=coordination)
