@@ -17,7 +17,11 @@ HEARTBEAT, then ``OK``; it becomes ``LOST`` when no HEARTBEAT has arrived for
 The heartbeat period is measured: the median of the last 16 intervals between the
 vehicle's heartbeats (wall clock; a SITL at speed-up K sends 1 Hz of *simulation* time,
 K Hz of wall time), or ``heartbeat_period_s`` when given, or 1 s before two heartbeats
-have arrived. The watchdog runs every twentieth of a period and at the instant the next
+have arrived; never less than ``min_heartbeat_period_s`` when given (the nominal
+period: a vehicle that catches up after a freeze or a stall sends a burst of heartbeats
+whose intervals would otherwise shrink the estimate to milliseconds, and the vehicle
+would then be marked LOST, and heard again, at every heartbeat of its normal pace until
+the burst left the median: 8 false pairs after a 5 s SIGSTOP at speed-up 5). The watchdog runs every twentieth of a period and at the instant the next
 vehicle would be lost, so a vehicle that stops (killed, frozen) is marked lost
 ``lost_periods`` periods after its last heartbeat, plus the receive thread's scheduling
 delay (a few ms; tens on a loaded machine): within two heartbeat periods. Link quality is the share of the vehicle's
@@ -396,18 +400,20 @@ class VehicleLink:
     _last_seq: int | None = None
     _chunks: dict = field(default_factory=dict)
     period_override_s: float | None = None
+    period_floor_s: float = 0.0
 
     @property
     def armed(self) -> bool:
         return bool(self.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
     def heartbeat_period_s(self) -> float:
-        """Configured, else measured (median of recent intervals), else 1 s."""
+        """Configured, else measured (median of recent intervals), else 1 s; never below
+        ``period_floor_s`` unless configured."""
         if self.period_override_s is not None:
             return self.period_override_s
         if len(self._hb_intervals) >= 1:
-            return max(1e-3, statistics.median(self._hb_intervals))
-        return 1.0
+            return max(1e-3, self.period_floor_s, statistics.median(self._hb_intervals))
+        return max(1.0, self.period_floor_s)
 
     def link_quality(self) -> float | None:
         """Share of frames received over the last ones (None before any)."""
@@ -512,6 +518,10 @@ class GroundStation:
         times its ground-station-lost failsafe in simulation time: send at least K Hz.
     heartbeat_period_s : float, optional
         The vehicles' heartbeat period in wall seconds (default: measured).
+    min_heartbeat_period_s : float, optional
+        A floor under the measured period, wall seconds: the vehicles' nominal heartbeat
+        period (1 s / K for a SITL at speed-up K; ``fleet run`` also allows for the SITL's
+        0.1 s wake-ups). Default: no floor.
     lost_periods : float
         Silence, in heartbeat periods, after which a vehicle is LOST (default 1.8).
     tlog_dir : path, optional
@@ -530,7 +540,7 @@ class GroundStation:
                  lost_periods: float = 1.8, tlog_dir: str | os.PathLike | None = None,
                  timing: Timing | None = None, sysid: int = GCS_SYSID,
                  compid: int = GCS_COMPID, signing_key: bytes | None = None,
-                 link_id: int = 1) -> None:
+                 link_id: int = 1, min_heartbeat_period_s: float | None = None) -> None:
         if not (isinstance(heartbeat_hz, (int, float)) and math.isfinite(heartbeat_hz)
                 and heartbeat_hz >= 0):
             raise ValueError(f"heartbeat_hz: expected a rate >= 0 Hz (0: none), got "
@@ -540,6 +550,11 @@ class GroundStation:
         if heartbeat_period_s is not None and not heartbeat_period_s > 0:
             raise ValueError(f"heartbeat_period_s: expected a duration > 0 s, got "
                              f"{heartbeat_period_s!r}")
+        if min_heartbeat_period_s is not None and not (
+                isinstance(min_heartbeat_period_s, (int, float))
+                and math.isfinite(min_heartbeat_period_s) and min_heartbeat_period_s >= 0):
+            raise ValueError(f"min_heartbeat_period_s: expected a finite duration >= 0 s, "
+                             f"got {min_heartbeat_period_s!r}")
         self.sysid = sysid
         self.compid = compid
         self.base_port = base_port
@@ -547,6 +562,7 @@ class GroundStation:
         #: Whether the receive thread sends our HEARTBEAT (at ``heartbeat_hz``, 1 Hz if 0).
         self.heartbeats = heartbeat_hz > 0
         self.heartbeat_period_s = heartbeat_period_s
+        self.min_heartbeat_period_s = float(min_heartbeat_period_s or 0.0)
         self.lost_periods = float(lost_periods)
         self.timing = timing or Timing()
         self.tlog_dir = Path(tlog_dir) if tlog_dir is not None else None
@@ -651,7 +667,8 @@ class GroundStation:
         with self._lock:
             link = self._vehicles.get(vehicle_id)
             if link is None:
-                link = VehicleLink(vehicle_id, addr, period_override_s=self.heartbeat_period_s)
+                link = VehicleLink(vehicle_id, addr, period_override_s=self.heartbeat_period_s,
+                                   period_floor_s=self.min_heartbeat_period_s)
                 self._vehicles[vehicle_id] = link
                 self._waiters.setdefault(vehicle_id, [])
                 if self.tlog_dir is not None:

@@ -12,7 +12,8 @@ Subcommands (this issue; the ground-station commands come with later issues):
 
 Exit status: 0 on success; 2 for an invalid mission, a bad option or an output directory
 that cannot be used (nothing is written: the message on stderr names the file, the key,
-the value and what was expected); 1 when the run itself fails.
+the value and what was expected); 1 when the run itself fails; 130 after Ctrl-C (one
+line on stderr; the outputs are written whole or not at all).
 """
 from __future__ import annotations
 
@@ -31,11 +32,13 @@ from .report import (OutputDirError, check_out_dir, compute_summary, format_summ
                      merge_extra, write_outputs)
 from .sim import run_mission
 
-__all__ = ["main", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_INVALID"]
+__all__ = ["main", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_INVALID",
+           "EXIT_INTERRUPTED"]
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INVALID = 2
+EXIT_INTERRUPTED = 130      # 128 + SIGINT, the shells' convention
 
 
 def _version() -> str:
@@ -161,6 +164,9 @@ def _cmd_sim(args) -> int:
         merge_extra(summary, getattr(result, "summary_extra", None))
         out = write_outputs(args.out, mission, result.telemetry, summary,
                             plots=not args.no_plots)
+    except KeyboardInterrupt:     # write_outputs removes its half-written work itself
+        _err("sim", f"interrupted (Ctrl-C): nothing was written to {args.out}")
+        return EXIT_INTERRUPTED
     except Exception as exc:  # noqa: BLE001 - report any failure of the run, exit 1
         traceback.print_exc(file=sys.stderr)
         _err("sim", f"run failed: {type(exc).__name__}: {exc} (nothing was written to "

@@ -18,9 +18,12 @@ stop, upload, param, watch, run.
 TARGETS says which vehicles and where they are:
 
 - ``--fleet NAME``: a fleet started by ``fleet launch`` (which writes its registry,
-  ``<runtime dir>/<NAME>.json``: ids, endpoints, pids; the runtime dir is
-  ``$AUV_FLEET_RUNTIME_DIR``, else ``$XDG_RUNTIME_DIR/auv-fleet``, else
-  ``/tmp/auv-fleet-<uid>``). Without any target option the one running fleet is used;
+  ``<runtime dir>/<NAME>.json``: ids, endpoints, pids, and its own pid and process start
+  time; the runtime dir is ``$AUV_FLEET_RUNTIME_DIR``, else ``$XDG_RUNTIME_DIR/auv-fleet``,
+  else ``/tmp/auv-fleet-<uid>``). One fleet per name: a second ``fleet launch`` of a
+  mission whose fleet is running is refused, naming the running one; the registry of a
+  dead ``fleet launch`` (``kill -9``) is removed by the next command that reads the
+  registries. Without any target option the one running fleet is used;
 - ``--mission FILE``: the vehicle ids of a mission on the default ports
   (``--base-port``, 14560 + id);
 - ``--vehicles 1,2,5`` or ``--vehicles 1=127.0.0.1:14561,2=127.0.0.1:15000``;
@@ -39,6 +42,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -57,9 +61,11 @@ from vehicle_sim.mission import MissionError, PathType, load_mission
 
 from .fleet_status import format_status, mode_name, status_rows
 from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
-from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
-                     merge_extra, write_outputs)
-from .supervisor import RunError, RunOptions, Supervisor
+from .owner import me, owner_alive
+from .report import (OutputDirError, _swap_into_place, check_out_dir, compute_summary,
+                     format_summary_table, merge_extra, write_outputs)
+from .supervisor import (SPEEDUP_EXPECTED, RunError, RunOptions, Supervisor, check_speedup,
+                         heartbeat_floor_s)
 
 __all__ = [
     "add_subcommands",
@@ -107,17 +113,13 @@ def tempfile_dir() -> str:
     return tempfile.gettempdir()
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-        return True
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
+def _registry_live(data: dict) -> bool:
+    """Whether the ``fleet launch`` that wrote a registry is still that process."""
+    return owner_alive({"pid": data.get("pid"), "start": data.get("pid_start")})
 
 
 def _registries() -> list[dict]:
+    """The registries of running fleets; a dead owner's registry is removed (reclaimed)."""
     d = runtime_dir()
     out = []
     if not d.is_dir():
@@ -127,20 +129,86 @@ def _registries() -> list[dict]:
             data = json.loads(p.read_text())
         except (OSError, ValueError):
             continue
-        if _pid_alive(int(data.get("pid", -1))):
+        if not isinstance(data, dict):
+            continue
+        if _registry_live(data):
             data["_file"] = str(p)
             out.append(data)
+        else:
+            with contextlib.suppress(OSError):
+                p.unlink()
     return out
+
+
+class _FleetRunning(Exception):
+    """A fleet of that name is running (its registry)."""
+
+    def __init__(self, registry: dict, path: Path) -> None:
+        self.registry, self.path = registry, path
+        vs = registry.get("vehicles") or {}
+        where = ", ".join(f"{vid} at {v.get('endpoint', '?')}" for vid, v in sorted(
+            vs.items(), key=lambda kv: int(kv[0]))) or "still starting"
+        pid = registry.get("pid")
+        super().__init__(
+            f"fleet {registry.get('name')!r} is already running: 'fleet launch' pid {pid} "
+            f"({registry.get('mission')}), vehicles {where} (registry {path}); stop it first "
+            f"(Ctrl-C in its terminal, or kill {pid}), or give this mission another "
+            "[mission] name")
+
+
+def _claim_registry(name: str, data: dict) -> Path:
+    """Create the registry of fleet ``name`` if no live fleet holds it (one atomic
+    ``link``: two launches at once cannot both win); a dead owner's is replaced. Raises
+    :class:`_FleetRunning` naming the running fleet."""
+    d = runtime_dir()
+    d.mkdir(parents=True, exist_ok=True, mode=0o700)
+    p = d / f"{name}.json"
+    tmp = d / f".{name}.{os.getpid()}.claim"
+    tmp.write_text(json.dumps(data, indent=2))
+    try:
+        for _ in range(3):
+            try:
+                os.link(tmp, p)
+                return p
+            except FileExistsError:
+                pass
+            try:
+                other = json.loads(p.read_text())
+            except FileNotFoundError:
+                continue
+            except (OSError, ValueError):
+                other = None
+            if isinstance(other, dict) and _registry_live(other):
+                raise _FleetRunning(other, p)
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()          # a dead owner's (or unreadable): reclaimed
+        raise _FleetRunning({"name": name}, p)
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
 
 
 def _write_registry(name: str, data: dict) -> Path:
     d = runtime_dir()
     d.mkdir(parents=True, exist_ok=True, mode=0o700)
     p = d / f"{name}.json"
-    tmp = p.with_suffix(".json.tmp")
+    tmp = p.with_suffix(f".json.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(data, indent=2))
     os.replace(tmp, p)
     return p
+
+
+def _release_registry(p: Path) -> None:
+    """Remove our registry (only if it is still ours)."""
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return
+    mine = me()
+    if isinstance(data, dict) and data.get("pid") == mine["pid"] \
+            and data.get("pid_start") == mine["start"]:
+        with contextlib.suppress(OSError):
+            p.unlink()
 
 
 # --------------------------------------------------------------------------------------
@@ -591,9 +659,10 @@ def _speedup(text: str) -> float:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a number > 0")
-    return v
+    try:
+        return check_speedup(v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text}: expected {SPEEDUP_EXPECTED}") from None
 
 
 class _Stop(Exception):
@@ -620,8 +689,17 @@ def _cmd_launch(args) -> int:
         why["sig"] = signal.Signals(signum).name
         stop.set()
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    reg_path = None
+    name = mission.name
+    reg = {"name": name, "mission": mission.file, "pid": os.getpid(),
+           "pid_start": me()["start"], "speedup": args.speedup, "started": time.time(),
+           "state": "starting", "vehicles": {}}
+    try:
+        reg_path = _claim_registry(name, reg)
+    except _FleetRunning as exc:
+        _err("launch", str(exc))
+        return EXIT_FAILED
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM,
+                                                    signal.SIGHUP)}
     status = EXIT_OK
     try:
         with contextlib.ExitStack() as stack:
@@ -632,8 +710,9 @@ def _cmd_launch(args) -> int:
             fl = stack.enter_context(FleetLauncher(
                 mission.file, ids, speedup=args.speedup, base_port=args.base_port,
                 extra_args=extra))
-            gcs = stack.enter_context(GroundStation(fl.endpoints(),
-                                                    heartbeat_hz=max(1.0, args.speedup)))
+            gcs = stack.enter_context(GroundStation(
+                fl.endpoints(), heartbeat_hz=max(1.0, args.speedup),
+                min_heartbeat_period_s=heartbeat_floor_s(args.speedup)))
             try:
                 gcs.wait_heartbeats(timeout=10.0 + 2.0 * len(ids),
                                     wake=lambda: _launch_check(fl))
@@ -646,13 +725,11 @@ def _cmd_launch(args) -> int:
                         print(f"vehicle {vid} log ({fl.vehicles[vid].log_path}):\n{tail}",
                               file=sys.stderr)
                 return EXIT_FAILED
-            name = mission.name
-            reg = {"name": name, "mission": mission.file, "pid": os.getpid(),
-                   "speedup": args.speedup, "started": time.time(),
-                   "vehicles": {str(vid): {"host": h, "port": p, "pid": fl.vehicles[vid].pid,
-                                           "endpoint": f"udpin:{h}:{p}",
-                                           "name": mission.vehicle(vid).name}
-                                for vid, (h, p) in fl.endpoints().items()}}
+            reg["state"] = "running"
+            reg["vehicles"] = {str(vid): {"host": h, "port": p, "pid": fl.vehicles[vid].pid,
+                                          "endpoint": f"udpin:{h}:{p}",
+                                          "name": mission.vehicle(vid).name}
+                               for vid, (h, p) in fl.endpoints().items()}
             reg_path = _write_registry(name, reg)
             print(f"fleet '{name}': {len(ids)} vehicle(s) at speed-up {args.speedup:g} "
                   f"(registry {reg_path})")
@@ -688,11 +765,7 @@ def _cmd_launch(args) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        if reg_path is not None:
-            try:
-                reg_path.unlink()
-            except OSError:
-                pass
+        _release_registry(reg_path)
     if status == EXIT_OK:
         print(f"fleet launch: stopped ({why['sig'] or 'done'}); every vehicle process ended",
               file=sys.stderr)
@@ -719,6 +792,51 @@ def _fault(text: str):
                                          "T:ID:freeze") from None
 
 
+class _HeldInterrupt:
+    """SIGINT as KeyboardInterrupt inside ``with guard:``, except inside
+    ``with guard.held():``, where a Ctrl-C is held until the block ends (then raised, or
+    dropped with ``discard=True``). Only in the main thread (where Python runs signal
+    handlers); elsewhere both are no-ops."""
+
+    def __init__(self) -> None:
+        self._hold = 0
+        self._pending = False
+        self._old = None
+
+    def _on_sigint(self, signum, frame) -> None:
+        if self._hold:
+            self._pending = True
+        else:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> "_HeldInterrupt":
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._on_sigint)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
+
+    @contextlib.contextmanager
+    def held(self, discard: bool = False):
+        installed = self._old is None and \
+            threading.current_thread() is threading.main_thread()
+        if installed:
+            self.__enter__()
+        self._hold += 1
+        try:
+            yield
+        finally:
+            self._hold -= 1
+            pending, self._pending = self._pending, False
+            if installed:
+                self.__exit__()
+            if pending and not discard and not self._hold:
+                raise KeyboardInterrupt
+
+
 def _cmd_run(args) -> int:
     try:
         mission = load_mission(args.mission).with_overrides(duration_s=args.duration)
@@ -736,6 +854,10 @@ def _cmd_run(args) -> int:
     for w in mission.warnings:
         print(f"fleet run: warning: {w}", file=sys.stderr)
     sup = Supervisor(mission, opts)
+    guard = _HeldInterrupt()
+    stage: Path | None = None
+    written = False
+    out = out_dir
     try:
         try:
             result = sup.run()
@@ -747,20 +869,43 @@ def _cmd_run(args) -> int:
             _err("run", f"{exc} (every vehicle process was stopped; nothing was written to "
                         f"{args.out})")
             return EXIT_FAILED
-        summary = compute_summary(result.telemetry, mission)
-        merge_extra(summary, result.summary_extra)
-        out = write_outputs(out_dir, mission, result.telemetry, summary,
-                            plots=not args.no_plots)
-        if result.tlog_dir is not None and result.tlog_dir.is_dir():
-            for p in sorted(result.tlog_dir.glob("*.tlog")):
-                os.replace(p, Path(out) / p.name)
+        # Outputs: written whole into a staging sibling of --out (the report, then the
+        # .tlog files), which replaces --out in one rename with Ctrl-C held: an
+        # interruption before it leaves --out as it was, after it the outputs are whole.
+        with guard:
+            summary = compute_summary(result.telemetry, mission)
+            merge_extra(summary, result.summary_extra)
+            parent = out_dir.absolute().parent
+            parent.mkdir(parents=True, exist_ok=True)
+            stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.stage-", dir=parent))
+            stage.rmdir()           # a fresh name: write_outputs renames its work into it
+            write_outputs(stage, mission, result.telemetry, summary, plots=not args.no_plots)
+            if result.tlog_dir is not None and result.tlog_dir.is_dir():
+                for p in sorted(result.tlog_dir.glob("*.tlog")):
+                    os.replace(p, stage / p.name)
+            with guard.held():
+                _swap_into_place(stage, out_dir.absolute())
+                stage, written = None, True
+    except KeyboardInterrupt:
+        if not written:
+            if stage is not None:
+                with guard.held(discard=True):
+                    shutil.rmtree(stage, ignore_errors=True)
+            _err("run", "interrupted (Ctrl-C) while writing the outputs: every vehicle "
+                        f"process was stopped; nothing was written to {args.out}")
+        else:
+            _err("run", f"interrupted (Ctrl-C) after the outputs were written to {args.out}")
+        return 130
     except Exception as exc:  # noqa: BLE001 - a report failure: exit 1 with the reason
 
         traceback.print_exc(file=sys.stderr)
         _err("run", f"{type(exc).__name__}: {exc}")
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
         return EXIT_FAILED
     finally:
-        sup.cleanup()
+        with guard.held(discard=True):
+            sup.cleanup()
     if args.json:
         print(json.dumps(json.loads((Path(out) / "summary.json").read_text()), indent=2))
     elif not args.quiet:

@@ -7,10 +7,14 @@ vehicle (:class:`VehicleProcess`). Guarantees:
   gets SIGCONT (a frozen child cannot act on SIGTERM) and SIGTERM, and after ``grace_s``
   SIGKILL; then each is waited for, so none is left as a zombie and every socket it held
   is closed with it. ``stop_all`` is idempotent and also registered with :mod:`atexit`.
-- If the launcher's own process dies without unwinding (SIGKILL), each child gets SIGTERM
-  from the kernel: children are started with ``PR_SET_PDEATHSIG`` (Linux). The signal is
-  tied to the *thread* that started the child, so start children from a thread that lives
-  as long as the fleet (the supervisor starts them from its main thread).
+- If the launcher's own process dies without unwinding (SIGKILL), each child gets SIGKILL
+  from the kernel, a stopped child included: children are started with
+  ``PR_SET_PDEATHSIG`` (Linux), set between fork and exec and re-checked against the
+  parent's pid (:func:`vehicle_sim.parent_watch.die_with_parent`), and each is told its
+  launcher's pid (``AUV_FLEET_PARENT_PID``) so that it also leaves by itself when adopted
+  by another parent (:func:`vehicle_sim.parent_watch.watch_parent`). The signal is tied to
+  the *thread* that started the child, so start children from a thread that lives as long
+  as the fleet (the supervisor starts them from its main thread).
 - Children run in their own session (``start_new_session``): a Ctrl-C at the terminal
   reaches the supervisor only, which then disarms and stops the vehicles in order.
 - Before starting a vehicle its UDP port is checked free on ``host``: a port in use is a
@@ -19,20 +23,22 @@ vehicle (:class:`VehicleProcess`). Guarantees:
 Ports: vehicle N gets ``base_port + N`` (the SITL's scheme, 14560 + N by default), or
 with ``base_port=None`` a free port picked at start (tests, parallel runs).
 
-Each child's stderr goes to ``log_dir/vehicle_<id>.log`` (or a temporary file), so that a
+Each child's stderr goes to ``log_dir/vehicle_<id>.log`` (by default an owned temporary
+directory, :func:`fleet.owner.owned_tempdir`, removed on exit unless a vehicle failed, and
+reclaimed by the next launcher when its owner died without removing it), so that a
 vehicle that fails to start is reported with its own last words
 (:meth:`VehicleProcess.stderr_tail`).
 """
 from __future__ import annotations
 
 import atexit
-import ctypes
+import functools
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -41,7 +47,10 @@ from typing import Callable, Iterable, Sequence
 
 from comms.zenoh_transport import CoordTransport
 from vehicle_sim.fleet_link import fleet_key
+from vehicle_sim.parent_watch import PARENT_ENV, die_with_parent
 from vehicle_sim.process import free_tcp_port, free_udp_port
+
+from .owner import keep_tempdir, owned_tempdir, reclaim_tempdirs
 
 __all__ = [
     "LaunchError",
@@ -54,18 +63,9 @@ __all__ = [
     "VEHICLE_ZENOH_LISTEN",
 ]
 
-_PR_SET_PDEATHSIG = 1
-try:  # resolved before any fork: the child only calls it
-    _prctl = ctypes.CDLL(None, use_errno=True).prctl
-except (OSError, AttributeError):  # pragma: no cover - not Linux
-    _prctl = None
-
 _ROOT = Path(__file__).resolve().parent.parent
-
-
-def _child_setup() -> None:  # runs in the child between fork and exec
-    if _prctl is not None:
-        _prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+#: The prefix of a launcher's own temporary log directory.
+LOG_DIR_PREFIX = "auv-fleet-logs-"
 
 
 class LaunchError(RuntimeError):
@@ -165,8 +165,8 @@ class VehicleProcess:
         with open(self.log_path, "ab") as err:
             self.proc = subprocess.Popen(
                 self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                cwd=str(_ROOT), env=env, start_new_session=True, preexec_fn=_child_setup,
-                close_fds=True)
+                cwd=str(_ROOT), env=env, start_new_session=True,
+                preexec_fn=functools.partial(die_with_parent, os.getpid()), close_fds=True)
         self.started_wall = time.monotonic()
         self.starts += 1
         self.frozen = False
@@ -279,8 +279,9 @@ class FleetLauncher:
         self.python = python
         self.module = module
         self._own_log_dir = log_dir is None
-        self.log_dir = Path(log_dir) if log_dir is not None else Path(
-            tempfile.mkdtemp(prefix="auv-fleet-logs-"))
+        if log_dir is None:
+            reclaim_tempdirs(LOG_DIR_PREFIX)        # what a killed launcher left
+        self.log_dir = Path(log_dir) if log_dir is not None else owned_tempdir(LOG_DIR_PREFIX)
         self.vehicles: dict[int, VehicleProcess] = {}
         self._lock = threading.Lock()
         self._stopped = False
@@ -289,6 +290,7 @@ class FleetLauncher:
         env["PYTHONPATH"] = str(_ROOT) + (os.pathsep + env["PYTHONPATH"]
                                           if env.get("PYTHONPATH") else "")
         env.setdefault("PYTHONUNBUFFERED", "1")
+        env[PARENT_ENV] = str(os.getpid())
         self._env = env
         self._reported: set[tuple[int, int]] = set()
 
@@ -409,18 +411,15 @@ class FleetLauncher:
             else:
                 v.proc.wait()
             out[v.vehicle_id] = v.proc.returncode
-        if self._own_log_dir and not self._failed:
-            for p in self.log_dir.glob("vehicle_*.log"):
-                try:
-                    p.unlink()
-                except OSError:
-                    pass
-            try:
-                self.log_dir.rmdir()
-            except OSError:
-                pass
+        if self._own_log_dir:
+            if self._failed:
+                keep_tempdir(self.log_dir)
+            else:
+                shutil.rmtree(self.log_dir, ignore_errors=True)
         return out
 
     def keep_logs(self) -> None:
         """Do not remove the temporary log directory on exit (a vehicle failed)."""
         self._failed = True
+        if self._own_log_dir:
+            keep_tempdir(self.log_dir)

@@ -67,7 +67,6 @@ import re
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 import time
 import tomllib
@@ -89,11 +88,13 @@ from comms.mavlink_codec import pwm_to_thrust
 from vehicle_sim.mission import PlantKind
 from vehicle_sim.gain_params import gain_param_name
 from vehicle_sim.mission_plan import MAX_SPEED_M_S
+from vehicle_sim.__main__ import PACE_QUANTUM_S
 
 from .fleet_status import format_status, status_rows
 from .ground_errors import GroundErrors
 from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
 from .live_view import LiveView
+from .owner import owned_tempdir, reclaim_tempdirs
 from .report import TELEMETRY_COLUMNS
 from .telemetry_store import TelemetryLog
 
@@ -105,7 +106,42 @@ __all__ = [
     "run_fleet",
     "TelemetryLog",
     "STREAM_IDS",
+    "SPEEDUP_RANGE",
+    "SPEEDUP_EXPECTED",
+    "check_speedup",
+    "heartbeat_floor_s",
+    "RUN_DIR_PREFIX",
 ]
+
+#: The speed-ups ``fleet run`` and ``fleet launch`` accept, (min, max). Above 100 a
+#: vehicle's 0.1 s wake-up (``PACE_QUANTUM_S``) runs more than 10 s of simulation at a
+#: time, and one vehicle alone holds about 150 (BENCHMARKS.md); below 0.1 a heartbeat
+#: period is more than 10 s of wall time and a lost vehicle goes unnoticed for 18 s.
+SPEEDUP_RANGE = (0.1, 100.0)
+SPEEDUP_EXPECTED = (f"a speed-up from {SPEEDUP_RANGE[0]:g} to {SPEEDUP_RANGE[1]:g} "
+                    "(simulation seconds per wall second)")
+#: The prefix of ``fleet run``'s temporary run directory (in the temporary directory).
+RUN_DIR_PREFIX = "fleet-run-"
+
+
+def check_speedup(value, what: str = "--speedup") -> float:
+    """``value`` as a speed-up within :data:`SPEEDUP_RANGE` (ValueError naming ``what``,
+    the value and the range otherwise)."""
+    lo, hi = SPEEDUP_RANGE
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value) and lo <= value <= hi
+    if not ok:
+        raise ValueError(f"{what} {value!r}: expected {SPEEDUP_EXPECTED}")
+    return float(value)
+
+
+def heartbeat_floor_s(speedup: float) -> float:
+    """The least wall time between a SITL's heartbeats at ``speedup``: its heartbeat is
+    1 Hz of simulation time, sent from wake-ups ``PACE_QUANTUM_S`` apart. The ground
+    station's period estimate never goes below it, so a vehicle catching up after a
+    freeze or a stall (heartbeats in a burst) does not shrink the estimate and then look
+    LOST at its normal pace (comms.gcs ``min_heartbeat_period_s``)."""
+    return max(1.0 / speedup, PACE_QUANTUM_S)
 
 #: Streams the report needs (set to the mission's log rate) and the ones turned off.
 STREAM_IDS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE,
@@ -154,7 +190,7 @@ class RunOptions:
         Give up after this many wall seconds of supervision (None: 3 x duration / K + 30).
     faults : tuple of (float, int, str)
         Injected faults for tests and demonstrations: ``(mission time s, vehicle id,
-        "kill" | "freeze")``.
+        "kill" | "freeze" | "thaw")`` (thaw: SIGCONT to a frozen vehicle).
     """
 
     speedup: float = 1.0
@@ -172,12 +208,10 @@ class RunOptions:
     faults: tuple = ()
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.speedup, (int, float)) and math.isfinite(self.speedup)
-                and self.speedup > 0):
-            raise ValueError(f"--speedup {self.speedup!r}: expected a number > 0")
+        check_speedup(self.speedup)
         for t, vid, what in self.faults:
-            if what not in ("kill", "freeze"):
-                raise ValueError(f"fault {what!r}: expected 'kill' or 'freeze'")
+            if what not in ("kill", "freeze", "thaw"):
+                raise ValueError(f"fault {what!r}: expected 'kill', 'freeze' or 'thaw'")
 
 
 @dataclass
@@ -232,7 +266,8 @@ class Supervisor:
         self._done = False
         self._interrupt: str | None = None
         self._supervising = False
-        self._tmp = Path(tempfile.mkdtemp(prefix="fleet-run-"))
+        reclaim_tempdirs(RUN_DIR_PREFIX)    # the run directories of killed supervisors
+        self._tmp = owned_tempdir(RUN_DIR_PREFIX)
         self.tlog_dir = self._tmp / "tlogs"
         self.gcs: GroundStation | None = None
         self.launcher: FleetLauncher | None = None
@@ -299,6 +334,7 @@ class Supervisor:
         self.gcs = stack.enter_context(GroundStation(
             self.ids, heartbeat_hz=max(1.0, self.opt.speedup),
             heartbeat_period_s=None, lost_periods=self.opt.lost_periods,
+            min_heartbeat_period_s=heartbeat_floor_s(self.opt.speedup),
             tlog_dir=self.tlog_dir if self.opt.tlogs else None,
             timing=Timing(command_timeout_s=max(0.3, min(1.0, 5 * period)))))
         self.gcs.add_listener(self.log)
@@ -744,6 +780,8 @@ class Supervisor:
                                           f"(pid {v.pid})")
                 if what == "kill":
                     v.signal(signal.SIGKILL)
+                elif what == "thaw":
+                    v.thaw()
                 else:
                     v.freeze()
             if opt.restart:

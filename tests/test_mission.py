@@ -223,7 +223,8 @@ def test_wrong_type(tmp_path):
 
 def test_out_of_range(tmp_path):
     err = error_of(tmp_path, BASE.replace("duration_s = 10.0", "duration_s = -5"))
-    assert str(err).endswith("mission.duration_s = -5: out of range; expected a number > 0 (s)")
+    assert str(err).endswith("mission.duration_s = -5: out of range; expected a number in "
+                             "(0, 86400] (s)")
     err = error_of(tmp_path, BASE.replace("id = 1", "id = 300"))
     assert err.key == "vehicle[0].id" and err.value == 300
     err = error_of(tmp_path, BASE.replace("x = 60.0", "x = nan"))

@@ -47,6 +47,7 @@ from comms.zenoh_transport import CoordTransport
 from .fleet_link import FLEET_MAX_LAG_S, FleetLink, fleet_key
 from .mission import LAWS, Mission, MissionError, load_mission, parse_mission
 from .mission_plan import PathPlan, PlanKind
+from .parent_watch import watch_parent
 from .rig import build_rig
 from .sitl import Sitl, SitlSettings, VehicleSetup
 from autopilot.loop import Mode
@@ -195,6 +196,7 @@ def build_setup(mission: Mission, spec: Any, *, has_path: bool = True,
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one vehicle (see the module docstring); returns the exit status."""
     args = build_parser().parse_args(argv)
+    watch_parent()      # launched by a fleet: die with the launcher (vehicle_sim/parent_watch.py)
     if not 1 <= args.id <= 250:
         print(f"auv-sitl: --id {args.id}: expected a vehicle id in 1..250", file=sys.stderr)
         return 2

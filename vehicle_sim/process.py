@@ -1,8 +1,11 @@
 """A SITL vehicle as a child process (tests, benchmarks): :class:`SitlProcess` runs
-``python -m vehicle_sim`` on a loopback port (:func:`free_udp_port`) and always stops it.
+``python -m vehicle_sim`` on a loopback port (:func:`free_udp_port`) and always stops it,
+and the child dies with the process that started it even when that one is killed
+(:mod:`vehicle_sim.parent_watch`).
 """
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import socket
@@ -10,6 +13,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from .parent_watch import PARENT_ENV, die_with_parent
 
 __all__ = ["free_port", "free_udp_port", "free_tcp_port", "SitlProcess"]
 
@@ -72,10 +77,12 @@ class SitlProcess:
         env = dict(os.environ)
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        env[PARENT_ENV] = str(os.getpid())
         self.started_at = time.monotonic()
         self.proc = subprocess.Popen([sys.executable, "-m", "vehicle_sim", *self.args],
                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=self._err, cwd=self.cwd or root, env=env)
+                                     stderr=self._err, cwd=self.cwd or root, env=env,
+                                     preexec_fn=functools.partial(die_with_parent, os.getpid()))
         return self
 
     def alive(self) -> bool:

@@ -26,6 +26,9 @@ from .laws import LAWS, ControllerKind, LawInfo, _init_fields
 
 #: Vehicle ids are MAVLink system ids: 1..250 (251-255 are ground stations by convention).
 MAX_VEHICLE_ID = 250
+#: Longest mission, s of simulation time (``[mission] duration_s``, ``--duration``): a day.
+#: A longer one is a typo or a unit slip (1e12 s would run, and log, without end).
+MAX_DURATION_S = 86400.0
 #: Top-level tables of a coordinated mission (``[formation]`` makes it coordinated).
 RESERVED_TABLES = ("formation", "graph", "channel")
 COORDINATION_TABLES = RESERVED_TABLES
@@ -391,9 +394,10 @@ class Mission:
             info = dataclasses.replace(info, seed=seed)
         if duration_s is not None:
             if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s)
-                    and duration_s > 0):
+                    and 0 < duration_s <= MAX_DURATION_S):
                 raise MissionError(self.file, "mission.duration_s", "invalid override",
-                                   value=duration_s, expected="a number > 0 (s)")
+                                   value=duration_s,
+                                   expected=f"a number in (0, {MAX_DURATION_S:g}] (s)")
             info = dataclasses.replace(info, duration_s=float(duration_s))
         return dataclasses.replace(self, info=info)
 

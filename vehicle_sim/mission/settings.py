@@ -1,7 +1,7 @@
 """The run's settings: ``[mission]``, ``[sim]``, ``[world]`` and ``[report]``."""
 from __future__ import annotations
 
-from .schema import (MissionInfo, PlantKind, ReportSettings, SimSettings, ThrusterSettings,
+from .schema import (MAX_DURATION_S, MissionInfo, PlantKind, ReportSettings, SimSettings, ThrusterSettings,
                      WorldSettings)
 from .table import _Table
 
@@ -13,7 +13,7 @@ def _read_mission(root: _Table) -> MissionInfo:
         raise t.error("name", "empty", value=name, expected="a non-empty string")
     info = MissionInfo(
         name=name,
-        duration_s=t.number("duration_s", lo=0.0, lo_open=True, unit="s"),
+        duration_s=t.number("duration_s", lo=0.0, hi=MAX_DURATION_S, lo_open=True, unit="s"),
         seed=t.integer("seed", 0, lo=0),
         description=t.string("description", ""),
     )

@@ -94,9 +94,13 @@ def _read_reference(vref: _Table, dref: _Table) -> tuple[ReferenceSpec, float]:
         if pts[0][0] < 0:
             raise speed_tab.error("speed_profile[0]", "negative time", value=list(pts[0]),
                                   expected="t >= 0 s")
+        for i, (_, v) in enumerate(pts):
+            if v < 0:
+                raise speed_tab.error(f"speed_profile[{i}]", "negative speed",
+                                      value=list(pts[i]), expected="speed >= 0 m/s")
         speed = SpeedProfile(pts)
     else:
-        speed = SpeedProfile.constant(speed_tab.number("speed_m_s", 1.0, unit="m/s"))
+        speed = SpeedProfile.constant(speed_tab.number("speed_m_s", 1.0, lo=0.0, unit="m/s"))
     vals = {}
     for name, default, unit in (("tau_dot", 1.0, "path parameter per s"),
                                 ("tau0", 0.0, "path parameter")):
