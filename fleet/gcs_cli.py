@@ -64,8 +64,8 @@ from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_ren
 from .owner import me, owner_alive
 from .report import (OutputDirError, _swap_into_place, check_out_dir, compute_summary,
                      format_summary_table, merge_extra, write_outputs)
-from .supervisor import (SPEEDUP_EXPECTED, RunError, RunOptions, Supervisor, check_speedup,
-                         heartbeat_floor_s)
+from .speedup import SPEEDUP_EXPECTED, check_speedup, heartbeat_floor_s
+from .supervisor import RunError, RunOptions, Supervisor
 
 __all__ = [
     "add_subcommands",
@@ -273,6 +273,9 @@ def _targets(args) -> dict[int, tuple[str, int]]:
         if len(regs) > 1:
             raise _UsageError("several fleets are running (" + ", ".join(
                 r.get("name", "?") for r in regs) + "): choose one with --fleet NAME")
+        if not regs[0].get("vehicles"):
+            raise _UsageError(f"fleet {regs[0].get('name')!r} is still starting (pid "
+                              f"{regs[0].get('pid')}): no vehicle answers yet")
         for vid, v in regs[0]["vehicles"].items():
             chosen[int(vid)] = (v["host"], int(v["port"]))
     if args.ids:

@@ -88,7 +88,6 @@ from comms.mavlink_codec import pwm_to_thrust
 from vehicle_sim.mission import PlantKind
 from vehicle_sim.gain_params import gain_param_name
 from vehicle_sim.mission_plan import MAX_SPEED_M_S
-from vehicle_sim.__main__ import PACE_QUANTUM_S
 
 from .fleet_status import format_status, status_rows
 from .ground_errors import GroundErrors
@@ -96,6 +95,7 @@ from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_ren
 from .live_view import LiveView
 from .owner import owned_tempdir, reclaim_tempdirs
 from .report import TELEMETRY_COLUMNS
+from .speedup import check_speedup, heartbeat_floor_s
 from .telemetry_store import TelemetryLog
 
 __all__ = [
@@ -106,42 +106,11 @@ __all__ = [
     "run_fleet",
     "TelemetryLog",
     "STREAM_IDS",
-    "SPEEDUP_RANGE",
-    "SPEEDUP_EXPECTED",
-    "check_speedup",
-    "heartbeat_floor_s",
     "RUN_DIR_PREFIX",
 ]
 
-#: The speed-ups ``fleet run`` and ``fleet launch`` accept, (min, max). Above 100 a
-#: vehicle's 0.1 s wake-up (``PACE_QUANTUM_S``) runs more than 10 s of simulation at a
-#: time, and one vehicle alone holds about 150 (BENCHMARKS.md); below 0.1 a heartbeat
-#: period is more than 10 s of wall time and a lost vehicle goes unnoticed for 18 s.
-SPEEDUP_RANGE = (0.1, 100.0)
-SPEEDUP_EXPECTED = (f"a speed-up from {SPEEDUP_RANGE[0]:g} to {SPEEDUP_RANGE[1]:g} "
-                    "(simulation seconds per wall second)")
 #: The prefix of ``fleet run``'s temporary run directory (in the temporary directory).
 RUN_DIR_PREFIX = "fleet-run-"
-
-
-def check_speedup(value, what: str = "--speedup") -> float:
-    """``value`` as a speed-up within :data:`SPEEDUP_RANGE` (ValueError naming ``what``,
-    the value and the range otherwise)."""
-    lo, hi = SPEEDUP_RANGE
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value) and lo <= value <= hi
-    if not ok:
-        raise ValueError(f"{what} {value!r}: expected {SPEEDUP_EXPECTED}")
-    return float(value)
-
-
-def heartbeat_floor_s(speedup: float) -> float:
-    """The least wall time between a SITL's heartbeats at ``speedup``: its heartbeat is
-    1 Hz of simulation time, sent from wake-ups ``PACE_QUANTUM_S`` apart. The ground
-    station's period estimate never goes below it, so a vehicle catching up after a
-    freeze or a stall (heartbeats in a burst) does not shrink the estimate and then look
-    LOST at its normal pace (comms.gcs ``min_heartbeat_period_s``)."""
-    return max(1.0 / speedup, PACE_QUANTUM_S)
 
 #: Streams the report needs (set to the mission's log rate) and the ones turned off.
 STREAM_IDS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE,

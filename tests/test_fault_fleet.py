@@ -43,8 +43,8 @@ from fleet import gcs_cli, report  # noqa: E402
 from fleet.cli import main as fleet_main  # noqa: E402
 from fleet.launcher import port_free  # noqa: E402
 from fleet.owner import OWNER_FILE, keep_tempdir, owned_tempdir, reclaim_tempdirs  # noqa: E402
-from fleet.supervisor import (RUN_DIR_PREFIX, SPEEDUP_RANGE, RunOptions,  # noqa: E402
-                              heartbeat_floor_s)
+from fleet.speedup import SPEEDUP_RANGE, heartbeat_floor_s  # noqa: E402
+from fleet.supervisor import RUN_DIR_PREFIX, RunOptions  # noqa: E402
 from vehicle_sim.parent_watch import PARENT_ENV, POLL_S  # noqa: E402
 from vehicle_sim.process import SitlProcess  # noqa: E402
 
