@@ -791,8 +791,8 @@ def _fault(text: str):
         t, vid, what = text.split(":")
         return float(t), int(vid), what
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--fault {text!r}: expected T:ID:kill or "
-                                         "T:ID:freeze") from None
+        raise argparse.ArgumentTypeError(f"--fault {text!r}: expected T:ID:kill, "
+                                         "T:ID:freeze or T:ID:thaw") from None
 
 
 class _HeldInterrupt:
@@ -938,7 +938,7 @@ def add_subcommands(sub) -> None:
     p.add_argument("--restart", action="store_true",
                    help="restart a vehicle whose process dies or hangs; it rejoins")
     p.add_argument("--duration", type=float, metavar="S", help="override [mission] duration_s")
-    p.add_argument("--fault", type=_fault, action="append", metavar="T:ID:kill|freeze",
+    p.add_argument("--fault", type=_fault, action="append", metavar="T:ID:kill|freeze|thaw",
                    help="inject a fault at mission time T (repeatable; demonstrations, tests)")
     p.add_argument("--live", action="store_true", help="live table even when not a terminal")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")

@@ -273,6 +273,27 @@ def test_frozen_fleet_member_lost_once_and_no_false_lost_after_thaw(tmp_path):
             assert link.heartbeat_period_s() >= heartbeat_floor_s(speedup)
 
 
+@pytest.mark.slow
+def test_fleet_run_freeze_and_thaw_reports_one_lost_and_one_regained(tmp_path):
+    """The supervisor's own report: vehicle 2 of a coordinated pair SIGSTOPped at t = 5 s
+    and continued at t = 30 s (5 s of wall time at speed-up 5; it then sprints 25 s of
+    simulation): one LOST, one "heard again", nothing for vehicle 1."""
+    mission = write_mission(tmp_path / "coord.toml",
+                            COORD.replace("duration_s = 600.0", "duration_s = 45.0"))
+    out = tmp_path / "run"
+    code, _, err = run_cli("run", str(mission), "--out", str(out), "--speedup", "5",
+                           "--base-port", "auto", "--no-plots", "--no-tlogs",
+                           "--fault", "5:2:freeze", "--fault", "30:2:thaw")
+    assert code == 0, err
+    events = json.loads((out / "summary.json").read_text())["run"]["events"]
+    kinds = [(e["kind"], e["vehicle"]) for e in events
+             if e["kind"] in ("lost", "regained", "fault")]
+    assert kinds == [("fault", 2), ("lost", 2), ("fault", 2), ("regained", 2)], kinds
+    lost = next(e for e in events if e["kind"] == "lost")
+    assert lost["period_s"] == pytest.approx(0.2, rel=0.05)
+    assert lost["silence_s"] <= 2.0 * lost["period_s"], lost
+
+
 # --------------------------------------------------------------------------------------
 # 7. Validation
 # --------------------------------------------------------------------------------------
