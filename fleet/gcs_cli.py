@@ -701,6 +701,9 @@ def _cmd_launch(args) -> int:
     except _FleetRunning as exc:
         _err("launch", str(exc))
         return EXIT_FAILED
+    except OSError as exc:
+        _err("launch", f"cannot write the fleet registry in {runtime_dir()}: {exc}")
+        return EXIT_FAILED
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM,
                                                     signal.SIGHUP)}
     status = EXIT_OK
