@@ -67,7 +67,6 @@ import re
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 import time
 import tomllib
@@ -96,7 +95,9 @@ from .fleet_status import format_status, status_rows
 from .ground_errors import GroundErrors
 from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
 from .live_view import LiveView
+from .owner import owned_tempdir, reclaim_tempdirs
 from .report import TELEMETRY_COLUMNS
+from .speedup import check_speedup, heartbeat_floor_s
 from .telemetry_store import TelemetryLog
 from .web_map import LiveSource, WebMap, WebMapError
 
@@ -108,7 +109,11 @@ __all__ = [
     "run_fleet",
     "TelemetryLog",
     "STREAM_IDS",
+    "RUN_DIR_PREFIX",
 ]
+
+#: The prefix of ``fleet run``'s temporary run directory (in the temporary directory).
+RUN_DIR_PREFIX = "fleet-run-"
 
 #: Streams the report needs (set to the mission's log rate) and the ones turned off.
 STREAM_IDS = (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE,
@@ -157,7 +162,7 @@ class RunOptions:
         Give up after this many wall seconds of supervision (None: 3 x duration / K + 30).
     faults : tuple of (float, int, str)
         Injected faults for tests and demonstrations: ``(mission time s, vehicle id,
-        "kill" | "freeze")``.
+        "kill" | "freeze" | "thaw")`` (thaw: SIGCONT to a frozen vehicle).
     web_port : int or None
         Serve the live map (:mod:`fleet.web_map`) on 127.0.0.1 at this port (0: a free
         one) while the fleet runs; None: no map.
@@ -179,12 +184,10 @@ class RunOptions:
     web_port: int | None = None
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.speedup, (int, float)) and math.isfinite(self.speedup)
-                and self.speedup > 0):
-            raise ValueError(f"--speedup {self.speedup!r}: expected a number > 0")
+        check_speedup(self.speedup)
         for t, vid, what in self.faults:
-            if what not in ("kill", "freeze"):
-                raise ValueError(f"fault {what!r}: expected 'kill' or 'freeze'")
+            if what not in ("kill", "freeze", "thaw"):
+                raise ValueError(f"fault {what!r}: expected 'kill', 'freeze' or 'thaw'")
 
 
 @dataclass
@@ -244,7 +247,8 @@ class Supervisor:
         self._done = False
         self._interrupt: str | None = None
         self._supervising = False
-        self._tmp = Path(tempfile.mkdtemp(prefix="fleet-run-"))
+        reclaim_tempdirs(RUN_DIR_PREFIX)    # the run directories of killed supervisors
+        self._tmp = owned_tempdir(RUN_DIR_PREFIX)
         self.tlog_dir = self._tmp / "tlogs"
         self.gcs: GroundStation | None = None
         self.launcher: FleetLauncher | None = None
@@ -322,6 +326,7 @@ class Supervisor:
         self.gcs = stack.enter_context(GroundStation(
             self.ids, heartbeat_hz=max(1.0, self.opt.speedup),
             heartbeat_period_s=None, lost_periods=self.opt.lost_periods,
+            min_heartbeat_period_s=heartbeat_floor_s(self.opt.speedup),
             tlog_dir=self.tlog_dir if self.opt.tlogs else None,
             timing=Timing(command_timeout_s=max(0.3, min(1.0, 5 * period)))))
         self.gcs.add_listener(self.log)
@@ -781,6 +786,8 @@ class Supervisor:
                                           f"(pid {v.pid})")
                 if what == "kill":
                     v.signal(signal.SIGKILL)
+                elif what == "thaw":
+                    v.thaw()
                 else:
                     v.freeze()
             if opt.restart:
