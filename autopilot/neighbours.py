@@ -177,7 +177,8 @@ class RecordScreen:
     def check(self, sender: int, seq: int, t_s: float, value: float,
               t_now: float | None = None) -> Admission | None:
         """None when the record is plausible (and remembered as the sender's last);
-        otherwise why not (FUTURE, SEQ_JUMP or VALUE_JUMP)."""
+        otherwise why not (FUTURE, STALE: not after the sender's last plausible one,
+        SEQ_JUMP or VALUE_JUMP)."""
         if t_now is not None and t_s - t_now > self.bounds.max_ahead_s:
             return Admission.FUTURE
         if not math.isfinite(value):
@@ -187,11 +188,12 @@ class RecordScreen:
         if ref is None:
             self._last[sender] = rec
             return None
+        if t_s <= ref[1]:
+            return Admission.STALE      # not after the sender's last plausible record
         why = self._verdict(ref, seq, t_s, value)
         if why is None:
             self._cand.pop(sender, None)
-            if t_s > ref[1]:
-                self._last[sender] = rec
+            self._last[sender] = rec
             return None
         cand = self._cand.get(sender)
         if cand is not None and self._verdict(cand, seq, t_s, value) is None \

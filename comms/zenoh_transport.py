@@ -67,8 +67,10 @@ import enum
 import json
 import logging
 import math
+import os
 import queue
 import re
+import secrets
 import struct
 import sys
 import threading
@@ -95,6 +97,10 @@ __all__ = [
     "Received",
     "TransportStats",
     "CoordTransport",
+    "ZenohAuth",
+    "FleetCredentials",
+    "fleet_acl",
+    "write_fleet_credentials",
     "make_config",
     "coord_key",
     "frp_key",
@@ -236,10 +242,127 @@ def _check_endpoints(name: str, eps: Iterable[str]) -> list[str]:
     return out
 
 
+# --------------------------------------------------------------------------------------
+# Members only: user/password authentication and access control
+# --------------------------------------------------------------------------------------
+_USER_RE = re.compile(r"^[A-Za-z0-9_\-]{1,80}$")
+
+
+@dataclass(frozen=True)
+class ZenohAuth:
+    """One member's zenoh credentials (zenoh's ``transport/auth/usrpwd``).
+
+    Stored in a file of its own (``user:password``, one line, mode 0600), handed to the
+    vehicle process by path (``auv-sitl --zenoh-credentials FILE``), never on a command
+    line where ``ps`` would show it.
+    """
+
+    user: str
+    password: str
+
+    def __post_init__(self) -> None:
+        if not _USER_RE.match(self.user):
+            raise ValueError(f"zenoh user {self.user!r}: expected 1..80 of A-Z a-z 0-9 _ -")
+        if not _USER_RE.match(self.password):
+            raise ValueError("zenoh password: expected 1..80 of A-Z a-z 0-9 _ -")
+
+    @classmethod
+    def read(cls, path: str) -> "ZenohAuth":
+        """The credentials in ``path`` (ValueError naming the file and what is wrong)."""
+        try:
+            with open(path, encoding="ascii") as fh:
+                text = fh.read().strip()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"zenoh credentials {path}: cannot be read: {exc}") from None
+        user, sep, password = text.partition(":")
+        if not sep or "\n" in text:
+            raise ValueError(f"zenoh credentials {path}: expected one line USER:PASSWORD")
+        try:
+            return cls(user, password)
+        except ValueError as exc:
+            raise ValueError(f"zenoh credentials {path}: {exc}") from None
+
+    def write(self, path: str) -> None:
+        """Write ``user:password`` to ``path``, readable by its owner only."""
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w", encoding="ascii") as fh:
+            fh.write(f"{self.user}:{self.password}\n")
+
+
+def vehicle_user(fleet: str, vid: int) -> str:
+    """The zenoh user name of vehicle ``vid`` of ``fleet``."""
+    return f"{_check_fleet(fleet)}-v{_check_id('vehicle_id', vid)}"
+
+
+def fleet_acl(fleet: str, ids: Iterable[int]) -> dict:
+    """zenoh's ``access_control`` for a fleet whose router is the coordinator (the
+    supervisor's session): default deny; each vehicle may publish only its own key
+    ``fleet/<fleet>/<id>/coord`` and subscribe to the fleet's records and FRP. The FRP
+    and the supervisor's subscriptions are the router's own (local, not filtered), so
+    nobody else can publish the FRP. A session without the fleet's credentials cannot
+    even open a link to the router (``transport/auth/usrpwd``)."""
+    f = _check_fleet(fleet)
+    ids = sorted({_check_id("ids", v) for v in ids})
+    both = ["ingress", "egress"]
+    rules = [
+        # declaring interest in the fleet's records and its FRP (router ingress), and
+        # being sent them (router egress)
+        {"id": "subscribe", "messages": ["declare_subscriber"], "flows": both,
+         "permission": "allow", "key_exprs": [f"fleet/{f}/*/coord", f"fleet/{f}/frp"]},
+        {"id": "deliver", "messages": ["put"], "flows": ["egress"], "permission": "allow",
+         "key_exprs": [f"fleet/{f}/*/coord", f"fleet/{f}/frp"]},
+    ]
+    subjects = []
+    policies = []
+    for vid in ids:
+        rules.append({"id": f"own-{vid}", "messages": ["put"], "flows": ["ingress"],
+                      "permission": "allow", "key_exprs": [coord_key(f, vid)]})
+        subjects.append({"id": f"v{vid}", "usernames": [vehicle_user(f, vid)]})
+        policies.append({"rules": ["subscribe", "deliver", f"own-{vid}"],
+                         "subjects": [f"v{vid}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+@dataclass(frozen=True)
+class FleetCredentials:
+    """What :func:`write_fleet_credentials` made: the router's password dictionary, one
+    credentials file per vehicle, and the ACL."""
+
+    directory: str
+    dictionary: str
+    vehicle_files: Mapping[int, str]
+    acl: dict
+
+
+def write_fleet_credentials(directory: str, fleet: str, ids: Iterable[int]) -> FleetCredentials:
+    """Fresh random credentials for every vehicle of ``fleet`` (``secrets``, 32 bytes
+    each), written under ``directory`` (created 0700): ``zenoh-users.txt`` (the router's
+    ``user:password`` dictionary, 0600) and ``zenoh-v<ID>.cred`` per vehicle (0600)."""
+    ids = sorted({_check_id("ids", v) for v in ids})
+    os.makedirs(directory, mode=0o700, exist_ok=True)
+    os.chmod(directory, 0o700)
+    lines = []
+    files = {}
+    for vid in ids:
+        auth = ZenohAuth(vehicle_user(fleet, vid), secrets.token_urlsafe(32))
+        path = os.path.join(directory, f"zenoh-v{vid}.cred")
+        auth.write(path)
+        files[vid] = path
+        lines.append(f"{auth.user}:{auth.password}")
+    dictionary = os.path.join(directory, "zenoh-users.txt")
+    fd = os.open(dictionary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="ascii") as fh:
+        fh.write("\n".join(lines) + "\n")
+    return FleetCredentials(directory, dictionary, files, fleet_acl(fleet, ids))
+
+
 def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
                 connect: Sequence[str] = (), *, gossip: bool = True,
                 scouting_delay_ms: int = 100, lease_ms: int = LEASE_MS,
-                keep_alive: int = KEEP_ALIVE) -> zenoh.Config:
+                keep_alive: int = KEEP_ALIVE, auth: ZenohAuth | None = None,
+                auth_dictionary: str | None = None, acl: dict | None = None
+                ) -> zenoh.Config:
     """The zenoh configuration described in the module docstring.
 
     Parameters
@@ -254,6 +377,13 @@ def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
         How long ``zenoh.open`` waits for connections, ms (>= 0).
     lease_ms, keep_alive : int
         Link lease, ms (>= 1000), and keep-alives per lease on an idle link (>= 2).
+    auth : ZenohAuth, optional
+        This session's user and password (``transport/auth/usrpwd``).
+    auth_dictionary : str, optional
+        A router's (or listening peer's) ``user:password`` file: only sessions with one
+        of its entries get a link.
+    acl : dict, optional
+        ``access_control`` (:func:`fleet_acl`).
     """
     if not isinstance(mode, ZenohMode):
         raise ValueError(f"mode = {mode!r}: expected a ZenohMode")
@@ -280,6 +410,13 @@ def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
         {"period_init_ms": 100, "period_max_ms": 2000, "period_increase_factor": 2}))
     c.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
     c.insert_json5("transport/link/tx/keep_alive", json.dumps(keep_alive))
+    if auth is not None:
+        c.insert_json5("transport/auth/usrpwd/user", json.dumps(auth.user))
+        c.insert_json5("transport/auth/usrpwd/password", json.dumps(auth.password))
+    if auth_dictionary is not None:
+        c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(auth_dictionary))
+    if acl is not None:
+        c.insert_json5("access_control", json.dumps(acl))
     return c
 
 
@@ -313,8 +450,8 @@ class CoordTransport:
         the communication graph. zenoh then routes nobody else's records to this session,
         which keeps a large fleet's traffic at N x degree instead of N x N. None (default):
         every vehicle's, as ``hear_other_fleets`` says.
-    gossip, scouting_delay_ms
-        See :func:`make_config`.
+    gossip, scouting_delay_ms, auth, auth_dictionary, acl
+        See :func:`make_config` (members only: :func:`write_fleet_credentials`).
 
     The session opens in the constructor; use the object as a context manager (or call
     :meth:`close`) so that it closes on every exit path.
@@ -325,7 +462,8 @@ class CoordTransport:
                  on_record: Callable[[Received], None] | None = None,
                  queue_size: int = 1024, hear_other_fleets: bool = True,
                  gossip: bool = True, scouting_delay_ms: int = 100,
-                 senders: Iterable[int] | None = None) -> None:
+                 senders: Iterable[int] | None = None, auth: ZenohAuth | None = None,
+                 auth_dictionary: str | None = None, acl: dict | None = None) -> None:
         self.fleet = _check_fleet(fleet)
         self.vehicle_id = _check_id("vehicle_id", vehicle_id)
         if senders is not None:
@@ -349,7 +487,8 @@ class CoordTransport:
         self._closed = False
         self._frp_pub = None
         config = make_config(mode, listen, connect, gossip=gossip,
-                             scouting_delay_ms=scouting_delay_ms)
+                             scouting_delay_ms=scouting_delay_ms, auth=auth,
+                             auth_dictionary=auth_dictionary, acl=acl)
         self._session = zenoh.open(config)
         try:
             self._pub = self._session.declare_publisher(

@@ -60,8 +60,9 @@ from comms.mavlink_mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem
 from vehicle_sim.mission import MissionError, PathType, load_mission
 
 from .fleet_status import format_status, mode_name, status_rows
-from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
-from .owner import me, owner_alive
+from .launcher import (FleetLauncher, LaunchError, member_args, members_only,
+                       open_rendezvous)
+from .owner import me, owned_tempdir, owner_alive, reclaim_tempdirs
 from .report import (OutputDirError, _swap_into_place, check_out_dir, compute_summary,
                      format_summary_table, merge_extra, write_outputs)
 from .speedup import SPEEDUP_EXPECTED, check_speedup, heartbeat_floor_s
@@ -699,6 +700,11 @@ class _Stop(Exception):
     pass
 
 
+#: ``fleet launch``'s directory of zenoh credentials (removed at exit; a dead launcher's
+#: is reclaimed by the next launch).
+ZENOH_DIR_PREFIX = "auv-fleet-zenoh-"
+
+
 def _cmd_launch(args) -> int:
     try:
         mission = load_mission(args.mission)
@@ -708,10 +714,11 @@ def _cmd_launch(args) -> int:
     ids = [v.id for v in mission.vehicles]
     coordinated = getattr(mission, "coordination", None) is not None
     zenoh_ep = None
+    creds = None
     extra = None
     if coordinated:
         def extra(vid: int) -> list[str]:
-            return ["--zenoh-connect", zenoh_ep, "--zenoh-listen", VEHICLE_ZENOH_LISTEN]
+            return member_args(zenoh_ep, creds, vid)
     stop = threading.Event()
     why = {"sig": None}
 
@@ -736,9 +743,13 @@ def _cmd_launch(args) -> int:
     status = EXIT_OK
     try:
         with contextlib.ExitStack() as stack:
-            if coordinated:         # the rendezvous of the vehicles' zenoh peers
-
-                zt, zenoh_ep = open_rendezvous(mission.name, ids)
+            if coordinated:         # the fleet's zenoh router (members only by default)
+                if not args.zenoh_open:
+                    reclaim_tempdirs(ZENOH_DIR_PREFIX)
+                    cdir = owned_tempdir(ZENOH_DIR_PREFIX)
+                    stack.callback(shutil.rmtree, cdir, True)
+                    creds = members_only(cdir, mission.name, ids)
+                zt, zenoh_ep = open_rendezvous(mission.name, ids, credentials=creds)
                 stack.enter_context(zt)
             fl = stack.enter_context(FleetLauncher(
                 mission.file, ids, speedup=args.speedup, base_port=args.base_port,
@@ -881,6 +892,7 @@ def _cmd_run(args) -> int:
         opts = RunOptions(speedup=args.speedup, base_port=args.base_port, restart=args.restart,
                           live=(False if args.quiet else (True if args.live else None)),
                           tlogs=not args.no_tlogs, faults=tuple(args.fault or ()),
+                          zenoh_open=args.zenoh_open,
                           web_port=args.web_port if args.web else None)
     except (OutputDirError, ValueError) as exc:
         _err("run", str(exc))
@@ -978,6 +990,9 @@ def add_subcommands(sub) -> None:
     p.add_argument("--json", action="store_true", help="print summary.json")
     p.add_argument("--no-plots", action="store_true", help="skip plots/*.png")
     p.add_argument("--no-tlogs", action="store_true", help="skip the .tlog files")
+    p.add_argument("--zenoh-open", action="store_true",
+                   help="coordination mesh without credentials or access control (any "
+                        "local process can hear and publish records; default: members only)")
     add_web_options(p)
     p.set_defaults(gcs_handler=_cmd_run)
 
@@ -988,6 +1003,9 @@ def add_subcommands(sub) -> None:
     p.add_argument("--speedup", type=_speedup, default=1.0, metavar="K")
     p.add_argument("--base-port", type=_base_port, default=14560, metavar="P|auto")
     p.add_argument("--restart", action="store_true", help="restart a vehicle that exits")
+    p.add_argument("--zenoh-open", action="store_true",
+                   help="coordination mesh without credentials or access control (any "
+                        "local process can hear and publish records; default: members only)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after S wall seconds (default: until Ctrl-C)")
     p.set_defaults(gcs_handler=_cmd_launch)

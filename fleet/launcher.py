@@ -45,7 +45,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-from comms.zenoh_transport import CoordTransport
+from comms.zenoh_transport import (CoordTransport, FleetCredentials, ZenohMode,
+                                   write_fleet_credentials)
 from vehicle_sim.fleet_link import fleet_key
 from vehicle_sim.parent_watch import PARENT_ENV, die_with_parent
 from vehicle_sim.process import free_tcp_port, free_udp_port
@@ -60,6 +61,8 @@ __all__ = [
     "free_udp_port",
     "free_tcp_port",
     "open_rendezvous",
+    "members_only",
+    "member_args",
     "VEHICLE_ZENOH_LISTEN",
 ]
 
@@ -97,21 +100,48 @@ VEHICLE_ZENOH_LISTEN = "tcp/127.0.0.1:0"
 
 
 def open_rendezvous(fleet_name: str, ids: Iterable[int], *, on_record=None,
-                    host: str = "127.0.0.1", attempts: int = 5):
+                    host: str = "127.0.0.1", attempts: int = 5,
+                    credentials: FleetCredentials | None = None):
     """The fleet's zenoh rendezvous: a :class:`comms.zenoh_transport.CoordTransport`
     listening on a free loopback TCP port, under an id none of ``ids`` uses. Returns
     ``(transport, endpoint)``; a port taken between the pick and the bind is retried
-    with another (``attempts`` in all; the last failure is raised)."""
+    with another (``attempts`` in all; the last failure is raised).
+
+    With ``credentials`` (:func:`members_only`) the rendezvous is the fleet's zenoh
+    router, letting in only sessions with the fleet's credentials and enforcing the
+    fleet's access control (each vehicle publishes its own key only; the FRP is the
+    router's own); the vehicles then connect as its clients."""
     own = max(set(range(1, 251)) - set(ids))
+    secure = {}
+    if credentials is not None:
+        secure = {"mode": ZenohMode.ROUTER, "auth_dictionary": credentials.dictionary,
+                  "acl": credentials.acl}
     for k in range(attempts):
         endpoint = f"tcp/{host}:{free_tcp_port(host)}"
         try:
             return (CoordTransport(fleet_key(fleet_name), own, listen=[endpoint],
-                                   on_record=on_record, hear_other_fleets=False), endpoint)
+                                   on_record=on_record, hear_other_fleets=False, **secure),
+                    endpoint)
         except Exception:  # noqa: BLE001 - zenoh's bind error; try another port
             if k == attempts - 1:
                 raise
     raise AssertionError("unreachable")
+
+
+def members_only(directory: str | os.PathLike, fleet_name: str, ids: Iterable[int]
+                 ) -> FleetCredentials:
+    """Fresh zenoh credentials and access control for a fleet (the default of ``fleet
+    run`` and ``fleet launch``; see :func:`comms.zenoh_transport.write_fleet_credentials`),
+    in ``directory`` (made 0700; the caller removes it)."""
+    return write_fleet_credentials(str(directory), fleet_key(fleet_name), ids)
+
+
+def member_args(endpoint: str, credentials: FleetCredentials | None, vid: int) -> list[str]:
+    """A fleet member's zenoh options: a client of the fleet's router with its own
+    credentials file, or (an open fleet, ``credentials`` None) a peer of the mesh."""
+    if credentials is None:
+        return ["--zenoh-connect", endpoint, "--zenoh-listen", VEHICLE_ZENOH_LISTEN]
+    return ["--zenoh-connect", endpoint, "--zenoh-credentials", credentials.vehicle_files[vid]]
 
 
 @dataclass

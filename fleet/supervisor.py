@@ -93,7 +93,8 @@ from vehicle_sim.mission_plan import MAX_SPEED_M_S
 
 from .fleet_status import format_status, status_rows
 from .ground_errors import GroundErrors
-from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
+from .launcher import (FleetLauncher, LaunchError, member_args, members_only,
+                       open_rendezvous)
 from .live_view import LiveView
 from .owner import owned_tempdir, reclaim_tempdirs
 from .report import TELEMETRY_COLUMNS
@@ -166,6 +167,10 @@ class RunOptions:
     web_port : int or None
         Serve the live map (:mod:`fleet.web_map`) on 127.0.0.1 at this port (0: a free
         one) while the fleet runs; None: no map.
+    zenoh_open : bool
+        The coordination mesh without credentials (any local process can join it, hear
+        and publish records); by default only the fleet's members get in
+        (:func:`fleet.launcher.members_only`).
     """
 
     speedup: float = 1.0
@@ -182,6 +187,7 @@ class RunOptions:
     wall_timeout_s: float | None = None
     faults: tuple = ()
     web_port: int | None = None
+    zenoh_open: bool = False
 
     def __post_init__(self) -> None:
         check_speedup(self.speedup)
@@ -254,6 +260,7 @@ class Supervisor:
         self.launcher: FleetLauncher | None = None
         self.zenoh = None
         self.zenoh_endpoint: str | None = None
+        self.credentials = None
         live = options.live
         if live is None:
             isatty = getattr(self.stream, "isatty", None)
@@ -312,15 +319,17 @@ class Supervisor:
     def _vehicle_args(self, vid: int) -> list[str]:
         args = ["--gcs", f"udpout:127.0.0.1:{self.gcs.address[1]}"]
         if self.coordination is not None:
-            args += ["--zenoh-connect", self.zenoh_endpoint,
-                     "--zenoh-listen", VEHICLE_ZENOH_LISTEN]
+            args += member_args(self.zenoh_endpoint, self.credentials, vid)
         return args
 
     def _launch(self, stack: contextlib.ExitStack) -> None:
         mission = self.mission
         if self.coordination is not None:
+            if not self.opt.zenoh_open:
+                self.credentials = members_only(self._tmp / "zenoh", mission.name, self.ids)
             zt, self.zenoh_endpoint = open_rendezvous(mission.name, self.ids,
-                                                      on_record=self._on_record)
+                                                      on_record=self._on_record,
+                                                      credentials=self.credentials)
             self.zenoh = stack.enter_context(zt)
         period = 1.0 / self.opt.speedup          # vehicle heartbeat: 1 Hz of sim time
         self.gcs = stack.enter_context(GroundStation(

@@ -42,7 +42,7 @@ from typing import Any, Sequence
 
 from comms.mavlink import parse_udp
 from comms.mavlink_signing import load_key
-from comms.zenoh_transport import CoordTransport
+from comms.zenoh_transport import CoordTransport, ZenohAuth, ZenohMode
 
 from .fleet_link import FLEET_MAX_LAG_S, FleetLink, fleet_key
 from .mission import LAWS, Mission, MissionError, load_mission, parse_mission
@@ -140,6 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "e.g. tcp/127.0.0.1:7447 (repeatable; needs a mission with [formation])")
     p.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
                    help="zenoh endpoint to listen on (loopback), repeatable")
+    p.add_argument("--zenoh-credentials", metavar="FILE",
+                   help="a member of a members-only fleet: connect to the fleet's zenoh "
+                        "router (--zenoh-connect) as its client with the USER:PASSWORD in "
+                        "FILE (made by the launcher, mode 0600)")
     p.add_argument("--mission-time", type=float, default=0.0, metavar="T",
                    help="a fleet member's mission time at MISSION_START until the first FRP "
                         "record, s (a restarted vehicle's estimate)")
@@ -225,6 +229,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"auv-sitl: {args.mission}: no [formation]: --zenoh-connect/--zenoh-listen are "
               "for a fleet member (leave them out for a lone vehicle)", file=sys.stderr)
         return 2
+    zauth = None
+    if args.zenoh_credentials:
+        if not args.zenoh_connect or args.zenoh_listen:
+            print("auv-sitl: --zenoh-credentials: a member of a members-only fleet connects "
+                  "to its router (--zenoh-connect) and listens on nothing (no "
+                  "--zenoh-listen)", file=sys.stderr)
+            return 2
+        try:
+            zauth = ZenohAuth.read(args.zenoh_credentials)
+        except ValueError as exc:
+            print(f"auv-sitl: --zenoh-credentials: {exc}", file=sys.stderr)
+            return 2
     listen = args.mavlink or f"udpin:127.0.0.1:{DEFAULT_PORT_BASE + args.id}"
     try:
         if parse_udp(listen).kind != "udpin":
@@ -265,8 +281,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if link is None:
         return _run(setup, settings, args, listen)
     try:
+        secure = {} if zauth is None else {"mode": ZenohMode.CLIENT, "auth": zauth}
         transport = CoordTransport(fleet_key(mission.name), args.id, listen=args.zenoh_listen,
-                                   connect=args.zenoh_connect, on_record=link.on_record,
+                                   connect=args.zenoh_connect, on_record=link.on_record, **secure,
                                    hear_other_fleets=False,
                                    senders=mission.coordination.graph.neighbours(args.id))
     except Exception as exc:  # noqa: BLE001 - zenoh refuses the endpoints
