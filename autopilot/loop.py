@@ -22,6 +22,9 @@ Modes (:class:`Mode`):
   runs it, since it also needs the records heard from the neighbours; :func:`loop_step`
   runs the other modes.
 - ``ABORT``: thrust off (the vehicle surfaces).
+- ``SURFACE``: thrust off (the positively buoyant vehicle rises; in the plane it coasts
+  to rest): the guard's other safe mode (:mod:`autopilot.guard`), entered like HOLD when a
+  law's output trips the guard, never by the failsafes' ABORT.
 
 Entering a path mode re-initializes that law's memory from the current state (its
 virtual target starts where the controller's ``init_memory`` puts it).
@@ -58,6 +61,7 @@ class Mode(Enum):
     PATH_TRACKING = 4
     COORDINATED = 5
     ABORT = 6
+    SURFACE = 7
 
 
 PATH_MODES = frozenset({Mode.TRAJECTORY_TRACKING, Mode.PATH_FOLLOWING, Mode.PATH_TRACKING,
@@ -172,7 +176,7 @@ class Task:
 
     def can_enter(self, mode: Mode) -> tuple[bool, str]:
         """Whether ``mode`` can run with this task, and why not."""
-        if mode in (Mode.IDLE, Mode.HOLD, Mode.ABORT):
+        if mode in (Mode.IDLE, Mode.HOLD, Mode.ABORT, Mode.SURFACE):
             return True, ""
         if self.path is None:
             return False, f"{mode.name}: no path loaded"
@@ -234,7 +238,7 @@ def loop_step(task: Task, meas: VehicleState, t: float, state: LoopState,
     """One control period of length ``dt`` (s) at mission time ``t`` (s), in any mode but
     COORDINATED (which :meth:`autopilot.vehicle.Vehicle.control` runs)."""
     mode = state.mode
-    if mode in (Mode.IDLE, Mode.ABORT):
+    if mode in (Mode.IDLE, Mode.ABORT, Mode.SURFACE):
         return LoopOutput(mode, (0.0, 0.0, 0.0), None, None), state
     if mode is Mode.HOLD:
         return LoopOutput(mode, _hold(task, meas, state.psi_hold), None, None), state

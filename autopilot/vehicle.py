@@ -20,6 +20,16 @@ moved on. Nothing else writes that memory: the mode changes through :meth:`set_m
 (:mod:`fleet.sim`), the SITL process (:mod:`vehicle_sim.sitl`) and the coordinated SITL
 all drive this same object. The vehicle never reads a clock, opens a socket or prints.
 
+Guards (:mod:`autopilot.guard`): in a path mode, the law's output and new memory are
+checked before they are kept or allocated; a law that raises, a non-finite command or
+memory, or a command out of the vehicle's envelope puts the vehicle in its safe mode
+(``guard.safe_mode``, HOLD or SURFACE) through :func:`autopilot.loop.set_mode`, the
+period's command is the safe mode's, and the :class:`autopilot.guard.GuardTrip` is in the
+period's output (``StepOutput.trip``) and in :attr:`Vehicle.trips`. The tripped law's
+memory is dropped (it never reaches the plant nor the next period); leaving COORDINATED
+this way keeps the last coordination state readable (:attr:`Vehicle.coord`, frozen) for
+the fleet's logs, until a mode is selected.
+
 Modes are those of :mod:`autopilot.loop`; COORDINATED runs :mod:`autopilot.coordinated`
 (the coordination law feeding the vehicle's own PF/PT law on its formation path) and takes
 its time from the fleet's clock, ``t_fleet`` (the other modes run on the vehicle's own
@@ -37,7 +47,8 @@ from . import coordinated as _coord
 from .allocation import Allocation, ThrusterTable, allocate
 from .coordinated import CoordState, Outgoing
 from .coordination import CoordOutput
-from .loop import LoopState, Mode, Task, loop_step, set_mode
+from .guard import Guard, GuardTrip, TripKind
+from .loop import PATH_MODES, LoopState, Mode, Task, loop_step, set_mode
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["Vehicle", "StepOutput"]
@@ -65,6 +76,8 @@ class StepOutput:
         The coordination law's output (COORDINATED).
     record : Outgoing or None
         The coordination record to send this period (:meth:`Vehicle.step` only).
+    trip : GuardTrip or None
+        The guard's trip this period (``mode`` is then the safe mode that ran).
     """
 
     mode: Mode
@@ -74,6 +87,7 @@ class StepOutput:
     reference: Reference | None = None
     coord: CoordOutput | None = None
     record: Outgoing | None = None
+    trip: GuardTrip | None = None
 
 
 class Vehicle:
@@ -90,12 +104,16 @@ class Vehicle:
         A kinematic vehicle: the command is the law's ``u_cmd, r_cmd``.
     mode : Mode
         The mode at t = 0, started at t = 0 (default IDLE).
+    guard : Guard, optional
+        The command guard (default: safe mode HOLD, finiteness checks, no envelope).
     """
 
-    __slots__ = ("id", "_task", "_state", "_coord", "table", "kinematic", "_out")
+    __slots__ = ("id", "_task", "_state", "_coord", "table", "kinematic", "_out", "guard",
+                 "_trips")
 
     def __init__(self, vehicle_id: int, task: Task, *, table: ThrusterTable | None = None,
-                 kinematic: bool = False, mode: Mode = Mode.IDLE) -> None:
+                 kinematic: bool = False, mode: Mode = Mode.IDLE,
+                 guard: Guard | None = None) -> None:
         if isinstance(vehicle_id, bool) or not isinstance(vehicle_id, int) \
                 or not 1 <= vehicle_id <= 250:
             raise ValueError(f"vehicle_id: expected an integer in 1..250, got {vehicle_id!r}")
@@ -106,6 +124,8 @@ class Vehicle:
         self.table = table
         self.kinematic = bool(kinematic)
         self._out = StepOutput(mode, _ZERO)
+        self.guard = guard if guard is not None else Guard()
+        self._trips: list[GuardTrip] = []
 
     # ----------------------------------------------------------------- reading --------
     @property
@@ -143,6 +163,11 @@ class Vehicle:
     @property
     def allocation(self) -> Allocation | None:
         return self._out.allocation
+
+    @property
+    def trips(self) -> tuple[GuardTrip, ...]:
+        """Every trip of the guard so far, in order."""
+        return tuple(self._trips)
 
     @property
     def active_path(self) -> Any:
@@ -200,24 +225,55 @@ class Vehicle:
         state = self._state
         mode = state.mode
         task = self._task
-        if mode is Mode.COORDINATED:
-            tf = t if t_fleet is None else t_fleet
-            st = self._coord_state(meas, tf, dt)
-            _coord.admit(st, heard)
-            out, cout = _coord.control(task.coordination, st, self.id,
-                                       task.controllers[Mode.COORDINATED], meas, tf, dt)
-            # the law's memory stays in the coordination state (``coord.memory``)
-            tau = (out.tau_u, out.tau_v, out.tau_r)
-            ref = cout.ref
+        bad: tuple[TripKind, str] | None = None
+        try:
+            if mode is Mode.COORDINATED:
+                tf = t if t_fleet is None else t_fleet
+                st = self._coord_state(meas, tf, dt)
+                _coord.admit(st, heard)
+                out, cout = _coord.control(task.coordination, st, self.id,
+                                           task.controllers[Mode.COORDINATED], meas, tf, dt)
+                # the law's memory stays in the coordination state (``coord.memory``)
+                tau = (out.tau_u, out.tau_v, out.tau_r)
+                ref = cout.ref
+                new_state, memory = self._state, (st.memory, st.cmem, st.tau_t, st.aux)
+            else:
+                lo, new_state = loop_step(task, meas, t, state, dt)
+                out, tau, ref, cout = lo.control, lo.tau, lo.reference, None
+                memory = new_state.memory
+            if mode in PATH_MODES:
+                bad = self.guard.check(out, tau, memory)
+        except Exception as exc:  # the guard's LAW_ERROR: any failure of the law
+            bad = TripKind.LAW_ERROR, f"law raised {type(exc).__name__}: {exc}"
+        trip = None
+        if bad is None:
+            self._state = new_state
         else:
-            lo, self._state = loop_step(task, meas, t, state, dt)
-            out, tau, ref, cout = lo.control, lo.tau, lo.reference, None
+            trip, tau = self._trip(bad, mode, meas, t, dt)
+            mode, out, ref, cout = trip.safe_mode, None, None, None
         allocation = None
         if self.table is not None and not self.kinematic:
             allocation = allocate(self.table, tau[0], tau[1], tau[2], meas.u)
-        res = StepOutput(mode, tau, out, allocation, ref, cout)
+        res = StepOutput(mode, tau, out, allocation, ref, cout, trip=trip)
         self._out = res
         return res
+
+    def _trip(self, bad: tuple[TripKind, str], mode: Mode, meas: VehicleState, t: float,
+              dt: float) -> tuple[GuardTrip, tuple[float, float, float]]:
+        """Enter the safe mode after a trip; the trip and the safe mode's force now."""
+        safe = self.guard.safe_mode
+        # the tripped law's memory is dropped; the coordination state stays readable
+        self._state = set_mode(self._task, self._state, safe, meas, t)
+        trip = GuardTrip(t, mode, safe, bad[0], bad[1])
+        self._trips.append(trip)
+        try:
+            lo, self._state = loop_step(self._task, meas, t, self._state, dt)
+            tau = lo.tau
+        except Exception:  # pragma: no cover - HOLD on a broken model: thrust off
+            tau = _ZERO
+        if not all(math.isfinite(v) for v in tau):
+            tau = _ZERO
+        return trip, tau
 
     def step(self, meas: VehicleState, t: float, dt: float,
              heard: Iterable[tuple[Any, float]] = (), t_fleet: float | None = None

@@ -265,7 +265,9 @@ def compute_summary(telemetry: Mapping[str, Any], mission) -> dict[str, Any]:
     Returns
     -------
     dict
-        JSON-ready: ``schema``, ``mission``, ``tolerances``, ``vehicles``, ``fleet``.
+        JSON-ready: ``schema``, ``mission``, ``tolerances``, ``vehicles``, ``fleet``,
+        ``events`` (the vehicles' guard trips, filled by :func:`merge_extra` from the
+        runner's ``guard_events``; docs/fleet-run.md).
     """
     cols = validate_telemetry(telemetry)
     specs = {v.id: v for v in mission.vehicles}
@@ -276,6 +278,8 @@ def compute_summary(telemetry: Mapping[str, Any], mission) -> dict[str, Any]:
         if not np.any(sel):
             continue
         vehicles[str(vid)] = _vehicle_summary(cols, sel, mission, specs.get(vid))
+        modes = cols["mode"][sel]
+        vehicles[str(vid)]["final_mode"] = _mode_name(modes[-1]) if len(modes) else None
     vals = list(vehicles.values())
 
     def worst(key):
@@ -314,6 +318,7 @@ def compute_summary(telemetry: Mapping[str, Any], mission) -> dict[str, Any]:
         },
         "vehicles": vehicles,
         "fleet": fleet,
+        "events": [],
     }
 
 
@@ -321,11 +326,17 @@ def merge_extra(summary: dict[str, Any], extra: Mapping[str, Any] | None) -> dic
     """Fold the runner's extra figures into a summary (in place; returned).
 
     ``extra["vehicles"][id]`` (id as int or str) merges into that vehicle's entry,
-    ``extra["fleet"]`` into the fleet entry, and every other key goes under ``"run"``.
+    ``extra["fleet"]`` into the fleet entry, ``extra["guard_events"]`` (the vehicles'
+    guard trips, dicts with ``t`` and ``vehicle``) into the top-level ``events`` list in
+    time order, and every other key goes under ``"run"``.
     """
     if not extra:
         return summary
     extra = dict(extra)
+    events = summary.setdefault("events", [])
+    events.extend(_jsonable(e) for e in extra.pop("guard_events", ()) or ())
+    events.sort(key=lambda e: (e.get("t") if e.get("t") is not None else math.inf,
+                               e.get("vehicle") or 0))
     for vid, figures in dict(extra.pop("vehicles", {}) or {}).items():
         summary["vehicles"].setdefault(str(vid), {}).update(_jsonable(figures))
     summary["fleet"].update(_jsonable(extra.pop("fleet", {}) or {}))

@@ -19,6 +19,12 @@ columns of :data:`fleet.report.TELEMETRY_COLUMNS`, plus ``u_cmd``, ``r_cmd``,
 previous physics step, after thruster lag and fade), ``tau_*_alloc`` (what allocation
 asked of the thrusters), ``saturated``
 (1 when allocation cut a demand) and ``thrust_<name>`` columns with thrusters.
+
+Guards: a vehicle whose law trips its command guard (:mod:`autopilot.guard`: a raising
+law, a non-finite command or memory, a command out of the envelope) goes on in its safe
+mode (``[failsafe] safe_mode``), which the ``mode`` column shows; the run goes to its end
+and every trip is an event of ``summary.json`` (``guard_events`` of the runner's figures,
+the report's ``events``) and a figure of the vehicle (``guard_trips``).
 """
 from __future__ import annotations
 
@@ -34,7 +40,8 @@ from vehicle_sim.rig import Rig, build_rig
 
 from .coordinated import InProcessLink, coordination_summary
 
-__all__ = ["SimResult", "run_mission", "log_row", "rows_to_columns", "run_figures"]
+__all__ = ["SimResult", "run_mission", "log_row", "rows_to_columns", "run_figures",
+           "guard_figures", "guard_event"]
 
 _BASE_COLUMNS = ("t", "id", "x", "y", "psi", "u", "v", "r", "beta", "xe", "ye", "psie",
                  "path_param", "path_param_ref", "tau_u", "tau_v", "tau_r", "mode",
@@ -155,6 +162,11 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
     if link is not None:
         extra.update(coordination_summary(spec_c, rigs, link, series, mission.duration_s,
                                           telemetry))
+    guards = guard_figures(rigs)
+    extra["guard_events"] = guards["guard_events"]
+    per = extra.setdefault("vehicles", {})
+    for vid, figures in guards["vehicles"].items():
+        per.setdefault(vid, {}).update(figures)
     return SimResult(telemetry=telemetry, summary_extra=extra)
 
 
@@ -203,6 +215,20 @@ def rows_to_columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
             telemetry[key] = np.array([r.get(key, math.nan) for r in rows], dtype=float)
     telemetry["id"] = telemetry["id"].astype(int)
     return telemetry
+
+
+def guard_event(vehicle_id: int, trip: Any) -> dict[str, Any]:
+    """A guard trip (:class:`autopilot.guard.GuardTrip`) as a summary.json event."""
+    return {"vehicle": vehicle_id, **trip.as_dict(), "text": trip.text}
+
+
+def guard_figures(rigs: list[Rig]) -> dict[str, Any]:
+    """The vehicles' guard trips: ``guard_events`` (time order) and, per vehicle,
+    ``guard_trips`` (how many)."""
+    events = [guard_event(r.vehicle.id, tr) for r in rigs for tr in r.vehicle.trips]
+    events.sort(key=lambda e: (e["t"], e["vehicle"]))
+    return {"guard_events": events,
+            "vehicles": {r.vehicle.id: {"guard_trips": len(r.vehicle.trips)} for r in rigs}}
 
 
 def run_figures(n_steps: int, wall_s: float, duration_s: float) -> dict[str, Any]:

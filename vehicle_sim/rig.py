@@ -18,21 +18,23 @@ including its share of the fleet's coordination (:func:`onboard_coordination`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any, Iterable
 
 from autopilot.allocation import default_table, unicycle_table
 from autopilot.coordinated import CoordinationConfig, Outgoing
+from autopilot.guard import Envelope, Guard
 from autopilot.loop import Mode
 from autopilot.models import UnicycleParams
 from autopilot.types import ControlOutput, VehicleState
 from autopilot.vehicle import StepOutput, Vehicle
 
-from .mission import Mission, PlantKind, VehicleSpec, build_task
+from .mission import FailsafeSettings, Mission, PlantKind, VehicleSpec, build_task
 from .thrusters import ThrusterBank
 from .world import ForceCommand, PlantMode, SimVehicle
 
-__all__ = ["Rig", "build_rig", "onboard_coordination", "plant_command"]
+__all__ = ["Rig", "build_rig", "build_guard", "onboard_coordination", "plant_command"]
 
 _STOP = ControlOutput(0, 0, 0)
 
@@ -119,6 +121,17 @@ def onboard_coordination(mission: Mission, spec: VehicleSpec, controller: Any
         outages=tuple(ch.outages), silence_s=ch.silence_s, predict=ch.predict)
 
 
+def build_guard(fs: FailsafeSettings, model: Any, table: Any, thrusters_enabled: bool
+                ) -> Guard:
+    """The vehicle's command guard from ``[failsafe]``: its safe mode and, when the envelope
+    is on, the envelope of the controller's ``model`` with the thruster ``table`` (None: the
+    model's default table) and the margin of the actuation
+    (:meth:`vehicle_sim.mission.FailsafeSettings.margin`)."""
+    margin = fs.margin(thrusters_enabled)
+    env = None if math.isinf(margin) else Envelope.for_model(model, table, margin)
+    return Guard(fs.safe_mode, env)
+
+
 def build_rig(mission: Mission, spec: VehicleSpec, *, mode: Mode | None = None,
               coordinated: bool | None = None) -> Rig:
     """The rig of one mission vehicle: its law in its mode (and, as a fleet member, in
@@ -151,5 +164,6 @@ def build_rig(mission: Mission, spec: VehicleSpec, *, mode: Mode | None = None,
                        current_m_s=mission.world.current_m_s,
                        mode=PlantMode.KINEMATIC if kinematic else PlantMode.DYNAMIC,
                        physics_dt_s=mission.sim.physics_dt_s)
-    vehicle = Vehicle(spec.id, task, table=table, kinematic=kinematic, mode=mode)
+    guard = build_guard(mission.failsafe, spec.model, table, th.enabled)
+    vehicle = Vehicle(spec.id, task, table=table, kinematic=kinematic, mode=mode, guard=guard)
     return Rig(vehicle, world)

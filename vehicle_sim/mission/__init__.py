@@ -35,7 +35,7 @@ laws on PT controllers).
 
 The package, by noun: ``errors`` (:class:`MissionError`), ``table`` (reading one TOML
 table, "did you mean"), ``laws`` (:data:`LAWS`), ``schema`` (the typed model),
-``settings`` ([mission], [sim], [world], [report]), ``path``, ``gains`` (gains and
+``settings`` ([mission], [sim], [world], [report], [failsafe]), ``path``, ``gains`` (gains and
 controller options), ``vehicles`` ([defaults], [[vehicle]]), ``coordination`` with
 ``formation``, ``graph`` and ``channel``, and ``reader`` (:func:`parse_mission`,
 :func:`load_mission`). Why the reader is hand-written rather than a validation library:
@@ -48,7 +48,8 @@ from .laws import LAWS, ControllerKind, LawInfo
 from .laws import _law_classes  # noqa: F401 - the tests ask it whether a law is there
 from .reader import load_mission, parse_mission
 from .schema import (COORDINATION_TABLES, MAX_VEHICLE_ID, RESERVED_TABLES, ChannelSpec,
-                     CoordinationSpec, Mission, MissionInfo, PathSpec, PathType, PlantKind,
+                     CoordinationSpec, FailsafeSettings, Mission, MissionInfo, PathSpec,
+                     PathType, PlantKind,
                      ReferenceSpec, ReportSettings, SimSettings, ThrusterSettings, VehicleSpec,
                      WorldSettings, build_task)
 
@@ -66,6 +67,7 @@ __all__ = [
     "ThrusterSettings",
     "WorldSettings",
     "ReportSettings",
+    "FailsafeSettings",
     "VehicleSpec",
     "ChannelSpec",
     "CoordinationSpec",

@@ -10,7 +10,7 @@ from .coordination import _read_coordination
 from .errors import MissionError
 from .path import _read_path
 from .schema import RESERVED_TABLES, Mission, VehicleSpec
-from .settings import _read_mission, _read_report, _read_sim, _read_world
+from .settings import _read_failsafe, _read_mission, _read_report, _read_sim, _read_world
 from .table import _Table
 from .vehicles import _DEFAULT_KEYS, _check_defaults, _read_vehicle
 
@@ -71,6 +71,7 @@ def parse_mission(data: Mapping[str, Any], file: str = "<string>") -> Mission:
     path_spec, path = _read_path(root)
     world = _read_world(root)
     report = _read_report(root)
+    failsafe = _read_failsafe(root)
     dflt = root.table("defaults")
     for k in _DEFAULT_KEYS:
         dflt.has(k)
@@ -84,7 +85,8 @@ def parse_mission(data: Mapping[str, Any], file: str = "<string>") -> Mission:
         _refuse_offsets_without_formation(file, raw_vehicles)
     root.finish(known_elsewhere=RESERVED_TABLES)
     return Mission(file=file, info=info, sim=sim, path_spec=path_spec, path=path, world=world,
-                   report=report, vehicles=tuple(vehicles), coordination=coordination)
+                   report=report, vehicles=tuple(vehicles), coordination=coordination,
+                   failsafe=failsafe)
 
 
 def load_mission(path: str | FsPath) -> Mission:

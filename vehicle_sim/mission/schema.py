@@ -179,6 +179,42 @@ class ReportSettings:
 
 
 @dataclass(frozen=True)
+class FailsafeSettings:
+    """``[failsafe]``: what the onboard command guard does (:mod:`autopilot.guard`).
+
+    Attributes
+    ----------
+    safe_mode : Mode
+        The mode a tripped guard enters: ``Mode.HOLD`` (stop, keep heading; the default)
+        or ``Mode.SURFACE`` (thrust off).
+    envelope : bool
+        Whether commands are checked against the vehicle's envelope (the finiteness
+        checks are always on).
+    envelope_margin : float or None
+        How far beyond the vehicle's limits a command may go (>= 1). None: the default
+        of the actuation, :data:`MARGIN_THRUSTERS` with ``[world.thrusters] enabled``,
+        :data:`MARGIN_IDEAL` with the thesis's ideal actuators (no force limit: its case 1
+        at 200 Hz asks 657 times SIRENE's thrusters and still converges).
+    """
+
+    safe_mode: Mode = Mode.HOLD
+    envelope: bool = True
+    envelope_margin: float | None = None
+
+    #: Default margin with thrusters / with ideal actuators.
+    MARGIN_THRUSTERS = 10.0
+    MARGIN_IDEAL = 1000.0
+
+    def margin(self, thrusters_enabled: bool) -> float:
+        """The envelope margin in force (inf when the envelope is off)."""
+        if not self.envelope:
+            return math.inf
+        if self.envelope_margin is not None:
+            return self.envelope_margin
+        return self.MARGIN_THRUSTERS if thrusters_enabled else self.MARGIN_IDEAL
+
+
+@dataclass(frozen=True)
 class VehicleSpec:
     """One ``[[vehicle]]`` after defaults are applied.
 
@@ -348,6 +384,8 @@ class Mission:
     coordination : CoordinationSpec or None
         The coordination of a mission with ``[formation]`` (None: every vehicle runs on
         its own, the single-vehicle behaviour).
+    failsafe : FailsafeSettings
+        ``[failsafe]``: the guard's safe mode and envelope.
     """
 
     file: str
@@ -360,6 +398,7 @@ class Mission:
     vehicles: tuple[VehicleSpec, ...]
     warnings: tuple[str, ...] = ()
     coordination: CoordinationSpec | None = None
+    failsafe: FailsafeSettings = field(default_factory=FailsafeSettings)
 
     @property
     def name(self) -> str:

@@ -1,9 +1,17 @@
-"""The run's settings: ``[mission]``, ``[sim]``, ``[world]`` and ``[report]``."""
+"""The run's settings: ``[mission]``, ``[sim]``, ``[world]``, ``[report]`` and
+``[failsafe]``."""
 from __future__ import annotations
 
-from .schema import (MissionInfo, PlantKind, ReportSettings, SimSettings, ThrusterSettings,
-                     WorldSettings)
+import difflib
+
+from autopilot.loop import Mode
+
+from .schema import (FailsafeSettings, MissionInfo, PlantKind, ReportSettings, SimSettings,
+                     ThrusterSettings, WorldSettings)
 from .table import _Table
+
+#: The values of ``[failsafe] safe_mode``.
+SAFE_MODE_NAMES = ("HOLD", "SURFACE")
 
 
 def _read_mission(root: _Table) -> MissionInfo:
@@ -69,3 +77,20 @@ def _read_report(root: _Table) -> ReportSettings:
     )
     t.finish()
     return rep
+
+
+def _read_failsafe(root: _Table) -> FailsafeSettings:
+    t = root.table("failsafe")
+    expected = "one of " + ", ".join(f'"{n}"' for n in SAFE_MODE_NAMES)
+    name = t.string("safe_mode", "HOLD", expected=expected)
+    norm = name.strip().upper()
+    if norm not in SAFE_MODE_NAMES:
+        close = difflib.get_close_matches(norm, SAFE_MODE_NAMES, n=1)
+        raise t.error("safe_mode", "unknown safe mode", value=name, expected=expected,
+                      hint=f'did you mean "{close[0]}"?' if close else "")
+    fs = FailsafeSettings(
+        safe_mode=Mode[norm], envelope=t.boolean("envelope", True),
+        envelope_margin=t.number("envelope_margin", None, lo=1.0, unit="times the limits"),
+    )
+    t.finish()
+    return fs
