@@ -20,8 +20,11 @@ an event asks for, then reports the event (STATUSTEXT).
 * THRUST_SATURATION (:meth:`~FailsafeMonitor.check_saturation`): some thruster at its limit
   for ``FS_SAT_TIME`` s without a break (``FS_SAT_ENABLE = 1``): reported. Cleared after
   :data:`SATURATION_CLEAR_S` without saturation.
-* FAULT (:meth:`~FailsafeMonitor.fault`): the control law or the plant failed; the host
-  aborts. Cleared when a mode is selected (:meth:`~FailsafeMonitor.clear_fault`).
+* FAULT (:meth:`~FailsafeMonitor.fault`): the plant (or anything outside the vehicle's
+  guarded law) failed; the host aborts. A law that trips the vehicle's own command guard
+  (:mod:`autopilot.guard`) latches FAULT too (:meth:`~FailsafeMonitor.guard_trip`), but
+  the vehicle has already entered its safe mode (HOLD or SURFACE) and stays there. Cleared
+  when a mode is selected (:meth:`~FailsafeMonitor.clear_fault`).
 
 The settings are read through ``params.get(name)`` (any mapping-like object, such as the
 vehicle's parameter table or a dict), only when a check needs them.
@@ -228,6 +231,12 @@ class FailsafeMonitor:
         if first:
             return FailsafeEvent(Severity.CRITICAL, f"Failsafe FAULT at t={t:.3f} s: {what}; ABORT")
         return None
+
+    def guard_trip(self, text: str) -> FailsafeEvent:
+        """The vehicle's guard tripped (``text``: :attr:`autopilot.guard.GuardTrip.text`);
+        the vehicle is in its safe mode already, so the event selects no mode."""
+        self.flags |= Failsafe.FAULT
+        return FailsafeEvent(Severity.CRITICAL, f"Failsafe FAULT: {text}")
 
     def clear_fault(self) -> None:
         """A mode was selected: FAULT is cleared."""

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
@@ -113,11 +114,34 @@ class GuardTrip:
         return (f"Guard: {self.reason} in {self.mode.name} at t={self.t:.3f} s; "
                 f"safe mode {self.safe_mode.name}")
 
+    @classmethod
+    def parse(cls, text: str) -> "GuardTrip | None":
+        """The trip a report (:attr:`text`, possibly behind a prefix such as the SITL's
+        ``"Failsafe FAULT: "``) describes; None if ``text`` is no guard report."""
+        m = _TEXT.search(text)
+        if m is None:
+            return None
+        try:
+            mode, safe = Mode[m["mode"]], Mode[m["safe"]]
+        except KeyError:
+            return None
+        reason = m["reason"]
+        kind = next((k for p, k in _KIND_PREFIX if reason.startswith(p)), TripKind.LAW_ERROR)
+        return cls(float(m["t"]), mode, safe, kind, reason)
+
     def as_dict(self) -> dict[str, Any]:
         """The trip as a JSON-ready event (summary.json ``events``)."""
         return {"t": self.t, "type": "guard_trip", "kind": self.kind.value,
                 "mode": self.mode.name, "safe_mode": self.safe_mode.name,
                 "reason": self.reason}
+
+
+_TEXT = re.compile(r"Guard: (?P<reason>.*) in (?P<mode>[A-Z_]+) at t=(?P<t>[-+0-9.eE]+) s; "
+                   r"safe mode (?P<safe>[A-Z_]+)$")
+_KIND_PREFIX = (("law raised", TripKind.LAW_ERROR),
+                ("non-finite command", TripKind.NON_FINITE_COMMAND),
+                ("non-finite law memory", TripKind.NON_FINITE_MEMORY),
+                ("command out of envelope", TripKind.OUT_OF_ENVELOPE))
 
 
 @dataclass(frozen=True, slots=True)

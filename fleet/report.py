@@ -37,6 +37,7 @@ __all__ = [
     "validate_telemetry",
     "compute_summary",
     "merge_extra",
+    "guard_event",
     "write_outputs",
     "write_telemetry_csv",
     "write_plots",
@@ -320,6 +321,12 @@ def compute_summary(telemetry: Mapping[str, Any], mission) -> dict[str, Any]:
         "fleet": fleet,
         "events": [],
     }
+
+
+def guard_event(vehicle_id: int, trip: Any) -> dict[str, Any]:
+    """A vehicle's guard trip (:class:`autopilot.guard.GuardTrip`) as a summary.json
+    event: ``vehicle, t, type = "guard_trip", kind, mode, safe_mode, reason, text``."""
+    return {"vehicle": vehicle_id, **trip.as_dict(), "text": trip.text}
 
 
 def merge_extra(summary: dict[str, Any], extra: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -39,9 +39,10 @@ from vehicle_sim.mission import Mission, VehicleSpec
 from vehicle_sim.rig import Rig, build_rig
 
 from .coordinated import InProcessLink, coordination_summary
+from .report import guard_event
 
 __all__ = ["SimResult", "run_mission", "log_row", "rows_to_columns", "run_figures",
-           "guard_figures", "guard_event"]
+           "guard_figures"]
 
 _BASE_COLUMNS = ("t", "id", "x", "y", "psi", "u", "v", "r", "beta", "xe", "ye", "psie",
                  "path_param", "path_param_ref", "tau_u", "tau_v", "tau_r", "mode",
@@ -215,11 +216,6 @@ def rows_to_columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
             telemetry[key] = np.array([r.get(key, math.nan) for r in rows], dtype=float)
     telemetry["id"] = telemetry["id"].astype(int)
     return telemetry
-
-
-def guard_event(vehicle_id: int, trip: Any) -> dict[str, Any]:
-    """A guard trip (:class:`autopilot.guard.GuardTrip`) as a summary.json event."""
-    return {"vehicle": vehicle_id, **trip.as_dict(), "text": trip.text}
 
 
 def guard_figures(rigs: list[Rig]) -> dict[str, Any]:

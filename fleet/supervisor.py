@@ -81,6 +81,7 @@ import tomli_w
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.allocation import default_table, unicycle_table
+from autopilot.guard import GuardTrip
 from autopilot.loop import Mode
 from autopilot.models import UnicycleParams
 from comms.coordination import CoordRecord
@@ -94,7 +95,7 @@ from .fleet_status import format_status, status_rows
 from .ground_errors import GroundErrors
 from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
 from .live_view import LiveView
-from .report import TELEMETRY_COLUMNS
+from .report import TELEMETRY_COLUMNS, guard_event
 from .telemetry_store import TelemetryLog
 
 __all__ = [
@@ -900,6 +901,7 @@ class Supervisor:
             "mavlink_frames_received": g.rx_frames if g else None,
             "mavlink_bad_frames": g.rx_bad if g else None,
             "events": [{k: v for k, v in e.items() if k != "t_wall_s"} for e in self.events],
+            "guard_events": self._guard_events(),
             "vehicles": vehicles,
         }
         if self.coordination is not None and "formation_error" in telemetry:
@@ -921,6 +923,18 @@ class Supervisor:
                     "final_coord_error": _last_finite(telemetry["coord_error"][sel]),
                 })
         return extra
+
+    def _guard_events(self) -> list[dict]:
+        """The vehicles' guard trips, from their STATUSTEXTs (summary.json ``events``)."""
+        g = self.gcs
+        events = []
+        for vid in self.ids:
+            link = g.vehicle(vid) if g is not None else None
+            for _, _, text in (list(link.statustexts) if link is not None else ()):
+                trip = GuardTrip.parse(text)
+                if trip is not None:
+                    events.append(guard_event(vid, trip))
+        return events
 
     def _coordination_figures(self, tel) -> dict:
         """The in-process runner's ``fleet.coordination`` figures, from the telemetry

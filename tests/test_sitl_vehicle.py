@@ -65,7 +65,8 @@ def test_mission_file_vehicle_has_its_path_law_gains_and_the_other_modes():
         s.endpoint.close()
 
 
-def test_a_failing_law_aborts_with_a_fault_and_a_mode_change_clears_it(default):
+def test_a_failing_law_trips_the_guard_into_hold_with_a_fault_and_a_mode_change_clears_it(
+        default):
     s = default
     assert s.mission_install(waypoint_items([(0, 5), (50, 5), (90, 30)]))[0] == 0
 
@@ -89,13 +90,16 @@ def test_a_failing_law_aborts_with_a_fault_and_a_mode_change_clears_it(default):
     assert _cmd(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == M.MAV_RESULT_ACCEPTED
     for _ in range(20):
         s.step()
-    assert s.mode is Mode.ABORT and Failsafe.FAULT in s.flags
-    assert any("Failsafe FAULT" in t and "division by zero" in t for t in s.texts)
+    # the guard (issue 10): the vehicle's safe mode (HOLD by default), not ABORT
+    assert s.mode is Mode.HOLD and s.vehicle.mode is Mode.HOLD and Failsafe.FAULT in s.flags
+    assert any(t.startswith("Failsafe FAULT: Guard: law raised FloatingPointError: division "
+                            "by zero") and t.endswith("safe mode HOLD") for t in s.texts), s.texts
     assert all(math.isfinite(v) for v in s.rig.world.state)
-    assert s.snapshot().system_state == M.MAV_STATE_EMERGENCY
-    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 1.0)
+    snap = s.snapshot()
+    assert snap.system_state == M.MAV_STATE_CRITICAL and snap.custom_mode == Mode.HOLD.value
+    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 3.0)
     assert r.result == M.MAV_RESULT_ACCEPTED
-    assert Failsafe.FAULT not in s.flags and s.mode is Mode.HOLD
+    assert Failsafe.FAULT not in s.flags and s.mode is Mode.PATH_FOLLOWING
 
 
 def test_a_non_finite_command_is_a_fault(default):
@@ -117,8 +121,9 @@ def test_a_non_finite_command_is_a_fault(default):
     s._refresh_task()
     _cmd(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
     s.step()
-    assert s.mode is Mode.ABORT
-    assert any("Failsafe FAULT" in t and "nan" in t for t in s.texts), s.texts
+    assert s.mode is Mode.HOLD    # the guard's safe mode (issue 10), was ABORT
+    assert any("Failsafe FAULT: Guard: non-finite command tau_r = nan" in t
+               for t in s.texts), s.texts
     s.step()
     assert all(math.isfinite(v) for v in s.rig.world.state)
 

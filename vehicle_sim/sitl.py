@@ -58,6 +58,13 @@ GCS_LOST, GEOFENCE, THRUST_SATURATION and FAULT (:mod:`autopilot.failsafe`), on
 simulation time, so they scale with the speed-up. Each is latched in a bit mask
 (NAMED_VALUE_INT ``FAILSAFE``, HEARTBEAT ``system_status`` CRITICAL, SYS_STATUS health
 bits) and reported by STATUSTEXT when it fires and clears.
+
+Guards: when the vehicle's command guard trips (:mod:`autopilot.guard`: a law that
+raises, a non-finite command or law memory, a command out of the envelope), the vehicle
+has entered its safe mode (the mission's ``[failsafe] safe_mode``: HOLD or SURFACE) by
+itself; the SITL takes that mode as the selected one (HEARTBEAT ``custom_mode``), latches
+FAULT and sends the reason as a CRITICAL STATUSTEXT ``Failsafe FAULT: Guard: <reason> in
+<mode> at t=<t> s; safe mode <mode>``. Selecting a mode clears it.
 """
 from __future__ import annotations
 
@@ -604,6 +611,11 @@ class Sitl:
             self._select(ev.mode, ev.why)
         self.endpoint.statustext(int(ev.severity), ev.text)
 
+    def _guard_trip(self, out: StepOutput) -> None:
+        """The vehicle's guard tripped this period: its safe mode is the selected mode."""
+        self.mode = out.mode
+        self._failsafe_event(self.failsafe.guard_trip(out.trip.text))
+
     def _fault(self, what: str) -> None:
         ev = self.failsafe.fault(self.t, what)
         self.mode = Mode.ABORT
@@ -625,6 +637,8 @@ class Sitl:
             self._failsafe_event(ev)
         try:
             out = self._control(t, dt)
+            if out.trip is not None:
+                self._guard_trip(out)
             if not finite_command(out, self.vehicle.kinematic):
                 raise ValueError(f"non-finite command tau = {tuple(out.tau)}")
             if out.record is not None and self.link is not None:
