@@ -1,0 +1,208 @@
+"""The onboard command guard (issue 10, item 3): a law that raises, a non-finite command or
+law memory, or a command out of the vehicle's envelope puts the vehicle in its safe mode
+(HOLD or SURFACE, ``[failsafe] safe_mode``), the reason is recorded, nothing non-finite
+reaches the plant, and ``fleet sim`` runs on and writes the event to summary.json.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass, replace
+
+import pytest
+
+from autopilot.guard import DEFAULT_MARGIN, Envelope, Guard, GuardTrip, TripKind
+from autopilot.loop import Mode
+from autopilot.models import INFANTE, SIRENE, UNICYCLE_CH4
+from fleet.cli import main as fleet_main
+from fleet.report import compute_summary, merge_extra
+from fleet.sim import run_mission
+from vehicle_sim.mission import MissionError, parse_mission
+from vehicle_sim.rig import build_rig
+
+ROOT = __file__.rsplit("/tests/", 1)[0]
+
+
+def _case1(rate_hz: float = 50.0, duration_s: float = 5.0, **failsafe) -> dict:
+    """examples/auv_pf_case1.toml (thesis case 1, SIRENE) at ``rate_hz``."""
+    with open(f"{ROOT}/examples/auv_pf_case1.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    data["sim"]["control_rate_hz"] = rate_hz
+    data["mission"]["duration_s"] = duration_s
+    if failsafe:
+        data["failsafe"] = failsafe
+    return data
+
+
+# ---------------------------------------------------------------------- the envelope ----
+def test_envelope_comes_from_the_thrusters_and_the_design_envelope():
+    e = Envelope.for_model(SIRENE)
+    # default_table(SIRENE): stern pair +-5803.4 N at y = +-0.5 m, tunnel 449.55 N at x = 1.4 m
+    assert e.tau_max == pytest.approx((2 * 5803.354946, 449.55, 5803.354946 + 1.4 * 449.55))
+    assert (e.speed_max_m_s, e.yaw_rate_max_rad_s, e.margin) == (2.0, 0.55, DEFAULT_MARGIN)
+    i = Envelope.for_model(INFANTE)
+    assert (i.speed_max_m_s, i.yaw_rate_max_rad_s) == (4.0, 0.2)
+    u = Envelope.for_model(UNICYCLE_CH4, margin=2.0)
+    # unicycle_table: each wheel max(F/2, N/(2L)) = max(5, 10/0.4) = 25 N, both forward
+    assert u.tau_max[0] == pytest.approx(50.0)
+    assert u.speed_max_m_s == 1.2 and u.yaw_rate_max_rad_s == pytest.approx(1.5 * math.pi)
+    with pytest.raises(ValueError, match="margin: expected a number >= 1"):
+        Envelope.for_model(SIRENE, margin=0.5)
+    with pytest.raises(ValueError, match="safe_mode: expected one of HOLD, SURFACE"):
+        Guard(Mode.ABORT)
+
+
+def test_the_guard_names_what_it_found():
+    g = Guard(envelope=Envelope((100.0, 10.0, 50.0), 2.0, 0.5, margin=10.0))
+    assert g.check(None, (999.0, 0.0, 0.0), None) is None
+    assert g.check(None, (1001.0, 0.0, 0.0), None) == (
+        TripKind.OUT_OF_ENVELOPE, "command out of envelope: |tau_u| = 1001 N > 10 x 100 N")
+    assert g.check(None, (0.0, 0.0, math.inf), None) == (
+        TripKind.NON_FINITE_COMMAND, "non-finite command tau_r = inf")
+
+    @dataclass(frozen=True)
+    class Mem:
+        tau: float
+        w: tuple
+
+    assert g.check(None, (0.0, 0.0, 0.0), Mem(1.0, (0.0, math.nan))) == (
+        TripKind.NON_FINITE_MEMORY, "non-finite law memory memory.w[1] = nan")
+
+
+# ---------------------------------------------------------------- fleet sim, case 1 -----
+def test_case1_at_50hz_holds_with_the_reason_and_fleet_sim_writes_its_outputs(tmp_path):
+    """The issue's reproduction: before the guard, ``fleet sim`` stopped with
+    ``ValueError: command.tau_r: expected a finite number`` and wrote nothing."""
+    mission = parse_mission(_case1(50.0, 5.0))
+    res = run_mission(mission)
+    tel = res.telemetry
+    assert list(tel["mode"][:1]) == ["PATH_FOLLOWING"] and set(tel["mode"][1:]) == {"HOLD"}
+    for c in ("x", "y", "psi", "u", "v", "r", "tau_u", "tau_r"):
+        assert all(math.isfinite(v) for v in tel[c]), c
+    summary = merge_extra(compute_summary(tel, mission), res.summary_extra)
+    [ev] = summary["events"]
+    assert ev["vehicle"] == 1 and ev["t"] == pytest.approx(0.04)
+    assert (ev["type"], ev["kind"], ev["mode"], ev["safe_mode"]) == (
+        "guard_trip", "out_of_envelope", "PATH_FOLLOWING", "HOLD")
+    # ideal actuators: margin 1000 over SIRENE's 6433 N m of yaw moment
+    assert ev["reason"].startswith("command out of envelope: |tau_r| = 1.405e+07 N m > "
+                                   "1000 x 6433 N m"), ev
+    assert summary["vehicles"]["1"]["final_mode"] == "HOLD"
+    assert summary["vehicles"]["1"]["guard_trips"] == 1
+
+    # the same through the CLI: outputs written, the event in summary.json
+    f = tmp_path / "case1_50hz.toml"
+    text = open(f"{ROOT}/examples/auv_pf_case1.toml").read()
+    f.write_text(text.replace("control_rate_hz = 200", "control_rate_hz = 50")
+                 .replace("duration_s = 130.0", "duration_s = 3.0"))
+    out = tmp_path / "out"
+    assert fleet_main(["sim", str(f), "--out", str(out), "--no-plots", "--quiet"]) == 0
+    disk = json.loads((out / "summary.json").read_text())
+    assert [e["kind"] for e in disk["events"]] == ["out_of_envelope"]
+    assert "HOLD" in (out / "telemetry.csv").read_text()
+
+
+def test_without_the_envelope_the_nan_is_caught_before_the_plant():
+    """``envelope = false``: the law at 50 Hz runs until its command is NaN; the guard
+    catches it (non-finite command or memory) and the plant never gets it."""
+    mission = parse_mission(_case1(50.0, 5.0, envelope=False, safe_mode="SURFACE"))
+    rig = build_rig(mission, mission.vehicles[0])
+    dt = mission.sim.control_dt_s
+    for k in range(int(5.0 / dt)):
+        out = rig.control(k * dt, dt)
+        if out.trip is not None:
+            break
+        rig.advance(dt)
+    trip = out.trip
+    assert trip is not None and trip.safe_mode is Mode.SURFACE
+    assert trip.kind in (TripKind.NON_FINITE_COMMAND, TripKind.NON_FINITE_MEMORY,
+                         TripKind.LAW_ERROR), trip
+    assert out.mode is Mode.SURFACE and out.tau == (0.0, 0.0, 0.0)
+    assert rig.command.tau_u == 0.0 and rig.command.tau_r == 0.0
+    assert rig.vehicle.mode is Mode.SURFACE and rig.vehicle.state.memory is None
+    rig.advance(dt)
+    assert rig.vehicle.trips == (trip,)
+
+
+# ------------------------------------------------------------- injected law failures ----
+@dataclass(frozen=True)
+class _Sabotage:
+    """A law that, from period ``after`` on, does ``what`` (a wrapper of a real law)."""
+
+    inner: object
+    after: int
+    what: str
+
+    def init_memory(self, state, path, ref, tau0=None):
+        return (0, self.inner.init_memory(state, path, ref, tau0))
+
+    def step(self, state, path, ref, memory, dt):
+        k, mem = memory
+        out, mem = self.inner.step(state, path, ref, mem, dt)
+        if k >= self.after:
+            if self.what == "raise":
+                raise ZeroDivisionError("float division by zero")
+            if self.what == "nan-command":
+                out = replace(out, tau_r=math.nan)
+            if self.what == "nan-memory":
+                return out, (k + 1, replace(mem, tau=math.nan))
+        return out, (k + 1, mem)
+
+
+def _sabotaged_rig(what: str, after: int = 5):
+    """thesis case 1 at its 200 Hz (converging) with the law sabotaged at period ``after``."""
+    mission = parse_mission(_case1(200.0, 1.0))
+    rig = build_rig(mission, mission.vehicles[0])
+    v = rig.vehicle
+    ctrl = v.task.controllers[Mode.PATH_FOLLOWING]
+    v.set_task(replace(v.task, controllers={Mode.PATH_FOLLOWING: _Sabotage(ctrl, after, what)}))
+    return rig, mission.sim.control_dt_s
+
+
+@pytest.mark.parametrize("what, kind, reason", [
+    ("raise", TripKind.LAW_ERROR, "law raised ZeroDivisionError: float division by zero"),
+    ("nan-command", TripKind.NON_FINITE_COMMAND, "non-finite command tau_r = nan"),
+    ("nan-memory", TripKind.NON_FINITE_MEMORY, "non-finite law memory memory[1].tau = nan"),
+])
+def test_an_injected_failure_trips_into_hold_in_the_period_it_happens(what, kind, reason):
+    rig, dt = _sabotaged_rig(what)
+    sent = []
+    for k in range(20):
+        out = rig.control(k * dt, dt)
+        sent.append(rig.command)
+        rig.advance(dt)
+    v = rig.vehicle
+    [trip] = v.trips
+    assert (trip.kind, trip.reason, trip.mode, trip.safe_mode) == (
+        kind, reason, Mode.PATH_FOLLOWING, Mode.HOLD)
+    assert trip.t == pytest.approx(5 * dt)          # the period it happened in
+    assert trip.text == (f"Guard: {reason} in PATH_FOLLOWING at t={5 * dt:.3f} s; "
+                         f"safe mode HOLD")
+    assert GuardTrip.parse("Failsafe FAULT: " + trip.text) == trip
+    assert v.mode is Mode.HOLD and out.mode is Mode.HOLD and out.control is None
+    for c in sent:
+        assert all(math.isfinite(x) for x in (c.tau_u, c.tau_v, c.tau_r)), c
+    assert all(math.isfinite(x) for x in rig.world.state)
+
+
+def test_safe_mode_setting_is_validated_with_the_field_and_the_allowed_values():
+    assert parse_mission(_case1(safe_mode="surface")).failsafe.safe_mode is Mode.SURFACE
+    assert parse_mission(_case1()).failsafe.safe_mode is Mode.HOLD
+    with pytest.raises(MissionError) as ei:
+        parse_mission(_case1(safe_mode="HOVER"))
+    msg = str(ei.value)
+    assert "failsafe.safe_mode" in msg and '"HOLD", "SURFACE"' in msg and "HOVER" in msg
+    with pytest.raises(MissionError, match='did you mean "SURFACE"'):
+        parse_mission(_case1(safe_mode="SURFAC"))
+    with pytest.raises(MissionError, match=r"failsafe\.safe_mode.*wrong type"):
+        parse_mission(_case1(safe_mode=1))
+    with pytest.raises(MissionError, match=r"failsafe\.envelope_margin"):
+        parse_mission(_case1(envelope_margin=0.5))
+    with pytest.raises(MissionError, match=r"failsafe\.safemode.*safe_mode"):
+        parse_mission(_case1(safemode="HOLD"))
+    fs = parse_mission(_case1(envelope_margin=3.0)).failsafe
+    assert fs.margin(True) == 3.0 and fs.margin(False) == 3.0
+    fs = parse_mission(_case1()).failsafe
+    assert (fs.margin(True), fs.margin(False)) == (10.0, 1000.0)
+    assert math.isinf(parse_mission(_case1(envelope=False)).failsafe.margin(True))
