@@ -1,0 +1,219 @@
+"""The guard sweep (issue 10, acceptance): seeded starts x control rates x vehicles x laws.
+
+Every run is one vehicle of a generated mission on the straight line ``x = tau, y = 0``
+(``[path] type = "line"``), the dynamic plant, the thrusters on (default tables, lag
+``THRUSTER_LAG_S``), the law's default gains, driven by the in-process loop
+(:class:`vehicle_sim.rig.Rig`, no I/O). Each run is classified
+
+- ``converged``: the law's own path error ``hypot(xe, ye)`` stays <= ``CONVERGED_M`` over
+  the last ``CONVERGED_WINDOW_S`` of the run (and the vehicle never left its law);
+- ``safe``: the guard tripped (:mod:`autopilot.guard`): the vehicle is in its safe mode and
+  the trip has a reason;
+- ``unconverged``: neither (bounded, still in its law, not within the tolerance);
+- ``crash``: an exception escaped the vehicle or the world.
+
+The plant input is instrumented: before every world step the command the world gets
+(:attr:`vehicle_sim.rig.Rig.command`: thruster commands, or the force) is checked for
+non-finite numbers (``nan_at_plant``).
+
+The matrix (:data:`COMBOS`): SIRENE and INFANTE x {auv-pf, auv-pt, auv-tt} x {under,
+full, transition}, and the chapter-4 unicycle x {unicycle-pf, unicycle-pt, unicycle-tt},
+each at 10, 20, 50 and 100 Hz: 21 combinations x 4 rates = 84 cells. Starts (:func:`starts`, seeded): x in
+[0, 20] m, |y| in [2, 15] m on either side, any heading, surge in [0.1, 1] m/s.
+
+Run ``PYTHONPATH=. python bench/sweep_guards.py [--starts N] [--duration S]`` (default
+6 starts per combination and rate, 2016 runs, 40 s each); ``tests/test_sweep_guards.py``
+runs 200 runs in all (2 or 3 starts per combination and rate, :func:`plan`), 30 s each.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import random
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+from autopilot.loop import PATH_MODES
+from vehicle_sim.mission import parse_mission
+from vehicle_sim.rig import build_rig
+
+RATES_HZ = (10, 20, 50, 100)
+AUV_LAWS = ("auv-pf", "auv-pt", "auv-tt")
+ACTUATIONS = ("under", "full", "transition")
+UNICYCLE_LAWS = ("unicycle-pf", "unicycle-pt", "unicycle-tt")
+#: (model, law, actuation or None) for every vehicle and law.
+COMBOS: tuple[tuple[str, str, str | None], ...] = tuple([(m, law, act) for m in ("sirene", "infante") for law in AUV_LAWS
+                for act in ACTUATIONS] + [("unicycle-ch4", law, None) for law in UNICYCLE_LAWS])
+THRUSTER_LAG_S = 0.1
+SPEED_M_S = 1.0
+CONVERGED_M = 1.0
+CONVERGED_WINDOW_S = 2.0
+
+
+@dataclass
+class RunResult:
+    model: str
+    law: str
+    actuation: str | None
+    rate_hz: int
+    start: tuple[float, float, float, float]
+    outcome: str
+    reason: str = ""
+    nan_at_plant: int = 0
+    final_error_m: float = math.nan
+    mode: str = ""
+
+
+def starts(n: int, seed: int) -> list[tuple[float, float, float, float]]:
+    """``n`` seeded starts ``(x, y, psi, u)``."""
+    rng = random.Random(seed)
+    out = []
+    for _ in range(n):
+        y = rng.uniform(2.0, 15.0) * rng.choice((-1.0, 1.0))
+        out.append((rng.uniform(0.0, 20.0), y, rng.uniform(-math.pi, math.pi),
+                    rng.uniform(0.1, 1.0)))
+    return out
+
+
+def mission_dict(model: str, law: str, actuation: str | None, rate_hz: int,
+                 duration_s: float, xs: list[tuple[float, float, float, float]]) -> dict:
+    """A mission with one vehicle per start."""
+    dflt: dict = {"model": model, "controller": law,
+                  "reference": {"speed_m_s": SPEED_M_S, "tau_dot": SPEED_M_S, "tau0": 0.0}}
+    if actuation is not None:
+        dflt["actuation"] = actuation
+    return {
+        "mission": {"name": f"sweep-{model}-{law}-{actuation}-{rate_hz}", "duration_s": duration_s},
+        "sim": {"physics_dt_s": 0.01 if rate_hz <= 100 else 0.005, "control_rate_hz": rate_hz,
+                "log_rate_hz": 10, "plant": "dynamic"},
+        "world": {"thrusters": {"enabled": True, "time_constant_s": THRUSTER_LAG_S}},
+        "path": {"type": "line", "start_m": [0.0, 0.0], "heading_rad": 0.0, "ubar_m": 1.0},
+        "defaults": dflt,
+        "vehicle": [{"id": i + 1, "start": {"x": x, "y": y, "psi": psi, "u": u}}
+                    for i, (x, y, psi, u) in enumerate(xs)],
+    }
+
+
+def _finite_command(cmd) -> bool:
+    for name in ("thrust_n", "tau_u", "tau_v", "tau_r", "u_cmd", "r_cmd"):
+        v = getattr(cmd, name, None)
+        if v is None:
+            continue
+        vals = v if isinstance(v, (tuple, list)) else (v,)
+        if not all(math.isfinite(float(x)) for x in vals):
+            return False
+    return True
+
+
+def run_combo(model: str, law: str, actuation: str | None, rate_hz: int, duration_s: float,
+              xs: list[tuple[float, float, float, float]]) -> list[RunResult]:
+    """Every start of one combination."""
+    mission = parse_mission(mission_dict(model, law, actuation, rate_hz, duration_s, xs))
+    dt = mission.sim.control_dt_s
+    n = int(round(duration_s / dt))
+    window = int(round(CONVERGED_WINDOW_S / dt))
+    results = []
+    for spec, x0 in zip(mission.vehicles, xs):
+        res = RunResult(model, law, actuation, rate_hz, x0, "crash")
+        try:
+            rig = build_rig(mission, spec)
+            worst_tail = 0.0
+            for k in range(n):
+                out = rig.control(k * dt, dt)
+                if not _finite_command(rig.command):
+                    res.nan_at_plant += 1
+                if out.trip is not None:
+                    break
+                c = out.control
+                if k >= n - window and c is not None:
+                    e = math.hypot(c.xe, c.ye)
+                    worst_tail = max(worst_tail, e if math.isfinite(e) else math.inf)
+                    res.final_error_m = e
+                rig.advance(dt)
+            trips = rig.vehicle.trips
+            res.mode = rig.vehicle.mode.name
+            if trips:
+                res.outcome, res.reason = "safe", trips[0].reason
+                if rig.vehicle.mode in PATH_MODES or not trips[0].reason:
+                    res.outcome = "crash"
+            elif worst_tail <= CONVERGED_M:
+                res.outcome = "converged"
+            else:
+                res.outcome = "unconverged"
+        except Exception as exc:  # noqa: BLE001 - a crash is an outcome of the sweep
+            res.reason = f"{type(exc).__name__}: {exc}"
+        results.append(res)
+    return results
+
+
+def plan(total_runs: int) -> list[int]:
+    """Starts per (combination, rate), in :data:`COMBOS` x :data:`RATES_HZ` order, for
+    ``total_runs`` runs spread evenly (the first cells get one more when it does not divide)."""
+    cells = len(COMBOS) * len(RATES_HZ)
+    base, extra = divmod(total_runs, cells)
+    return [base + (1 if i < extra else 0) for i in range(cells)]
+
+
+def sweep(n_starts: int | None, duration_s: float, seed: int = 0,
+          total_runs: int | None = None) -> list[RunResult]:
+    """The whole matrix: ``n_starts`` starts for each (combination, rate), or
+    ``total_runs`` runs spread over them (:func:`plan`); starts seeded per cell."""
+    cells = len(COMBOS) * len(RATES_HZ)
+    per = plan(total_runs) if total_runs is not None else [int(n_starts)] * cells
+    out = []
+    i = 0
+    for ci, (model, law, act) in enumerate(COMBOS):
+        for rate in RATES_HZ:
+            n = per[i]
+            i += 1
+            if n:
+                xs = starts(n, seed * 100003 + ci * 1009 + rate)
+                out.extend(run_combo(model, law, act, rate, duration_s, xs))
+    return out
+
+
+def counts(results: list[RunResult]) -> str:
+    """A table of outcomes per (model, law, actuation) and rate."""
+    lines = []
+    by: dict = {}
+    for r in results:
+        by.setdefault((r.model, r.law, r.actuation or "-"), Counter())[(r.rate_hz, r.outcome)] += 1
+    head = "model         law          act         " + "  ".join(
+        f"{h:>3}Hz c/s/u/x" for h in RATES_HZ)
+    lines.append(head)
+    for (m, law, act), c in by.items():
+        cells = "  ".join(f"{c[(h, 'converged')]:>4}/{c[(h, 'safe')]}/{c[(h, 'unconverged')]}"
+                          f"/{c[(h, 'crash')]:<3}" for h in RATES_HZ)
+        lines.append(f"{m:<13} {law:<12} {act:<11} {cells}")
+    tot = Counter(r.outcome for r in results)
+    nan = sum(r.nan_at_plant for r in results)
+    lines.append(f"runs {len(results)}: converged {tot['converged']}, safe mode {tot['safe']}, "
+                 f"unconverged {tot['unconverged']}, crash {tot['crash']}; "
+                 f"non-finite commands at the plant: {nan}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--starts", type=int, default=6, help="starts per combination")
+    ap.add_argument("--duration", type=float, default=40.0, help="sim seconds per run")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--reasons", action="store_true", help="print every safe-mode reason")
+    a = ap.parse_args(argv)
+    t0 = time.process_time()
+    res = sweep(a.starts, a.duration, a.seed)
+    print(counts(res))
+    if a.reasons:
+        for r in res:
+            if r.outcome != "converged":
+                print(f"{r.model} {r.law} {r.actuation} {r.rate_hz} Hz start {r.start}: "
+                      f"{r.outcome} {r.reason}")
+    print(f"CPU {time.process_time() - t0:.1f} s")
+    bad = [r for r in res if r.outcome == "crash" or r.nan_at_plant]
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""The guard sweep (issue 10, acceptance): "a seeded sweep of at least 200 starts x control
+rates {10, 20, 50, 100} Hz x {SIRENE, INFANTE, unicycle} x every law: every run either
+converges or ends in the safe mode with a reason; no NaN reaches the plant and nothing
+crashes."
+
+What this covers (``bench/sweep_guards.py`` holds the sweep and a longer version): 200
+runs in all, spread over the 84 cells of SIRENE and INFANTE x {auv-pf, auv-pt, auv-tt} x
+{under, full, transition} and the chapter-4 unicycle x {unicycle-pf, unicycle-pt,
+unicycle-tt}, each at 10, 20, 50 and 100 Hz (the first 32 cells get 3 seeded starts, the
+others 2); straight-line path, dynamic plant, thrusters on (default tables, 0.1 s lag),
+default gains, 30 s of simulation each, the in-process loop (no I/O). A run has converged
+when ``hypot(xe, ye) <= 1 m`` over its last 2 s. The plant input (the command the world
+integrates) is checked before every world step.
+"""
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from collections import Counter
+
+import pytest
+
+from autopilot.loop import Mode
+
+_spec = importlib.util.spec_from_file_location(
+    "sweep_guards", __file__.rsplit("/tests/", 1)[0] + "/bench/sweep_guards.py")
+sweep_guards = importlib.util.module_from_spec(_spec)
+sys.modules.setdefault("sweep_guards", sweep_guards)
+_spec.loader.exec_module(sweep_guards)
+
+TOTAL_RUNS = 200
+DURATION_S = 30.0
+
+
+@pytest.fixture(scope="module")
+def results():
+    return sweep_guards.sweep(None, DURATION_S, seed=0, total_runs=TOTAL_RUNS)
+
+
+def test_the_sweep_covers_every_vehicle_law_and_rate_with_200_seeded_starts(results):
+    assert len(results) == TOTAL_RUNS
+    cells = Counter((r.model, r.law, r.actuation, r.rate_hz) for r in results)
+    assert len(cells) == 84 and set(cells.values()) == {2, 3}
+    assert {r.model for r in results} == {"sirene", "infante", "unicycle-ch4"}
+    assert {r.rate_hz for r in results} == {10, 20, 50, 100}
+    assert sweep_guards.starts(3, 7) == sweep_guards.starts(3, 7)   # seeded
+
+
+@pytest.mark.slow
+def test_every_run_converges_or_holds_with_a_reason_and_no_nan_reaches_the_plant(results):
+    print("\n" + sweep_guards.counts(results))
+    crashes = [r for r in results if r.outcome == "crash"]
+    assert not crashes, [(r.model, r.law, r.actuation, r.rate_hz, r.start, r.reason)
+                         for r in crashes[:5]]
+    assert sum(r.nan_at_plant for r in results) == 0
+    for r in results:
+        if r.outcome == "safe":
+            assert r.mode == "HOLD"
+            assert r.reason and any(r.reason.startswith(p) for p in (
+                "law raised", "non-finite command", "non-finite law memory",
+                "command out of envelope")), r
+    stuck = [r for r in results if r.outcome == "unconverged"]
+    assert not stuck, [(r.model, r.law, r.actuation, r.rate_hz, r.start, r.final_error_m)
+                       for r in stuck[:5]]
+    tot = Counter(r.outcome for r in results)
+    assert tot["converged"] + tot["safe"] == TOTAL_RUNS
+    # the converged runs are within the tolerance at the end
+    assert all(r.final_error_m <= sweep_guards.CONVERGED_M for r in results
+               if r.outcome == "converged")
+
+
+def test_a_tripped_run_ends_in_hold_and_its_plant_got_only_finite_commands():
+    """One cell in detail: INFANTE auv-pf (underactuated) at 20 Hz, whose literal law
+    asks for a yaw rate beyond 10 x INFANTE's 0.2 rad/s from this start."""
+    xs = [(19.5, -14.56, -1.858, 0.937)]
+    [r] = sweep_guards.run_combo("infante", "auv-pf", "under", 20, 5.0, xs)
+    assert r.outcome == "safe" and r.nan_at_plant == 0
+    assert r.reason.startswith("command out of envelope: |r_cmd| = ")
+    assert r.reason.endswith(" rad/s > 10 x 0.2 rad/s")
+    assert float(r.reason.split("= ")[1].split(" ")[0]) > 2.0
+    assert r.mode == Mode.HOLD.name and math.isnan(r.final_error_m)
