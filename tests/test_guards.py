@@ -12,14 +12,19 @@ from dataclasses import dataclass, replace
 
 import pytest
 
+from autopilot.failsafe import Failsafe
 from autopilot.guard import DEFAULT_MARGIN, Envelope, Guard, GuardTrip, TripKind
 from autopilot.loop import Mode
 from autopilot.models import INFANTE, SIRENE, UNICYCLE_CH4
+from comms.mavlink import CommandRequest
+from comms.mavlink_codec import mavlink
 from fleet.cli import main as fleet_main
 from fleet.report import compute_summary, merge_extra
 from fleet.sim import run_mission
 from vehicle_sim.mission import MissionError, parse_mission
+from vehicle_sim.__main__ import build_setup
 from vehicle_sim.rig import build_rig
+from vehicle_sim.sitl import Sitl, SitlSettings
 
 ROOT = __file__.rsplit("/tests/", 1)[0]
 
@@ -206,3 +211,76 @@ def test_safe_mode_setting_is_validated_with_the_field_and_the_allowed_values():
     fs = parse_mission(_case1()).failsafe
     assert (fs.margin(True), fs.margin(False)) == (10.0, 1000.0)
     assert math.isinf(parse_mission(_case1(envelope=False)).failsafe.margin(True))
+
+
+# ------------------------------------------------------------------ a coordinated fleet --
+def test_a_fleet_member_that_trips_holds_and_the_fleet_runs_on():
+    """The three-INFANTE pipeline (examples/fleet_pipeline.toml, ideal actuators) at 10 Hz
+    instead of 50: vehicle 3's law leaves the envelope at t = 11.1 s; it holds, the
+    others stay in COORDINATED, and the run writes its coordination figures."""
+    with open(f"{ROOT}/examples/fleet_pipeline.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    data["sim"]["control_rate_hz"] = 10.0
+    data["mission"]["duration_s"] = 15.0
+    mission = parse_mission(data)
+    res = run_mission(mission)
+    summary = merge_extra(compute_summary(res.telemetry, mission), res.summary_extra)
+    [ev] = summary["events"]
+    assert (ev["vehicle"], ev["mode"], ev["safe_mode"], ev["kind"]) == (
+        3, "COORDINATED", "HOLD", "out_of_envelope")
+    assert ev["t"] == pytest.approx(11.1)
+    assert ev["reason"].startswith("command out of envelope: |tau_r| = ")
+    assert ev["reason"].endswith(" N m > 1000 x 1.508e+04 N m")
+    modes = {k: v["final_mode"] for k, v in summary["vehicles"].items()}
+    assert modes == {"1": "COORDINATED", "2": "COORDINATED", "3": "HOLD"}
+    assert [v["guard_trips"] for v in summary["vehicles"].values()] == [0, 0, 1]
+    assert "coordination" in summary["fleet"]
+    tel = res.telemetry
+    assert all(math.isfinite(v) for c in ("x", "y", "tau_u", "tau_r") for v in tel[c])
+
+
+# ------------------------------------------------------------------------- the SITL -----
+def test_sitl_reports_the_trip_and_shows_the_surface_mode_in_its_heartbeat():
+    mission = parse_mission(_case1(50.0, 5.0, safe_mode="SURFACE"))
+    setup = build_setup(mission, mission.vehicle(1))
+    s = Sitl(setup, SitlSettings(sysid=1, listen="udpin:127.0.0.1:0"))
+    texts = []
+    s.endpoint.statustext = lambda sev, text: texts.append((sev, text))
+    try:
+        assert s.on_command(CommandRequest(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                           (1.0,) + (0.0,) * 6, (255, 190))).result == 0
+        for _ in range(10):
+            s.step()
+        assert s.mode is Mode.SURFACE and s.vehicle.mode is Mode.SURFACE
+        [(sev, text)] = [t for t in texts if "Guard:" in t[1]]
+        assert sev == mavlink.MAV_SEVERITY_CRITICAL
+        assert text.startswith("Failsafe FAULT: Guard: command out of envelope: |tau_r| = ")
+        assert text.endswith(" N m > 1000 x 6433 N m in PATH_FOLLOWING at t=0.040 s; "
+                             "safe mode SURFACE")
+        snap = s.snapshot()
+        assert snap.custom_mode == 7 and Failsafe.FAULT in s.flags
+        assert s.vehicle.tau == (0.0, 0.0, 0.0)
+        assert all(math.isfinite(v) for v in s.rig.world.state)
+    finally:
+        s.endpoint.close()
+
+
+@pytest.mark.slow
+def test_fleet_run_finishes_and_writes_the_trip_as_an_event(tmp_path):
+    """``fleet run``: one SITL process (case 1 at 50 Hz), 3 s at speed-up 4."""
+    pytest.importorskip("zenoh")
+    f = tmp_path / "case1_50hz.toml"
+    text = open(f"{ROOT}/examples/auv_pf_case1.toml").read()
+    f.write_text(text.replace("control_rate_hz = 200", "control_rate_hz = 50"))
+    out = tmp_path / "run"
+    code = fleet_main(["run", str(f), "--out", str(out), "--duration", "3", "--speedup", "4",
+                       "--base-port", "auto", "--no-plots", "--no-tlogs", "--quiet"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    [ev] = summary["events"]
+    assert (ev["vehicle"], ev["type"], ev["kind"], ev["mode"], ev["safe_mode"]) == (
+        1, "guard_trip", "out_of_envelope", "PATH_FOLLOWING", "HOLD")
+    assert ev["reason"].startswith("command out of envelope: |tau_r| = ")
+    assert 0.0 < ev["t"] < 3.0
+    assert summary["vehicles"]["1"]["final_mode"] == "HOLD"
+    assert "HOLD" in (out / "telemetry.csv").read_text()
