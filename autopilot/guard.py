@@ -197,12 +197,14 @@ class Envelope:
                   ) -> str | None:
         """What of the command is out of the envelope (None: inside)."""
         k = self.margin
-        if math.isinf(k):
+        if k == math.inf:
             return None
-        for name, unit, v, lim in zip(_DOF, _DOF_UNIT, tau, self.tau_max):
-            if lim > 0.0 and abs(v) > k * lim:
-                return (f"command out of envelope: |{name}| = {abs(v):.4g} {unit} > "
-                        f"{k:g} x {lim:.4g} {unit}")
+        lu, lv, lr = self.tau_max
+        if abs(tau[0]) > k * lu > 0.0 or abs(tau[1]) > k * lv > 0.0 or abs(tau[2]) > k * lr > 0.0:
+            for name, unit, v, lim in zip(_DOF, _DOF_UNIT, tau, self.tau_max):
+                if lim > 0.0 and abs(v) > k * lim:
+                    return (f"command out of envelope: |{name}| = {abs(v):.4g} {unit} > "
+                            f"{k:g} x {lim:.4g} {unit}")
         if out is not None:
             if abs(out.u_cmd) > k * self.speed_max_m_s:
                 return (f"command out of envelope: |u_cmd| = {abs(out.u_cmd):.4g} m/s > "
@@ -213,40 +215,65 @@ class Envelope:
         return None
 
 
+_isfinite = math.isfinite
+#: How :func:`finite_tree` reads each type it has seen: (kind, field names), a memo.
+_KINDS: dict[type, tuple[str, tuple[str, ...]]] = {}
+
+
+def _kind(tp: type) -> tuple[str, tuple[str, ...]]:
+    k = _KINDS.get(tp)
+    if k is None:
+        if issubclass(tp, (bool, str, bytes, Enum)) or tp is type(None):
+            k = ("leaf", ())
+        elif issubclass(tp, (float, int, np.floating, np.integer)):
+            k = ("num", ())
+        elif issubclass(tp, np.ndarray):
+            k = ("array", ())
+        elif issubclass(tp, (tuple, list)):
+            k = ("seq", ())
+        elif issubclass(tp, dict):
+            k = ("map", ())
+        elif dataclasses.is_dataclass(tp):
+            k = ("obj", tuple(f.name for f in dataclasses.fields(tp)))
+        else:
+            k = ("obj", tuple(n for c in tp.__mro__ for n in getattr(c, "__slots__", ())
+                              if not n.startswith("__")))
+        _KINDS[tp] = k
+    return k
+
+
 def finite_tree(obj: Any, where: str = "memory", depth: int = 0) -> str | None:
     """The first non-finite number in ``obj`` (floats, numpy arrays, dataclasses, tuples,
     lists, dicts and ``__slots__`` objects, 6 levels deep), as ``"where.field = value"``;
     None when every number is finite."""
-    if obj is None or isinstance(obj, (bool, str, Enum)):
+    tp = type(obj)
+    if tp is float:
+        return None if _isfinite(obj) else f"{where} = {obj!r}"
+    kind, names = _kind(tp)
+    if kind == "obj":
+        if depth >= 6:
+            return None
+        for n in names:
+            v = getattr(obj, n, None)
+            if type(v) is float:
+                if _isfinite(v):
+                    continue
+                return f"{where}.{n} = {v!r}"
+            bad = finite_tree(v, f"{where}.{n}", depth + 1)
+            if bad:
+                return bad
         return None
-    if isinstance(obj, (float, int, np.floating, np.integer)):
-        return None if math.isfinite(obj) else f"{where} = {float(obj)!r}"
-    if isinstance(obj, np.ndarray):
+    if kind == "num":
+        return None if _isfinite(obj) else f"{where} = {float(obj)!r}"
+    if kind == "array":
         if obj.dtype.kind in "fc" and not np.all(np.isfinite(obj)):
             return f"{where} = {obj!r}"
         return None
-    if depth >= 6:
+    if kind == "leaf" or depth >= 6:
         return None
-    if isinstance(obj, (tuple, list)):
-        for i, v in enumerate(obj):
-            bad = finite_tree(v, f"{where}[{i}]", depth + 1)
-            if bad:
-                return bad
-        return None
-    if isinstance(obj, dict):
-        for key, v in obj.items():
-            bad = finite_tree(v, f"{where}[{key!r}]", depth + 1)
-            if bad:
-                return bad
-        return None
-    if dataclasses.is_dataclass(obj):
-        names = [f.name for f in dataclasses.fields(obj)]
-    else:
-        names = [n for c in type(obj).__mro__ for n in getattr(c, "__slots__", ())]
-    for n in names:
-        if n.startswith("__") or not hasattr(obj, n):
-            continue
-        bad = finite_tree(getattr(obj, n), f"{where}.{n}", depth + 1)
+    items = enumerate(obj) if kind == "seq" else obj.items()
+    for key, v in items:
+        bad = finite_tree(v, f"{where}[{key!r}]", depth + 1)
         if bad:
             return bad
     return None
@@ -276,13 +303,15 @@ class Guard:
               memory: Any) -> tuple[TripKind, str] | None:
         """Whether a period's law output (``out``, its force ``tau`` and the law's new
         ``memory``) trips the guard: ``(kind, reason)``, or None."""
-        for name, v in zip(_DOF, tau):
-            if not math.isfinite(v):
-                return TripKind.NON_FINITE_COMMAND, f"non-finite command {name} = {v!r}"
-        if out is not None:
+        fin = _isfinite
+        if not (fin(tau[0]) and fin(tau[1]) and fin(tau[2])):
+            for name, v in zip(_DOF, tau):
+                if not fin(v):
+                    return TripKind.NON_FINITE_COMMAND, f"non-finite command {name} = {v!r}"
+        if out is not None and not (fin(out.u_cmd) and fin(out.r_cmd)):
             for name in ("u_cmd", "r_cmd"):
                 v = getattr(out, name)
-                if not math.isfinite(v):
+                if not fin(v):
                     return TripKind.NON_FINITE_COMMAND, f"non-finite command {name} = {v!r}"
         bad = finite_tree(memory)
         if bad:
