@@ -653,4 +653,6 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
            else "")
         + f"; worst final |e| {_cell(f.get('max_final_position_error_m'), '.3f')} m"
         + f"; mission '{m.get('name', '?')}', {m.get('duration_s', 0):g} s, seed {m.get('seed', 0)}")
+    for ev in summary.get("events", ()):
+        lines.append(f"vehicle {ev.get('vehicle')}: {ev.get('text', ev.get('reason'))}")
     return "\n".join(lines)

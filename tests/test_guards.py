@@ -76,7 +76,8 @@ def test_the_guard_names_what_it_found():
 
 
 # ---------------------------------------------------------------- fleet sim, case 1 -----
-def test_case1_at_50hz_holds_with_the_reason_and_fleet_sim_writes_its_outputs(tmp_path):
+def test_case1_at_50hz_holds_with_the_reason_and_fleet_sim_writes_its_outputs(tmp_path,
+                                                                             capsys):
     """The issue's reproduction: before the guard, ``fleet sim`` stopped with
     ``ValueError: command.tau_r: expected a finite number`` and wrote nothing."""
     mission = parse_mission(_case1(50.0, 5.0))
@@ -102,7 +103,9 @@ def test_case1_at_50hz_holds_with_the_reason_and_fleet_sim_writes_its_outputs(tm
     f.write_text(text.replace("control_rate_hz = 200", "control_rate_hz = 50")
                  .replace("duration_s = 130.0", "duration_s = 3.0"))
     out = tmp_path / "out"
-    assert fleet_main(["sim", str(f), "--out", str(out), "--no-plots", "--quiet"]) == 0
+    assert fleet_main(["sim", str(f), "--out", str(out), "--no-plots"]) == 0
+    assert ("vehicle 1: Guard: command out of envelope: |tau_r| = 1.405e+07 N m > 1000 x "
+            "6433 N m in PATH_FOLLOWING at t=0.040 s; safe mode HOLD") in capsys.readouterr().out
     disk = json.loads((out / "summary.json").read_text())
     assert [e["kind"] for e in disk["events"]] == ["out_of_envelope"]
     assert "HOLD" in (out / "telemetry.csv").read_text()
