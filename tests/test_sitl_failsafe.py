@@ -152,8 +152,9 @@ def test_thruster_saturation_is_reported_after_its_time_and_cleared(gcs):
     _follow(gcs)
     gcs.param_set("FS_SAT_TIME", 1.0)
     n = len(gcs.statustexts)
-    # a yaw-rate gain so stiff that the 50 Hz loop bangs the wheels between their limits
-    assert gcs.param_set("PF_K4", 1000.0).param_value == 1000.0
+    # a yaw-rate gain so stiff that the wheels stay at their limits (40: its demand stays
+    # within the guard's envelope, 10 x the wheels' 18 N m; 1000 asked 1028 N m and tripped it)
+    assert gcs.param_set("PF_K4", 40.0).param_value == 40.0
     txt = gcs.wait_statustext("Failsafe THRUST_SATURATION", timeout=10, since=n)
     held = float(re.search(r"at limit for ([0-9.]+) s", txt).group(1))
     assert 1.0 <= held <= 1.0 + DT + 1e-6
