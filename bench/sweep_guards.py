@@ -22,8 +22,13 @@ each at 10, 20, 50 and 100 Hz: 21 combinations x 4 rates = 84 cells. Starts (:fu
 [0, 20] m, |y| in [2, 15] m on either side, any heading, surge in [0.1, 1] m/s.
 
 Run ``PYTHONPATH=. python bench/sweep_guards.py [--starts N] [--duration S]`` (default
-6 starts per combination and rate, 2016 runs, 40 s each); ``tests/test_sweep_guards.py``
+6 starts per combination and rate, 504 runs, 40 s each); ``tests/test_sweep_guards.py``
 runs 200 runs in all (2 or 3 starts per combination and rate, :func:`plan`), 30 s each.
+
+Measured with the laws as they were when the guard went in (default run, 22.5 s CPU):
+504 runs, 74 converged (all 72 unicycle runs, 2 SIRENE auv-pf transition runs, at 10 and 100 Hz),
+430 in HOLD with a reason (all out of the envelope), 0 unconverged, 0 crash, 0
+non-finite commands at the plant.
 """
 from __future__ import annotations
 
