@@ -26,7 +26,11 @@ memory, or a command out of the vehicle's envelope puts the vehicle in its safe 
 (``guard.safe_mode``, HOLD or SURFACE) through :func:`autopilot.loop.set_mode`, the
 period's command is the safe mode's, and the :class:`autopilot.guard.GuardTrip` is in the
 period's output (``StepOutput.trip``) and in :attr:`Vehicle.trips`. The tripped law's
-memory is dropped (it never reaches the plant nor the next period); leaving COORDINATED
+memory is dropped (it never reaches the plant nor the next period); a non-finite force
+in the other modes (HOLD on the measurement of a failed plant) is replaced by zero thrust,
+and the safe mode's force is kept within the vehicle's force limits (the envelope's
+``tau_max``).
+Leaving COORDINATED
 this way keeps the last coordination state readable (:attr:`Vehicle.coord`, frozen) for
 the fleet's logs, until a mode is selected.
 
@@ -109,7 +113,7 @@ class Vehicle:
     """
 
     __slots__ = ("id", "_task", "_state", "_coord", "table", "kinematic", "_out", "guard",
-                 "_trips")
+                 "_trips", "_safe")
 
     def __init__(self, vehicle_id: int, task: Task, *, table: ThrusterTable | None = None,
                  kinematic: bool = False, mode: Mode = Mode.IDLE,
@@ -126,6 +130,7 @@ class Vehicle:
         self._out = StepOutput(mode, _ZERO)
         self.guard = guard if guard is not None else Guard()
         self._trips: list[GuardTrip] = []
+        self._safe = False   # in the safe mode a trip entered (until a mode is selected)
 
     # ----------------------------------------------------------------- reading --------
     @property
@@ -187,11 +192,13 @@ class Vehicle:
         reason when the task cannot run it."""
         self._state = set_mode(self._task, self._state, mode, meas, t)
         self._coord = None
+        self._safe = False
 
     def abort(self) -> None:
         """ABORT at once (thrust off), whatever the task: the fault reaction."""
         self._state = LoopState(mode=Mode.ABORT)
         self._coord = None
+        self._safe = False
 
     # ------------------------------------------------------------------ the step ------
     def _coord_state(self, meas: VehicleState, t_fleet: float, dt: float) -> CoordState:
@@ -248,6 +255,10 @@ class Vehicle:
         trip = None
         if bad is None:
             self._state = new_state
+            if not (math.isfinite(tau[0]) and math.isfinite(tau[1]) and math.isfinite(tau[2])):
+                tau = _ZERO  # HOLD on a non-finite measurement (a failed plant): thrust off
+            elif self._safe:
+                tau = self._within_limits(tau)
         else:
             trip, tau = self._trip(bad, mode, meas, t, dt)
             mode, out, ref, cout = trip.safe_mode, None, None, None
@@ -273,7 +284,19 @@ class Vehicle:
             tau = _ZERO
         if not all(math.isfinite(v) for v in tau):
             tau = _ZERO
-        return trip, tau
+        self._safe = True
+        return trip, self._within_limits(tau)
+
+    def _within_limits(self, tau: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The safe mode's force clipped to the vehicle's force limits (the envelope's
+        ``tau_max``, margin 1): HOLD's damping compensation on a spinning vehicle would
+        otherwise ask what no thruster gives (with ideal actuators, a force the plant's
+        integration may not survive)."""
+        env = self.guard.envelope
+        if env is None:
+            return tau
+        return tuple(max(-lim, min(lim, v)) if lim > 0.0 else v
+                     for v, lim in zip(tau, env.tau_max))
 
     def step(self, meas: VehicleState, t: float, dt: float,
              heard: Iterable[tuple[Any, float]] = (), t_fleet: float | None = None

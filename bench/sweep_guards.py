@@ -21,6 +21,11 @@ full, transition}, and the chapter-4 unicycle x {unicycle-pf, unicycle-pt, unicy
 each at 10, 20, 50 and 100 Hz: 21 combinations x 4 rates = 84 cells. Starts (:func:`starts`, seeded): x in
 [0, 20] m, |y| in [2, 15] m on either side, any heading, surge in [0.1, 1] m/s.
 
+``--coordinated`` adds every coordinated example of :data:`FLEET_EXAMPLES` (each
+coordination law the examples use) at the four rates, starts moved by a seeded offset,
+the plant input checked the same way (per vehicle: in COORDINATED at the end, in the safe
+mode with a reason, or a crash; no convergence claim at these horizons).
+
 Run ``PYTHONPATH=. python bench/sweep_guards.py [--starts N] [--duration S]`` (default
 6 starts per combination and rate, 504 runs, 40 s each); ``tests/test_sweep_guards.py``
 runs 200 runs in all (2 or 3 starts per combination and rate, :func:`plan`), 30 s each.
@@ -40,7 +45,11 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 
-from autopilot.loop import PATH_MODES
+import tomllib
+from pathlib import Path
+
+from autopilot.loop import PATH_MODES, Mode
+from fleet.coordinated import InProcessLink
 from vehicle_sim.mission import parse_mission
 from vehicle_sim.rig import build_rig
 
@@ -52,6 +61,7 @@ UNICYCLE_LAWS = ("unicycle-pf", "unicycle-pt", "unicycle-tt")
 COMBOS: tuple[tuple[str, str, str | None], ...] = tuple([(m, law, act) for m in ("sirene", "infante") for law in AUV_LAWS
                 for act in ACTUATIONS] + [("unicycle-ch4", law, None) for law in UNICYCLE_LAWS])
 THRUSTER_LAG_S = 0.1
+DEBUG = False
 SPEED_M_S = 1.0
 CONVERGED_M = 1.0
 CONVERGED_WINDOW_S = 2.0
@@ -200,16 +210,97 @@ def counts(results: list[RunResult]) -> str:
     return "\n".join(lines)
 
 
+#: The coordinated examples of ``--coordinated`` (every coordination law of the examples).
+FLEET_EXAMPLES = ("fleet_pipeline", "ch6_pipeline_decentralized", "ch6_pipeline_leader_follower",
+                  "ch6_auv_pt_decentralized", "ch6_circles_decentralized_pf",
+                  "ch6_triangle_3_unicycles", "ch6_circle_10_unicycles")
+
+
+def run_fleet_cell(example: str, rate_hz: int, duration_s: float, seed: int
+                   ) -> list[RunResult]:
+    """One coordinated example at ``rate_hz`` with its vehicles' starts moved by a seeded
+    offset of up to 3 m and 0.5 rad; one result per vehicle: ``safe`` (tripped, with its
+    reason), ``running`` (still in COORDINATED at the end; no convergence claim),
+    ``crash``."""
+    root = Path(__file__).resolve().parent.parent / "examples"
+    with open(root / f"{example}.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    rng = random.Random(seed)
+    data["mission"]["duration_s"] = duration_s
+    sim = data.setdefault("sim", {})
+    sim["control_rate_hz"] = float(rate_hz)
+    dt_phys = sim.get("physics_dt_s", 0.01)
+    if (1.0 / rate_hz) / dt_phys < 1.0 - 1e-9 or abs(round((1.0 / rate_hz) / dt_phys)
+                                                      - (1.0 / rate_hz) / dt_phys) > 1e-9:
+        sim["physics_dt_s"] = min(0.01, 1.0 / rate_hz)
+    sim["log_rate_hz"] = float(rate_hz)
+    for v in data["vehicle"]:
+        st = v.setdefault("start", {})
+        st["x"] = st.get("x", 0.0) + rng.uniform(-3.0, 3.0)
+        st["y"] = st.get("y", 0.0) + rng.uniform(-3.0, 3.0)
+        st["psi"] = st.get("psi", 0.0) + rng.uniform(-0.5, 0.5)
+    out: list[RunResult] = []
+    try:
+        mission = parse_mission(data)
+        rigs = [build_rig(mission, spec) for spec in mission.vehicles]
+        link = InProcessLink(mission.coordination, mission.seed, rigs)
+        dt = mission.sim.control_dt_s
+        n = int(round(duration_s / dt))
+        nan = {r.vehicle.id: 0 for r in rigs}
+        for k in range(n):
+            t = k * dt
+            link.send(t, dt)
+            heard = link.deliver(t)
+            for rig in rigs:
+                rig.control(t, dt, heard.get(rig.vehicle.id, ()))
+                if not _finite_command(rig.command):
+                    nan[rig.vehicle.id] += 1
+            for rig in rigs:
+                rig.advance_or_recover(dt)
+        for rig in rigs:
+            v = rig.vehicle
+            res = RunResult(example, str(mission.coordination.law.value), None, rate_hz,
+                            (rig.meas.x, rig.meas.y, rig.meas.psi, rig.meas.u), "running",
+                            nan_at_plant=nan[v.id], mode=v.mode.name)
+            if v.trips:
+                res.outcome, res.reason = "safe", v.trips[0].reason
+            elif rig.faults:
+                res.outcome, res.reason = "plant_fault", rig.faults[0][2]
+            elif v.mode is not Mode.COORDINATED:
+                res.outcome = "crash"
+            out.append(res)
+    except Exception as exc:  # noqa: BLE001 - a crash is an outcome of the sweep
+        if DEBUG:
+            raise
+        out.append(RunResult(example, "?", None, rate_hz, (0, 0, 0, 0), "crash",
+                             reason=f"{type(exc).__name__}: {exc}"))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--starts", type=int, default=6, help="starts per combination")
     ap.add_argument("--duration", type=float, default=40.0, help="sim seconds per run")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reasons", action="store_true", help="print every safe-mode reason")
+    ap.add_argument("--coordinated", action="store_true",
+                    help="also the coordinated examples at every rate (FLEET_EXAMPLES)")
     a = ap.parse_args(argv)
     t0 = time.process_time()
     res = sweep(a.starts, a.duration, a.seed)
     print(counts(res))
+    if a.coordinated:
+        fleet = []
+        for i, ex in enumerate(FLEET_EXAMPLES):
+            for rate in RATES_HZ:
+                cell = run_fleet_cell(ex, rate, a.duration, a.seed * 7919 + i * 101 + rate)
+                c = Counter(r.outcome for r in cell)
+                nan = sum(r.nan_at_plant for r in cell)
+                print(f"{ex:<30} {rate:>3} Hz: {len(cell)} vehicles, running {c['running']}, "
+                      f"safe mode {c['safe']}, plant fault {c['plant_fault']}, crash "
+                      f"{c['crash']}, NaN at the plant {nan}")
+                fleet.extend(cell)
+        res = res + fleet
     if a.reasons:
         for r in res:
             if r.outcome != "converged":

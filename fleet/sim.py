@@ -24,7 +24,10 @@ Guards: a vehicle whose law trips its command guard (:mod:`autopilot.guard`: a r
 law, a non-finite command or memory, a command out of the envelope) goes on in its safe
 mode (``[failsafe] safe_mode``), which the ``mode`` column shows; the run goes to its end
 and every trip is an event of ``summary.json`` (``guard_events`` of the runner's figures,
-the report's ``events``) and a figure of the vehicle (``guard_trips``).
+the report's ``events``) and a figure of the vehicle (``guard_trips``). A world that fails
+(its integration raises or goes non-finite) aborts its vehicle and is put back at rest at
+the last pose (:meth:`vehicle_sim.rig.Rig.advance_or_recover`, as the SITL's FAULT does),
+also an event (``plant_fault``).
 """
 from __future__ import annotations
 
@@ -156,7 +159,7 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
         if k == n_steps:
             break
         for rig in rigs:
-            rig.advance(dt)
+            rig.advance_or_recover(dt)
     wall = time.perf_counter() - wall0
     telemetry = rows_to_columns(rows)
     extra = run_figures(n_steps, wall, mission.duration_s)
@@ -219,12 +222,19 @@ def rows_to_columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
 
 
 def guard_figures(rigs: list[Rig]) -> dict[str, Any]:
-    """The vehicles' guard trips: ``guard_events`` (time order) and, per vehicle,
-    ``guard_trips`` (how many)."""
+    """The vehicles' guard trips and plant faults: ``guard_events`` (time order) and, per
+    vehicle, ``guard_trips`` and ``plant_faults`` (how many)."""
     events = [guard_event(r.vehicle.id, tr) for r in rigs for tr in r.vehicle.trips]
+    for r in rigs:
+        for t, mode, why in r.faults:
+            events.append({"vehicle": r.vehicle.id, "t": t, "type": "plant_fault",
+                           "kind": "plant_fault", "mode": mode.name, "safe_mode": "ABORT",
+                           "reason": why,
+                           "text": f"Plant fault: {why} in {mode.name} at t={t:.3f} s; ABORT"})
     events.sort(key=lambda e: (e["t"], e["vehicle"]))
     return {"guard_events": events,
-            "vehicles": {r.vehicle.id: {"guard_trips": len(r.vehicle.trips)} for r in rigs}}
+            "vehicles": {r.vehicle.id: {"guard_trips": len(r.vehicle.trips),
+                                        "plant_faults": len(r.faults)} for r in rigs}}
 
 
 def run_figures(n_steps: int, wall_s: float, duration_s: float) -> dict[str, Any]:

@@ -10,6 +10,7 @@ import math
 import tomllib
 from dataclasses import dataclass, replace
 
+import numpy as np
 import pytest
 
 from autopilot.failsafe import Failsafe
@@ -20,11 +21,12 @@ from comms.mavlink import CommandRequest
 from comms.mavlink_codec import mavlink
 from fleet.cli import main as fleet_main
 from fleet.report import compute_summary, merge_extra
-from fleet.sim import run_mission
+from fleet.sim import guard_figures, run_mission
 from vehicle_sim.mission import MissionError, parse_mission
 from vehicle_sim.__main__ import build_setup
 from vehicle_sim.rig import build_rig
 from vehicle_sim.sitl import Sitl, SitlSettings
+from vehicle_sim.world import ForceCommand
 
 ROOT = __file__.rsplit("/tests/", 1)[0]
 
@@ -287,3 +289,30 @@ def test_fleet_run_finishes_and_writes_the_trip_as_an_event(tmp_path):
     assert 0.0 < ev["t"] < 3.0
     assert summary["vehicles"]["1"]["final_mode"] == "HOLD"
     assert "HOLD" in (out / "telemetry.csv").read_text()
+
+
+def test_a_failing_world_aborts_its_vehicle_and_is_put_back_at_rest():
+    """What the guard cannot see: a plant whose integration fails under a finite force
+    (here 1e300 N m on SIRENE). ``fleet sim`` goes on (:meth:`Rig.advance_or_recover`)."""
+    mission = parse_mission(_case1(50.0, 1.0))
+    rig = build_rig(mission, mission.vehicles[0])
+    dt = mission.sim.control_dt_s
+    rig.control(0.0, dt)
+    pose = (rig.meas.x, rig.meas.y, rig.meas.psi)
+    rig.command = ForceCommand(0.0, 0.0, 1e300)
+    with np.errstate(all="ignore"):
+        why = rig.advance_or_recover(dt)
+    assert why is not None and why.startswith(("non-finite plant state", "plant step failed"))
+    assert rig.faults == [(pytest.approx(dt), Mode.PATH_FOLLOWING, why)]
+    assert rig.vehicle.mode is Mode.ABORT
+    assert tuple(rig.world.state[:3]) == pytest.approx(pose)
+    assert tuple(rig.world.state[3:6]) == (0.0, 0.0, 0.0)
+    assert rig.world.t_s == pytest.approx(dt)
+    out = rig.control(dt, dt)
+    assert out.mode is Mode.ABORT and out.tau == (0.0, 0.0, 0.0)
+    assert rig.advance_or_recover(dt) is None
+    summary = guard_figures([rig])
+    [ev] = summary["guard_events"]
+    assert (ev["type"], ev["mode"], ev["safe_mode"], ev["reason"]) == (
+        "plant_fault", "PATH_FOLLOWING", "ABORT", why)
+    assert summary["vehicles"][1] == {"guard_trips": 0, "plant_faults": 1}

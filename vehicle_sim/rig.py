@@ -59,15 +59,20 @@ class Rig:
     meas : VehicleState
         The measurement the last period ran on.
     command : the world's command for the current period (:func:`plant_command`)
+
+    faults : list of (float, Mode, str)
+        The world's failures :meth:`advance_or_recover` recovered from: (time s, the
+        vehicle's mode then, reason).
     """
 
-    __slots__ = ("vehicle", "world", "meas", "command")
+    __slots__ = ("vehicle", "world", "meas", "command", "faults")
 
     def __init__(self, vehicle: Vehicle, world: SimVehicle) -> None:
         self.vehicle = vehicle
         self.world = world
         self.meas: VehicleState = world.measure()
         self.command: Any = plant_command(vehicle.output, vehicle.kinematic)
+        self.faults: list[tuple[float, Mode, str]] = []
 
     def latch(self, meas: VehicleState, out: StepOutput) -> StepOutput:
         """Hold a period's output as the world's command (zero-order hold)."""
@@ -96,6 +101,25 @@ class Rig:
     def advance(self, dt: float) -> None:
         """Integrate the world over one control period holding the command."""
         self.world.step(self.command, dt)
+
+    def advance_or_recover(self, dt: float) -> str | None:
+        """:meth:`advance`; when the world fails (its integration raises or its state is
+        not finite, e.g. a stiff plant under a huge but finite force), the vehicle aborts
+        (thrust off, as the SITL's FAULT does) and the world is put back at rest at the last
+        measured pose. Returns the reason (None: no failure); kept in :attr:`faults`."""
+        t0 = self.world.t_s
+        try:
+            self.world.step(self.command, dt)
+            if all(math.isfinite(v) for v in self.world.state):
+                return None
+            why = "non-finite plant state"
+        except Exception as exc:  # noqa: BLE001 - any failure of the world is a fault
+            why = f"plant step failed ({type(exc).__name__}: {exc})"
+        self.faults.append((t0 + dt, self.vehicle.mode, why))
+        m = self.meas
+        self.vehicle.abort()
+        self.world.reset(VehicleState(m.x, m.y, m.psi, 0.0, 0.0, 0.0), t0_s=t0 + dt)
+        return why
 
 
 def onboard_coordination(mission: Mission, spec: VehicleSpec, controller: Any
