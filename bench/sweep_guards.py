@@ -79,6 +79,7 @@ class RunResult:
     nan_at_plant: int = 0
     final_error_m: float = math.nan
     mode: str = ""
+    plant_faults: int = 0
 
 
 def starts(n: int, seed: int) -> list[tuple[float, float, float, float]]:
@@ -261,7 +262,8 @@ def run_fleet_cell(example: str, rate_hz: int, duration_s: float, seed: int
             v = rig.vehicle
             res = RunResult(example, str(mission.coordination.law.value), None, rate_hz,
                             (rig.meas.x, rig.meas.y, rig.meas.psi, rig.meas.u), "running",
-                            nan_at_plant=nan[v.id], mode=v.mode.name)
+                            nan_at_plant=nan[v.id], mode=v.mode.name,
+                            plant_faults=len(rig.faults))
             if v.trips:
                 res.outcome, res.reason = "safe", v.trips[0].reason
             elif rig.faults:
@@ -296,9 +298,10 @@ def main(argv: list[str] | None = None) -> int:
                 cell = run_fleet_cell(ex, rate, a.duration, a.seed * 7919 + i * 101 + rate)
                 c = Counter(r.outcome for r in cell)
                 nan = sum(r.nan_at_plant for r in cell)
+                pf = sum(1 for r in cell if r.plant_faults)
                 print(f"{ex:<30} {rate:>3} Hz: {len(cell)} vehicles, running {c['running']}, "
-                      f"safe mode {c['safe']}, plant fault {c['plant_fault']}, crash "
-                      f"{c['crash']}, NaN at the plant {nan}")
+                      f"safe mode {c['safe']}, plant fault {c['plant_fault']} (any: {pf}), "
+                      f"crash {c['crash']}, NaN at the plant {nan}")
                 fleet.extend(cell)
         res = res + fleet
     if a.reasons:
