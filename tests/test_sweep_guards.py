@@ -38,6 +38,7 @@ def results():
     return sweep_guards.sweep(None, DURATION_S, seed=0, total_runs=TOTAL_RUNS)
 
 
+@pytest.mark.slow
 def test_the_sweep_covers_every_vehicle_law_and_rate_with_200_seeded_starts(results):
     assert len(results) == TOTAL_RUNS
     cells = Counter((r.model, r.law, r.actuation, r.rate_hz) for r in results)
