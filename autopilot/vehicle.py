@@ -20,6 +20,20 @@ moved on. Nothing else writes that memory: the mode changes through :meth:`set_m
 (:mod:`fleet.sim`), the SITL process (:mod:`vehicle_sim.sitl`) and the coordinated SITL
 all drive this same object. The vehicle never reads a clock, opens a socket or prints.
 
+Guards (:mod:`autopilot.guard`): in a path mode, the law's output and new memory are
+checked before they are kept or allocated; a law that raises, a non-finite command or
+memory, or a command out of the vehicle's envelope puts the vehicle in its safe mode
+(``guard.safe_mode``, HOLD or SURFACE) through :func:`autopilot.loop.set_mode`, the
+period's command is the safe mode's, and the :class:`autopilot.guard.GuardTrip` is in the
+period's output (``StepOutput.trip``) and in :attr:`Vehicle.trips`. The tripped law's
+memory is dropped (it never reaches the plant nor the next period); a non-finite force
+in the other modes (HOLD on the measurement of a failed plant) is replaced by zero thrust,
+and the safe mode's force is kept within the vehicle's force limits (the envelope's
+``tau_max``).
+Leaving COORDINATED
+this way keeps the last coordination state readable (:attr:`Vehicle.coord`, frozen) for
+the fleet's logs, until a mode is selected.
+
 Modes are those of :mod:`autopilot.loop`; COORDINATED runs :mod:`autopilot.coordinated`
 (the coordination law feeding the vehicle's own PF/PT law on its formation path) and takes
 its time from the fleet's clock, ``t_fleet`` (the other modes run on the vehicle's own
@@ -37,11 +51,12 @@ from . import coordinated as _coord
 from .allocation import Allocation, ThrusterTable, allocate
 from .coordinated import CoordState, Outgoing
 from .coordination import CoordOutput
-from .loop import LoopState, Mode, Task, loop_step, set_mode
-from .thrust_lag import ThrustLag, compensate
 from .current import CurrentEstimate, CurrentObserverGains, observe
 from .disturbance import DisturbanceEstimate, DisturbanceObserverGains, applied
 from .disturbance import observe as observe_disturbance
+from .guard import Guard, GuardTrip, TripKind
+from .loop import PATH_MODES, LoopState, Mode, Task, loop_step, set_mode
+from .thrust_lag import ThrustLag, compensate
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["Vehicle", "StepOutput"]
@@ -69,6 +84,8 @@ class StepOutput:
         The coordination law's output (COORDINATED).
     record : Outgoing or None
         The coordination record to send this period (:meth:`Vehicle.step` only).
+    trip : GuardTrip or None
+        The guard's trip this period (``mode`` is then the safe mode that ran).
     """
 
     mode: Mode
@@ -78,6 +95,7 @@ class StepOutput:
     reference: Reference | None = None
     coord: CoordOutput | None = None
     record: Outgoing | None = None
+    trip: GuardTrip | None = None
 
 
 class Vehicle:
@@ -105,17 +123,20 @@ class Vehicle:
     disturbance_observer : DisturbanceObserverGains, optional
         Estimate the surge force and yaw moment the design model misses and subtract
         them from the laws' demand (:mod:`autopilot.disturbance`; AUVs). None: no.
+    guard : Guard, optional
+        The command guard (default: safe mode HOLD, finiteness checks, no envelope).
     """
 
     __slots__ = ("id", "_task", "_state", "_coord", "table", "kinematic", "_out",
                  "thrust_lag", "_thrust_est", "current_observer", "_current",
-                 "disturbance_observer", "_dist")
+                 "disturbance_observer", "_dist", "guard", "_trips", "_safe")
 
     def __init__(self, vehicle_id: int, task: Task, *, table: ThrusterTable | None = None,
                  kinematic: bool = False, mode: Mode = Mode.IDLE,
                  thrust_lag: ThrustLag | None = None,
                  current_observer: CurrentObserverGains | None = None,
-                 disturbance_observer: DisturbanceObserverGains | None = None) -> None:
+                 disturbance_observer: DisturbanceObserverGains | None = None,
+                 guard: Guard | None = None) -> None:
         if isinstance(vehicle_id, bool) or not isinstance(vehicle_id, int) \
                 or not 1 <= vehicle_id <= 250:
             raise ValueError(f"vehicle_id: expected an integer in 1..250, got {vehicle_id!r}")
@@ -132,6 +153,9 @@ class Vehicle:
         self._current: CurrentEstimate | None = None
         self.disturbance_observer = disturbance_observer   # disturbance.py
         self._dist: DisturbanceEstimate | None = None
+        self.guard = guard if guard is not None else Guard()
+        self._trips: list[GuardTrip] = []
+        self._safe = False   # in the safe mode a trip entered (until a mode is selected)
 
     # ----------------------------------------------------------------- reading --------
     @property
@@ -171,6 +195,11 @@ class Vehicle:
         return self._out.allocation
 
     @property
+    def trips(self) -> tuple[GuardTrip, ...]:
+        """Every trip of the guard so far, in order."""
+        return tuple(self._trips)
+
+    @property
     def active_path(self) -> Any:
         """The path the current law runs on: the formation path in COORDINATED, else the
         task's path."""
@@ -188,11 +217,13 @@ class Vehicle:
         reason when the task cannot run it."""
         self._state = set_mode(self._task, self._state, mode, meas, t)
         self._coord = None
+        self._safe = False
 
     def abort(self) -> None:
         """ABORT at once (thrust off), whatever the task: the fault reaction."""
         self._state = LoopState(mode=Mode.ABORT)
         self._coord = None
+        self._safe = False
 
     # ------------------------------------------------------------------ the step ------
     def _coord_state(self, meas: VehicleState, t_fleet: float, dt: float) -> CoordState:
@@ -230,18 +261,36 @@ class Vehicle:
         state = self._state
         mode = state.mode
         task = self._task
-        if mode is Mode.COORDINATED:
-            tf = t if t_fleet is None else t_fleet
-            st = self._coord_state(meas, tf, dt)
-            _coord.admit(st, heard)
-            out, cout = _coord.control(task.coordination, st, self.id,
-                                       task.controllers[Mode.COORDINATED], meas, tf, dt)
-            # the law's memory stays in the coordination state (``coord.memory``)
-            tau = (out.tau_u, out.tau_v, out.tau_r)
-            ref = cout.ref
+        bad: tuple[TripKind, str] | None = None
+        try:
+            if mode is Mode.COORDINATED:
+                tf = t if t_fleet is None else t_fleet
+                st = self._coord_state(meas, tf, dt)
+                _coord.admit(st, heard)
+                out, cout = _coord.control(task.coordination, st, self.id,
+                                           task.controllers[Mode.COORDINATED], meas, tf, dt)
+                # the law's memory stays in the coordination state (``coord.memory``)
+                tau = (out.tau_u, out.tau_v, out.tau_r)
+                ref = cout.ref
+                new_state, memory = self._state, (st.memory, st.cmem, st.tau_t, st.aux)
+            else:
+                lo, new_state = loop_step(task, meas, t, state, dt)
+                out, tau, ref, cout = lo.control, lo.tau, lo.reference, None
+                memory = new_state.memory
+            if mode in PATH_MODES:
+                bad = self.guard.check(out, tau, memory)
+        except Exception as exc:  # the guard's LAW_ERROR: any failure of the law
+            bad = TripKind.LAW_ERROR, f"law raised {type(exc).__name__}: {exc}"
+        trip = None
+        if bad is None:
+            self._state = new_state
+            if not (math.isfinite(tau[0]) and math.isfinite(tau[1]) and math.isfinite(tau[2])):
+                tau = _ZERO  # HOLD on a non-finite measurement (a failed plant): thrust off
+            elif self._safe:
+                tau = self._within_limits(tau)
         else:
-            lo, self._state = loop_step(task, meas, t, state, dt)
-            out, tau, ref, cout = lo.control, lo.tau, lo.reference, None
+            trip, tau = self._trip(bad, mode, meas, t, dt)
+            mode, out, ref, cout = trip.safe_mode, None, None, None
         dob = self.disturbance_observer
         if dob is not None and not self.kinematic:   # cancel what the model misses
             de = self._dist = observe_disturbance(dob, task.model, self._dist, meas.u,
@@ -257,9 +306,38 @@ class Vehicle:
         if dob is not None and not self.kinematic:
             ach = allocation.tau_achieved if allocation is not None else tau
             self._dist = applied(self._dist, ach[0], ach[2])
-        res = StepOutput(mode, tau, out, allocation, ref, cout)
+        res = StepOutput(mode, tau, out, allocation, ref, cout, trip=trip)
         self._out = res
         return res
+
+    def _trip(self, bad: tuple[TripKind, str], mode: Mode, meas: VehicleState, t: float,
+              dt: float) -> tuple[GuardTrip, tuple[float, float, float]]:
+        """Enter the safe mode after a trip; the trip and the safe mode's force now."""
+        safe = self.guard.safe_mode
+        # the tripped law's memory is dropped; the coordination state stays readable
+        self._state = set_mode(self._task, self._state, safe, meas, t)
+        trip = GuardTrip(t, mode, safe, bad[0], bad[1])
+        self._trips.append(trip)
+        try:
+            lo, self._state = loop_step(self._task, meas, t, self._state, dt)
+            tau = lo.tau
+        except Exception:  # pragma: no cover - HOLD on a broken model: thrust off
+            tau = _ZERO
+        if not all(math.isfinite(v) for v in tau):
+            tau = _ZERO
+        self._safe = True
+        return trip, self._within_limits(tau)
+
+    def _within_limits(self, tau: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The safe mode's force clipped to the vehicle's force limits (the envelope's
+        ``tau_max``, margin 1): HOLD's damping compensation on a spinning vehicle would
+        otherwise ask what no thruster gives (with ideal actuators, a force the plant's
+        integration may not survive)."""
+        env = self.guard.envelope
+        if env is None:
+            return tau
+        return tuple(max(-lim, min(lim, v)) if lim > 0.0 else v
+                     for v, lim in zip(tau, env.tau_max))
 
     def step(self, meas: VehicleState, t: float, dt: float,
              heard: Iterable[tuple[Any, float]] = (), t_fleet: float | None = None

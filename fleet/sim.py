@@ -19,6 +19,15 @@ columns of :data:`fleet.report.TELEMETRY_COLUMNS`, plus ``u_cmd``, ``r_cmd``,
 previous physics step, after thruster lag and fade), ``tau_*_alloc`` (what allocation
 asked of the thrusters), ``saturated``
 (1 when allocation cut a demand) and ``thrust_<name>`` columns with thrusters.
+
+Guards: a vehicle whose law trips its command guard (:mod:`autopilot.guard`: a raising
+law, a non-finite command or memory, a command out of the envelope) goes on in its safe
+mode (``[failsafe] safe_mode``), which the ``mode`` column shows; the run goes to its end
+and every trip is an event of ``summary.json`` (``guard_events`` of the runner's figures,
+the report's ``events``) and a figure of the vehicle (``guard_trips``). A world that fails
+(its integration raises or goes non-finite) aborts its vehicle and is put back at rest at
+the last pose (:meth:`vehicle_sim.rig.Rig.advance_or_recover`, as the SITL's FAULT does),
+also an event (``plant_fault``).
 """
 from __future__ import annotations
 
@@ -33,8 +42,10 @@ from vehicle_sim.mission import Mission, VehicleSpec
 from vehicle_sim.rig import Rig, build_rig
 
 from .coordinated import InProcessLink, coordination_summary
+from .report import guard_event
 
-__all__ = ["SimResult", "run_mission", "log_row", "rows_to_columns", "run_figures"]
+__all__ = ["SimResult", "run_mission", "log_row", "rows_to_columns", "run_figures",
+           "guard_figures"]
 
 _BASE_COLUMNS = ("t", "id", "x", "y", "psi", "u", "v", "r", "beta", "xe", "ye", "psie",
                  "path_param", "path_param_ref", "tau_u", "tau_v", "tau_r", "mode",
@@ -148,13 +159,18 @@ def run_mission(mission: Mission, progress: Callable[[float], Any] | Any | None 
         if k == n_steps:
             break
         for rig in rigs:
-            rig.advance(dt)
+            rig.advance_or_recover(dt)
     wall = time.perf_counter() - wall0
     telemetry = rows_to_columns(rows)
     extra = run_figures(n_steps, wall, mission.duration_s)
     if link is not None:
         extra.update(coordination_summary(spec_c, rigs, link, series, mission.duration_s,
                                           telemetry))
+    guards = guard_figures(rigs)
+    extra["guard_events"] = guards["guard_events"]
+    per = extra.setdefault("vehicles", {})
+    for vid, figures in guards["vehicles"].items():
+        per.setdefault(vid, {}).update(figures)
     return SimResult(telemetry=telemetry, summary_extra=extra)
 
 
@@ -203,6 +219,22 @@ def rows_to_columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
             telemetry[key] = np.array([r.get(key, math.nan) for r in rows], dtype=float)
     telemetry["id"] = telemetry["id"].astype(int)
     return telemetry
+
+
+def guard_figures(rigs: list[Rig]) -> dict[str, Any]:
+    """The vehicles' guard trips and plant faults: ``guard_events`` (time order) and, per
+    vehicle, ``guard_trips`` and ``plant_faults`` (how many)."""
+    events = [guard_event(r.vehicle.id, tr) for r in rigs for tr in r.vehicle.trips]
+    for r in rigs:
+        for t, mode, why in r.faults:
+            events.append({"vehicle": r.vehicle.id, "t": t, "type": "plant_fault",
+                           "kind": "plant_fault", "mode": mode.name, "safe_mode": "ABORT",
+                           "reason": why,
+                           "text": f"Plant fault: {why} in {mode.name} at t={t:.3f} s; ABORT"})
+    events.sort(key=lambda e: (e["t"], e["vehicle"]))
+    return {"guard_events": events,
+            "vehicles": {r.vehicle.id: {"guard_trips": len(r.vehicle.trips),
+                                        "plant_faults": len(r.faults)} for r in rigs}}
 
 
 def run_figures(n_steps: int, wall_s: float, duration_s: float) -> dict[str, Any]:

@@ -18,22 +18,24 @@ including its share of the fleet's coordination (:func:`onboard_coordination`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any, Iterable
 
 from autopilot.allocation import default_table, unicycle_table
 from autopilot.coordinated import CoordinationConfig, Outgoing
+from autopilot.guard import Envelope, Guard
 from autopilot.loop import Mode
 from autopilot.models import UnicycleParams
 from autopilot.thrust_lag import ThrustLag
 from autopilot.types import ControlOutput, VehicleState
 from autopilot.vehicle import StepOutput, Vehicle
 
-from .mission import Mission, PlantKind, VehicleSpec, build_task
+from .mission import FailsafeSettings, Mission, PlantKind, VehicleSpec, build_task
 from .thrusters import ThrusterBank
 from .world import ForceCommand, PlantMode, SimVehicle
 
-__all__ = ["Rig", "build_rig", "onboard_coordination", "plant_command"]
+__all__ = ["Rig", "build_rig", "build_guard", "onboard_coordination", "plant_command"]
 
 _STOP = ControlOutput(0, 0, 0)
 
@@ -58,15 +60,20 @@ class Rig:
     meas : VehicleState
         The measurement the last period ran on.
     command : the world's command for the current period (:func:`plant_command`)
+
+    faults : list of (float, Mode, str)
+        The world's failures :meth:`advance_or_recover` recovered from: (time s, the
+        vehicle's mode then, reason).
     """
 
-    __slots__ = ("vehicle", "world", "meas", "command")
+    __slots__ = ("vehicle", "world", "meas", "command", "faults")
 
     def __init__(self, vehicle: Vehicle, world: SimVehicle) -> None:
         self.vehicle = vehicle
         self.world = world
         self.meas: VehicleState = world.measure()
         self.command: Any = plant_command(vehicle.output, vehicle.kinematic)
+        self.faults: list[tuple[float, Mode, str]] = []
 
     def latch(self, meas: VehicleState, out: StepOutput) -> StepOutput:
         """Hold a period's output as the world's command (zero-order hold)."""
@@ -96,6 +103,25 @@ class Rig:
         """Integrate the world over one control period holding the command."""
         self.world.step(self.command, dt)
 
+    def advance_or_recover(self, dt: float) -> str | None:
+        """:meth:`advance`; when the world fails (its integration raises or its state is
+        not finite, e.g. a stiff plant under a huge but finite force), the vehicle aborts
+        (thrust off, as the SITL's FAULT does) and the world is put back at rest at the last
+        measured pose. Returns the reason (None: no failure); kept in :attr:`faults`."""
+        t0 = self.world.t_s
+        try:
+            self.world.step(self.command, dt)
+            if all(math.isfinite(v) for v in self.world.state):
+                return None
+            why = "non-finite plant state"
+        except Exception as exc:  # noqa: BLE001 - any failure of the world is a fault
+            why = f"plant step failed ({type(exc).__name__}: {exc})"
+        self.faults.append((t0 + dt, self.vehicle.mode, why))
+        m = self.meas
+        self.vehicle.abort()
+        self.world.reset(VehicleState(m.x, m.y, m.psi, 0.0, 0.0, 0.0), t0_s=t0 + dt)
+        return why
+
 
 def onboard_coordination(mission: Mission, spec: VehicleSpec, controller: Any
                          ) -> CoordinationConfig:
@@ -118,6 +144,17 @@ def onboard_coordination(mission: Mission, spec: VehicleSpec, controller: Any
         target_tau0=spec.tau0, speed0_m_s=float(g.speed_m_s) if pf else 1.0,
         omega0=1.0 if pf else float(g.omega0), period_steps=k_per, phase=phase,
         outages=tuple(ch.outages), silence_s=ch.silence_s, predict=ch.predict)
+
+
+def build_guard(fs: FailsafeSettings, model: Any, table: Any, thrusters_enabled: bool
+                ) -> Guard:
+    """The vehicle's command guard from ``[failsafe]``: its safe mode and, when the envelope
+    is on, the envelope of the controller's ``model`` with the thruster ``table`` (None: the
+    model's default table) and the margin of the actuation
+    (:meth:`vehicle_sim.mission.FailsafeSettings.margin`)."""
+    margin = fs.margin(thrusters_enabled)
+    env = None if math.isinf(margin) else Envelope.for_model(model, table, margin)
+    return Guard(fs.safe_mode, env)
 
 
 def build_rig(mission: Mission, spec: VehicleSpec, *, mode: Mode | None = None,
@@ -157,7 +194,8 @@ def build_rig(mission: Mission, spec: VehicleSpec, *, mode: Mode | None = None,
                        current_m_s=mission.world.current_m_s,
                        mode=PlantMode.KINEMATIC if kinematic else PlantMode.DYNAMIC,
                        physics_dt_s=mission.sim.physics_dt_s)
+    guard = build_guard(mission.failsafe, spec.model, table, th.enabled)
     vehicle = Vehicle(spec.id, task, table=table, kinematic=kinematic, mode=mode,
                       thrust_lag=lag, current_observer=spec.current_observer,
-                      disturbance_observer=spec.disturbance_observer)
+                      disturbance_observer=spec.disturbance_observer, guard=guard)
     return Rig(vehicle, world)
