@@ -157,12 +157,19 @@ class Envelope:
         The design speed and yaw rate.
     margin : float
         How far beyond the limits a command may go, >= 1 (inf: no envelope).
+    check_rates : bool
+        Check ``u_cmd`` and ``r_cmd`` too. They are the command of a kinematic vehicle;
+        on a dynamic one they are the laws' virtual controls, whose start-up transients
+        (e.g. a LOS turn-rate spike at t = 0 before the heading error is small) do not
+        reach the actuators: there only the forces are checked (``build_guard`` passes
+        False for the dynamic plant).
     """
 
     tau_max: tuple[float, float, float]
     speed_max_m_s: float
     yaw_rate_max_rad_s: float
     margin: float = DEFAULT_MARGIN
+    check_rates: bool = True
 
     def __post_init__(self) -> None:
         if not (isinstance(self.margin, (int, float)) and self.margin >= 1.0):
@@ -178,7 +185,7 @@ class Envelope:
 
     @classmethod
     def for_model(cls, model: Any, table: ThrusterTable | None = None,
-                  margin: float = DEFAULT_MARGIN) -> "Envelope":
+                  margin: float = DEFAULT_MARGIN, check_rates: bool = True) -> "Envelope":
         """The envelope of ``model`` (AUVParams or UnicycleParams) with ``table`` (None:
         the model's default table)."""
         if isinstance(model, UnicycleParams):
@@ -191,7 +198,7 @@ class Envelope:
         B = np.abs(tb.matrix(0.0))
         cap = np.array([max(abs(lo), abs(hi)) for lo, hi in tb.bounds_n])
         tau_max = tuple(float(v) for v in B @ cap)
-        return cls(tau_max, float(u_max), float(r_max), float(margin))
+        return cls(tau_max, float(u_max), float(r_max), float(margin), bool(check_rates))
 
     def violation(self, out: ControlOutput | None, tau: tuple[float, float, float]
                   ) -> str | None:
@@ -205,7 +212,7 @@ class Envelope:
                 if lim > 0.0 and abs(v) > k * lim:
                     return (f"command out of envelope: |{name}| = {abs(v):.4g} {unit} > "
                             f"{k:g} x {lim:.4g} {unit}")
-        if out is not None:
+        if out is not None and self.check_rates:
             if abs(out.u_cmd) > k * self.speed_max_m_s:
                 return (f"command out of envelope: |u_cmd| = {abs(out.u_cmd):.4g} m/s > "
                         f"{k:g} x {self.speed_max_m_s:.4g} m/s")

@@ -189,8 +189,13 @@ def test_uncompensated_lag_destabilizes_the_yaw_loop_and_compensation_fixes_it()
     off = run_mission(single(LINE, LINE_START, current=(0.0, 0.0), observer=False,
                              lag_s=0.2, onboard_lag_s=0.0))
     on = run_mission(single(LINE, LINE_START, current=(0.0, 0.0), observer=False, lag_s=0.2))
-    assert late_max(off, "r") > 1.0 and late_max(off, "ye") > 5.0
+    # uncompensated, the yaw loop goes unstable: the yaw moment leaves the envelope
+    # and the command guard (autopilot/guard.py) puts the vehicle in HOLD
+    events = off.summary_extra["guard_events"]
+    assert [e["type"] for e in events] == ["guard_trip"] and "|tau_r|" in events[0]["text"]
+    assert off.telemetry["mode"][-1] == "HOLD"
     assert late_max(on, "ye") < 1e-3 and late_max(on, "r") < 1e-3
+    assert on.summary_extra["guard_events"] == []
 
 
 # --- the disturbance observer --------------------------------------------------------------

@@ -146,14 +146,15 @@ def onboard_coordination(mission: Mission, spec: VehicleSpec, controller: Any
         outages=tuple(ch.outages), silence_s=ch.silence_s, predict=ch.predict)
 
 
-def build_guard(fs: FailsafeSettings, model: Any, table: Any, thrusters_enabled: bool
-                ) -> Guard:
+def build_guard(fs: FailsafeSettings, model: Any, table: Any, thrusters_enabled: bool,
+                kinematic: bool = False) -> Guard:
     """The vehicle's command guard from ``[failsafe]``: its safe mode and, when the envelope
     is on, the envelope of the controller's ``model`` with the thruster ``table`` (None: the
     model's default table) and the margin of the actuation
     (:meth:`vehicle_sim.mission.FailsafeSettings.margin`)."""
     margin = fs.margin(thrusters_enabled)
-    env = None if math.isinf(margin) else Envelope.for_model(model, table, margin)
+    env = None if math.isinf(margin) else Envelope.for_model(model, table, margin,
+                                                             check_rates=kinematic)
     return Guard(fs.safe_mode, env)
 
 
@@ -194,7 +195,7 @@ def build_rig(mission: Mission, spec: VehicleSpec, *, mode: Mode | None = None,
                        current_m_s=mission.world.current_m_s,
                        mode=PlantMode.KINEMATIC if kinematic else PlantMode.DYNAMIC,
                        physics_dt_s=mission.sim.physics_dt_s)
-    guard = build_guard(mission.failsafe, spec.model, table, th.enabled)
+    guard = build_guard(mission.failsafe, spec.model, table, th.enabled, kinematic)
     vehicle = Vehicle(spec.id, task, table=table, kinematic=kinematic, mode=mode,
                       thrust_lag=lag, current_observer=spec.current_observer,
                       disturbance_observer=spec.disturbance_observer, guard=guard)
