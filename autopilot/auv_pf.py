@@ -122,11 +122,14 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from .frenet import curvature_rates, frenet_error_rates
+from .allocation import _steady_sway as steady_sway  # the one home of the steady-turn sway
+from .command_filter import filter_step
+from .frenet import curvature_rates, frame, frenet_error_rates
 from .guidance import los_angle, los_lookahead
+from .law_variant import LawVariant, design_limits
 from .models import AUVParams
 from .paths import Path
-from .transition import Actuation, transition_factor
+from .transition import Actuation, Blend, transition_factor
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["YawRateLaw", "SideSlip", "AUVPFGains", "AUVPFMemory", "AUVPathFollowing"]
@@ -201,6 +204,26 @@ class AUVPFGains:
         Model-based beta_ddot (default) or beta_ddot = 0.
     actuation : Actuation
         UNDER (tau_v = 0), FULL (beta commanded) or TRANSITION (blended with f(vt)).
+    blend : Blend
+        Shape of the transition factor: the C1 smoothstep (default) or the thesis's
+        arcsine (5.38) (:mod:`autopilot.transition`).
+    variant : LawVariant
+        ``ROBUST`` (default: bounded, command-filtered yaw-rate command, side-slip rate
+        low-passed; docs/robust-laws.md) or ``THESIS`` (the literal law, 5.12-5.27).
+    yaw_rate_max_rad_s : float or None
+        ROBUST: bound of the yaw-rate command, rad/s; ``None``: the model's design
+        envelope (:func:`autopilot.law_variant.design_limits`: SIRENE 0.55, INFANTE 0.2).
+    yaw_accel_max_rad_s2 : float
+        ROBUST: rate limit of the command filter (yaw acceleration asked), rad/s^2.
+    filter_omega_rad_s, filter_zeta : float
+        ROBUST: natural frequency (rad/s) and damping of the yaw-rate command filter.
+    sway_accel_max_m_s2 : float
+        ROBUST: rate limit of the sway command filter, m/s^2.
+    k_v : float
+        ROBUST: sway error gain, 1/s: the yaw rate is the virtual control that makes the
+        sway follow the sway of a steady turn at the commanded course rate.
+    k_r : float or None
+        ROBUST: yaw-rate error gain, 1/s; ``None`` uses k3.
     """
 
     k0: float = 0.1
@@ -218,11 +241,28 @@ class AUVPFGains:
     yaw_rate_law: YawRateLaw = YawRateLaw.LYAPUNOV
     side_slip: SideSlip = SideSlip.MODEL
     actuation: Actuation = Actuation.UNDER
+    blend: Blend = Blend.SMOOTHSTEP
+    variant: LawVariant = LawVariant.ROBUST
+    yaw_rate_max_rad_s: float | None = None
+    yaw_accel_max_rad_s2: float = 0.3
+    filter_omega_rad_s: float = 3.0
+    filter_zeta: float = 1.0
+    sway_accel_max_m_s2: float = 0.2
+    k_v: float = 0.5
+    k_r: float | None = 1.0
 
     def __post_init__(self) -> None:
         for name in ("k0", "k1", "k2", "k3", "k4", "k5", "vt1_m_s", "vt2_m_s", "k_vt",
-                     "vt_min_m_s"):
+                     "vt_min_m_s", "yaw_accel_max_rad_s2", "filter_omega_rad_s",
+                     "filter_zeta", "sway_accel_max_m_s2", "k_v"):
             _gain_positive(name, getattr(self, name))
+        for name in ("yaw_rate_max_rad_s", "k_r"):
+            if getattr(self, name) is not None:
+                _gain_positive(name, getattr(self, name))
+        if not isinstance(self.blend, Blend):
+            raise TypeError(f"blend: expected a Blend member, got {self.blend!r}")
+        if not isinstance(self.variant, LawVariant):
+            raise TypeError(f"variant: expected a LawVariant member, got {self.variant!r}")
         if not self.vt2_m_s > self.vt1_m_s:
             raise ValueError(
                 f"vt2_m_s: expected a value > vt1_m_s = {self.vt1_m_s!r} (5.37), "
@@ -254,9 +294,14 @@ class AUVPFMemory:
     tau : float
         Path parameter of the virtual target P (the thesis integrates its arc length s;
         here ``tau_dot = s_dot / ubar``).
+    filt : tuple of 3 float or None
+        ROBUST only: the yaw-rate command filter's state ``(r_c, r_c_dot)`` and the
+        low-passed side-slip rate; ``None`` until the first period (then started from
+        the measured yaw rate).
     """
 
     tau: float
+    filt: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -338,6 +383,8 @@ class AUVPathFollowing:
             ``r_d`` ((5.12) at the measured r) and ``c`` (the denominator of (5.25)).
         """
         g = self.gains
+        if g.variant is LawVariant.ROBUST:
+            return self._step_robust(state, path, ref, memory, dt)
         mdl = self.model
         m_u = mdl.m_u
         m_v = mdl.m_v
@@ -386,7 +433,7 @@ class AUVPathFollowing:
         elif act is Actuation.FULL:
             f = 0.0
         else:
-            f, _ = transition_factor(vt_true, g.vt1_m_s, g.vt2_m_s, g.k_vt)
+            f, _ = transition_factor(vt_true, g.vt1_m_s, g.vt2_m_s, g.k_vt, g.blend)
         if f < 1.0:
             cbs = cb if cb > _COS_BETA_MIN else _COS_BETA_MIN
             tau_v2 = (m_v * vt / cbs) * (bdot_c - bdot_u)  # (5.35) with (5.31)
@@ -490,3 +537,128 @@ class AUVPathFollowing:
              "c": c_sd, "s_dot": s_dot, "tau_dot": tau_dot},
         )
         return out, AUVPFMemory(tau_new)
+
+    # ------------------------------------------------------------------------------
+    def _step_robust(self, state: VehicleState, path: Path, ref: Reference,
+                     memory: AUVPFMemory, dt: float) -> tuple[ControlOutput, AUVPFMemory]:
+        """The ROBUST variant of :meth:`step` (docs/robust-laws.md, section "Path following").
+
+        Same errors, virtual target (5.16), helmsman LOS (5.3), (5.5) and course-rate
+        command (5.7) as the thesis. Then, instead of cancelling the side-slip rate
+        exactly (which divides by ``1 - (m_u/m_v) cos^2 beta``, 0.0046 for SIRENE):
+
+        * ``r_d = sat_W(omega_d - beta_dot_f)``, with ``beta_dot_f`` the model's side-slip
+          rate (at the measured state, blended with f) through a first-order low-pass of
+          time constant ``beta_dot_filter_s``; W = ``yaw_rate_max_rad_s``;
+        * ``(r_c, r_c_dot)`` = the command filter of r_d (rate limit
+          ``yaw_accel_max_rad_s2``), so that r_d is never differentiated;
+        * ``tau_r = m_r (r_c_dot - k_r (r - r_c)) - m_uv u v + d_r r``.
+
+        Surge (5.11) and sway (5.35), (5.40) are the thesis's.
+        """
+        g = self.gains
+        mdl = self.model
+        m_u = mdl.m_u
+        m_v = mdl.m_v
+        m_r = mdl.m_r
+        L = mdl.length_m if g.lookahead_m is None else g.lookahead_m
+        k1, k2, k4 = g.k1, g.k2, g.k4
+        k_r = g.k3 if g.k_r is None else g.k_r
+        W = g.yaw_rate_max_rad_s
+        if W is None:
+            W = design_limits(mdl)[1]
+
+        x, y, psi, u, v, r = state.x, state.y, state.psi, state.u, state.v, state.r
+        u_d, u_d_dot = ref.u_d, ref.u_d_dot
+
+        # --- path geometry at the target (orders 1-3 suffice: nothing is differentiated)
+        tau = memory.tau
+        xF, yF, x1, y1, x2, y2, x3, y3 = path.scalar_derivatives(tau)[:8]
+        psiF, ubar, _wb, cc, gc, _ubp, _wbp = frame(x1, y1, x2, y2, x3, y3)
+        cF, sF = x1 / ubar, y1 / ubar
+
+        # --- errors (5.1) ------------------------------------------------------------
+        vt_true = math.hypot(u, v)
+        beta = math.atan2(v, u) if vt_true > 0.0 else 0.0
+        cb = math.cos(beta)
+        vt = vt_true if vt_true > g.vt_min_m_s else g.vt_min_m_s
+        vt2 = vt * vt
+        dx, dy = x - xF, y - yF
+        xe = cF * dx + sF * dy
+        ye = -sF * dx + cF * dy
+        psie = (psi + beta - psiF + math.pi) % _TWO_PI - math.pi
+        cpe, spe = math.cos(psie), math.sin(psie)
+
+        # --- surge (5.11) ------------------------------------------------------------
+        udot = u_d_dot - k4 * (u - u_d)
+        d_u = float(mdl.d_u(u))
+        d_v = float(mdl.d_v(v))
+        d_r = float(mdl.d_r(r))
+        tau_u = m_u * udot - m_v * v * r + d_u * u
+
+        # --- side-slip rate at the measured state; sway force (5.33), (5.35), (5.40) -----
+        vdot_u = -(m_u * u * r + d_v * v) / m_v
+        bdot_u = (u * vdot_u - v * udot) / vt2             # (5.18) at the measured r
+        bdot_c = -g.k5 * (beta - g.beta_d)                # (5.33)
+        act = g.actuation
+        if act is Actuation.UNDER:
+            f = 1.0
+        elif act is Actuation.FULL:
+            f = 0.0
+        else:
+            f, _ = transition_factor(vt_true, g.vt1_m_s, g.vt2_m_s, g.k_vt, g.blend)
+        if f < 1.0:
+            cbs = cb if cb > _COS_BETA_MIN else _COS_BETA_MIN
+            tau_v = (1.0 - f) * (m_v * vt / cbs) * (bdot_c - bdot_u)   # (5.35), (5.40)
+        else:
+            tau_v = 0.0
+        beta_dot = f * bdot_u + (1.0 - f) * bdot_c
+
+        # --- kinematic stage: target (5.16), LOS (5.3), (5.5), course rate (5.7) --------
+        s_dot, _xe_dot, ye_dot, _psie_dot = frenet_error_rates(k1, cc, xe, ye, vt_true, cpe,
+                                                               spe, r + beta_dot)
+        tau_dot = s_dot / ubar
+        Delta, Delta_dot = los_lookahead(cc, gc, s_dot, L, g.k0)
+        psilos, psilos_dot = los_angle(ye, ye_dot, Delta, Delta_dot)
+        e = psie - psilos
+        # the cascade form (5.21) whatever yaw_rate_law says: the cross term -ye vt S of
+        # (5.12) grows with |ye| vt without bound and keeps the command saturated
+        omega_d = psilos_dot - k2 * e + cc * s_dot
+
+        # --- robust yaw channel: course -> sway -> yaw rate (docs/robust-laws.md) ------
+        filt = memory.filt
+        if filt is None:
+            r_c, r_c_dot, v_c, v_c_dot = r, 0.0, v, 0.0
+        else:
+            r_c, r_c_dot, v_c, v_c_dot = filt
+        w_cmd = W if omega_d > W else (-W if omega_d < -W else omega_d)
+        u_s = u if u > g.vt_min_m_s else g.vt_min_m_s
+        v_d = steady_sway(mdl, u_s, w_cmd)               # the sway of a steady turn at w_cmd
+        a_v = v_c_dot - g.k_v * (v - v_c)                 # sway acceleration asked
+        r_under = -(d_v * v + m_v * a_v) / (m_u * u_s)    # the yaw rate that makes it (5.10)
+        raw = f * r_under + (1.0 - f) * (w_cmd - bdot_c)  # fully actuated: beta is commanded
+        r_d = W if raw > W else (-W if raw < -W else raw)
+        z = r - r_c
+        tau_r = m_r * (r_c_dot - k_r * z) - (m_u - m_v) * u * v + d_r * r
+
+        V2 = 0.5 * (xe * xe + ye * ye + e * e + z * z)
+
+        # --- advance the memory over the period -------------------------------------
+        if dt > 0.0:
+            r_c, r_c_dot = filter_step(r_c, r_c_dot, r_d, dt, g.filter_omega_rad_s,
+                                       g.filter_zeta, W, g.yaw_accel_max_rad_s2)
+            v_c, v_c_dot = filter_step(v_c, v_c_dot, v_d, dt, g.filter_omega_rad_s,
+                                       g.filter_zeta, math.inf, g.sway_accel_max_m_s2)
+        tau_new = tau + tau_dot * dt
+        if tau_new < path.tau_min:
+            tau_new = path.tau_min
+        elif tau_new > path.tau_max:
+            tau_new = path.tau_max
+
+        out = ControlOutput(
+            tau_u, tau_v, tau_r, xe, ye, psie, tau_new, tau_new, V2, u_d, r_c, beta_dot,
+            {"beta": beta, "beta_ddot": 0.0, "psi_los": psilos, "f": f, "r_d": r_d,
+             "c": 1.0, "s_dot": s_dot, "tau_dot": tau_dot, "r_c_dot": r_c_dot,
+             "v_d": v_d, "v_c": v_c},
+        )
+        return out, AUVPFMemory(tau_new, (r_c, r_c_dot, v_c, v_c_dot))

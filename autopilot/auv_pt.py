@@ -125,10 +125,13 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
+from .allocation import _steady_sway as steady_sway  # the one home of the steady-turn sway
+from .command_filter import filter_step
 from .frenet import frame, tracking_error_rates
+from .law_variant import LawVariant, design_limits
 from .models import AUVParams
 from .paths import Path
-from .transition import Actuation, transition_factor
+from .transition import Actuation, Blend, transition_factor
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = [
@@ -206,7 +209,25 @@ class AUVPTGains:
         Smoothing width eps of the floor, m/s (> 0).
     course_rate_max : float
         Bound W on the course-rate command, ``A1 -> W tanh(A1/W)``, rad/s (> 0;
-        ``math.inf`` = off, the thesis's law).
+        ``math.inf`` = off, the thesis's law). THESIS variant only (ROBUST bounds it at
+        ``yaw_rate_max_rad_s``).
+    blend : Blend
+        Shape of the transition factor (default the C1 smoothstep; ``ARCSINE`` = 5.63).
+    variant : LawVariant
+        ``THESIS`` (default for now, the literal 5.43-5.64) or ``ROBUST``
+        (docs/robust-laws.md: bounded, no NaN, within the limits, but it does not yet
+        converge from the thesis's case-2 start; see the doc).
+    speed_min_m_s, speed_max_m_s : float
+        ROBUST: range of the total-speed command, m/s; ``speed_max_m_s = None`` is the
+        model's design envelope (:func:`autopilot.law_variant.design_limits`).
+    yaw_rate_max_rad_s : float or None
+        ROBUST: bound of the course- and yaw-rate commands, rad/s (None: the envelope).
+    filter_omega_rad_s, filter_zeta : float
+        ROBUST: natural frequency (rad/s) and damping of the command filters.
+    surge_accel_max_m_s2, sway_accel_max_m_s2, yaw_accel_max_rad_s2 : float
+        ROBUST: rate limits of the surge, sway and yaw-rate command filters.
+    k_sway : float
+        ROBUST: sway error gain, 1/s (the yaw rate makes the sway of a steady turn).
     """
 
     k_x: float = 1.0
@@ -225,8 +246,33 @@ class AUVPTGains:
     vt_floor: float = 0.0
     vt_floor_width: float = 0.1
     course_rate_max: float = math.inf
+    blend: Blend = Blend.SMOOTHSTEP
+    variant: LawVariant = LawVariant.THESIS
+    speed_min_m_s: float = 0.3
+    speed_max_m_s: float | None = None
+    yaw_rate_max_rad_s: float | None = None
+    filter_omega_rad_s: float = 3.0
+    filter_zeta: float = 1.0
+    surge_accel_max_m_s2: float = 0.2
+    sway_accel_max_m_s2: float = 0.2
+    yaw_accel_max_rad_s2: float = 0.3
+    k_sway: float = 0.5
 
     def __post_init__(self) -> None:
+        for name in ("speed_min_m_s", "filter_omega_rad_s", "filter_zeta",
+                     "surge_accel_max_m_s2", "sway_accel_max_m_s2", "yaw_accel_max_rad_s2",
+                     "k_sway"):
+            _check_pos(name, getattr(self, name))
+        for name in ("speed_max_m_s", "yaw_rate_max_rad_s"):
+            if getattr(self, name) is not None:
+                _check_pos(name, getattr(self, name))
+        if self.speed_max_m_s is not None and not self.speed_max_m_s > self.speed_min_m_s:
+            raise ValueError(f"speed_max_m_s: expected a value > speed_min_m_s = "
+                             f"{self.speed_min_m_s!r}, got {self.speed_max_m_s!r}")
+        if not isinstance(self.blend, Blend):
+            raise TypeError(f"blend: expected a Blend, got {self.blend!r}")
+        if not isinstance(self.variant, LawVariant):
+            raise TypeError(f"variant: expected a LawVariant, got {self.variant!r}")
         for name in ("k_x", "k_psi", "gamma", "k_tau", "k_vt", "k_w", "k_beta",
                      "k_transition", "vt_floor_width"):
             _check_pos(name, getattr(self, name))
@@ -252,9 +298,12 @@ class AUVPTGains:
 
 @dataclass(frozen=True, slots=True)
 class AUVPTMemory:
-    """Controller memory: the PT target's path parameter ``tau`` (unit of the path)."""
+    """Controller memory: the PT target's path parameter ``tau`` (unit of the path) and,
+    ROBUST only, the command filters' states ``(u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot)``
+    (``None`` until the first period)."""
 
     tau: float
+    filt: tuple | None = None
 
 
 def _wrap(a: float) -> float:
@@ -354,7 +403,7 @@ class AUVPathTracking:
         if self.actuation is Actuation.FULL:
             return 0.0, 0.0
         g = self.gains
-        return transition_factor(vt, g.vt1, g.vt2, g.k_transition)
+        return transition_factor(vt, g.vt1, g.vt2, g.k_transition, g.blend)
 
     # ------------------------------------------------------------------------------
     def step(self, state: VehicleState, path: Path, ref: Reference, memory: AUVPTMemory,
@@ -384,6 +433,8 @@ class AUVPathTracking:
             rate, rad/s), ``course_rate`` (omega_W), ``vt_ddot``, ``course_accel``.
         """
         g = self.gains
+        if g.variant is LawVariant.ROBUST:
+            return self._step_robust(state, path, ref, memory, dt)
         mdl = self.model
         m_u, m_v, m_r, m_uv = self._c
         lam = g.lam
@@ -565,3 +616,120 @@ class AUVPathTracking:
             },
         )
         return out, AUVPTMemory(tau=tau_new)
+
+    # ------------------------------------------------------------------------------
+    def _step_robust(self, state: VehicleState, path: Path, ref: Reference,
+                     memory: AUVPTMemory, dt: float) -> tuple[ControlOutput, AUVPTMemory]:
+        """The ROBUST variant of :meth:`step` (docs/robust-laws.md, "Path tracking").
+
+        Errors (5.43), Phi_e (5.50), the PT target (5.54) and the kinematic commands
+        ``vt_c``, ``A1`` (5.54) are the thesis's; then ``vt_c`` is clipped to
+        ``[speed_min_m_s, speed_max_m_s]`` (a vehicle that cannot reverse waits for the
+        target by slowing down, while the target's own law catches up) and ``A1`` to
+        ``yaw_rate_max_rad_s``; the surge, the sway of a steady turn at ``A1`` and the yaw
+        rate that makes that sway go through command filters (never differentiated).
+        """
+        g = self.gains
+        mdl = self.model
+        m_u, m_v, m_r, m_uv = self._c
+        lam = g.lam
+        one_lam = 1.0 - lam
+        gam = g.gamma
+        kx, kv = g.k_x, g.k_v
+        vmax, W = design_limits(mdl)
+        if g.speed_max_m_s is not None:
+            vmax = g.speed_max_m_s
+        if g.yaw_rate_max_rad_s is not None:
+            W = g.yaw_rate_max_rad_s
+        vmin = g.speed_min_m_s
+
+        x, y, psi, u, v, r = state.x, state.y, state.psi, state.u, state.v, state.r
+        tau = memory.tau
+        taud, td = ref.tau_d, ref.tau_d_dot
+        xr, yr, psir, vb, wb, _vbp, _wbp, _vbpp = _geometry(path, tau)
+
+        # --- side-slip, course, errors (5.43) -----------------------------------
+        vt = math.hypot(u, v)
+        beta = math.atan2(v, u) if vt > 0.0 else 0.0
+        cb = math.cos(beta)
+        psiW = psi + beta
+        cW, sW = math.cos(psiW), math.sin(psiW)
+        dx, dy = xr - x, yr - y
+        xe = cW * dx + sW * dy
+        ye = -sW * dx + cW * dy
+        psie = _wrap(psir - psiW)
+        c, s = math.cos(psie), math.sin(psie)
+        S, _Sp = _sinc(psie)
+
+        # --- PT target (5.50), (5.54) -------------------------------------------
+        Phi = one_lam * (vb * xe * c + vb * ye * s + psie * wb / gam) + lam * g.k_tau * (tau - taud)
+        taudot = td - kv * math.tanh(Phi)
+
+        # --- bounded kinematic commands (5.54) -----------------------------------
+        # the along-track term bounded as (4.32) and the cross-track term of A1 bounded
+        # at the look-ahead Delta = 2 L: far from the target they saturate (and the
+        # commands are clipped) instead of asking for reversing or spinning
+        raw = kx * math.tanh(xe) + vb * td * c
+        vt_c = vmin if raw < vmin else (vmax if raw > vmax else raw)
+        Dl = 2.0 * mdl.length_m
+        A1 = wb * td + gam * Dl * math.tanh(ye / Dl) * vb * td * S + g.k_psi * psie
+        w_cmd = W if A1 > W else (-W if A1 < -W else A1)
+
+        # --- filters' state --------------------------------------------------------
+        filt = memory.filt
+        if filt is None:
+            u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot = u, 0.0, v, 0.0, r, 0.0
+        else:
+            u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot = filt
+
+        # --- surge: total speed vt_c at the measured side-slip ----------------------
+        d_u = -mdl.X_u - mdl.X_uu * abs(u)
+        d_v = -mdl.Y_v - mdl.Y_vv * abs(v)
+        d_r = -mdl.N_r - mdl.N_rr * abs(r)
+        k_u = g.k_vt / m_u
+        udot = u_c_dot - k_u * (u - u_c)
+        tau_u = m_u * udot - m_v * v * r + d_u * u
+
+        # --- sway and yaw rate: course -> sway -> yaw rate ---------------------------
+        u_s = u if u > 0.05 else 0.05
+        v_d = steady_sway(mdl, u_s, w_cmd)
+        a_v = v_c_dot - g.k_sway * (v - v_c)
+        r_under = -(d_v * v + m_v * a_v) / (m_u * u_s)
+        f, _fp = self.transition(vt)
+        bdot_c = -g.k_beta * beta                          # (5.33), beta_d = 0
+        if f < 1.0:
+            vt_s = vt if vt > 0.05 else 0.05
+            vdot_u = -(m_u * u * r + d_v * v) / m_v
+            bdot_u = (u * vdot_u - v * udot) / (vt_s * vt_s)
+            cbs = cb if cb > 1e-3 else 1e-3
+            tau_v = (1.0 - f) * (m_v * vt_s / cbs) * (bdot_c - bdot_u)   # (5.35), (5.64)
+        else:
+            tau_v = 0.0
+        rr = f * r_under + (1.0 - f) * (w_cmd - bdot_c)
+        r_d = W if rr > W else (-W if rr < -W else rr)
+        z_w = r - r_c
+        tau_r = m_r * (r_c_dot - (g.k_w / m_r) * z_w) - m_uv * u * v + d_r * r
+
+        # --- advance the memory -----------------------------------------------------
+        u_t = vt_c * cb
+        if dt > 0.0:
+            wn, ze = g.filter_omega_rad_s, g.filter_zeta
+            u_c, u_c_dot = filter_step(u_c, u_c_dot, u_t, dt, wn, ze, vmax, g.surge_accel_max_m_s2)
+            v_c, v_c_dot = filter_step(v_c, v_c_dot, v_d, dt, wn, ze, math.inf,
+                                       g.sway_accel_max_m_s2)
+            r_c, r_c_dot = filter_step(r_c, r_c_dot, r_d, dt, wn, ze, W, g.yaw_accel_max_rad_s2)
+        V = lyapunov_kinematic(xe, ye, psie, tau, taud, g)
+        z_vt = vt - vt_c
+        tau_new = tau + taudot * dt
+        out = ControlOutput(
+            tau_u=tau_u, tau_v=tau_v, tau_r=tau_r, xe=xe, ye=ye, psie=psie,
+            path_param=tau_new, path_param_ref=taud, lyapunov=V, u_cmd=vt_c, r_cmd=r_c,
+            beta_dot=f * ((u * (-(m_u * u * r + d_v * v) / m_v) - v * udot) / max(vt * vt, 1e-6))
+            + (1.0 - f) * bdot_c,
+            extras={
+                "Phi_e": Phi, "tau_dot": taudot, "z_vt": z_vt, "z_w": z_w,
+                "V_dyn": V + 0.5 * (m_u * z_vt * z_vt + m_r * z_w * z_w), "f": f, "A1": w_cmd,
+                "r_d": r_d, "v_d": v_d, "u_c": u_c,
+            },
+        )
+        return out, AUVPTMemory(tau=tau_new, filt=(u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot))

@@ -20,11 +20,14 @@ from scipy.integrate import solve_ivp
 
 from autopilot.auv_pf import (AUVPathFollowing, AUVPFGains, AUVPFMemory, SideSlip,
                               YawRateLaw)
+from autopilot.law_variant import LawVariant
 from autopilot.models import SIRENE, AUVParams, NotSternDominantError
 from autopilot.paths import PolynomialPath, S_PATH_TABLE_5_2, StraightLine
 from autopilot.transition import Actuation, transition_factor
 from autopilot.types import Reference, VehicleState
 from vehicle_sim.plant import derivatives, rk4_step
+
+THESIS = LawVariant.THESIS   # the literal law: these tests reproduce the thesis
 
 # Case 1 (sec. 5.3): start x 60, y -20, psi pi/2, u 0.1, v 0, r 0, s(0) = 0, u_d = 1.5.
 CASE1_X0 = (60.0, -20.0, math.pi / 2, 0.1, 0.0, 0.0)
@@ -79,13 +82,13 @@ def case1_cascade():
     (At 50 or 100 Hz this loop diverges on SIRENE: see the module doc of auv_pf and the
     report; 1 - m_u/m_v = 0.0046 makes the law ask ~0.5-4 MN m of yaw torque.)
     """
-    return run_sampled(AUVPFGains(yaw_rate_law=YawRateLaw.CASCADE), s_path(), CASE1_X0,
+    return run_sampled(AUVPFGains(variant=THESIS, yaw_rate_law=YawRateLaw.CASCADE), s_path(), CASE1_X0,
                        CASE1_T, 0.005)
 
 
 @pytest.fixture(scope="module")
 def case1_cascade_zero_bddot():
-    return run_sampled(AUVPFGains(yaw_rate_law=YawRateLaw.CASCADE,
+    return run_sampled(AUVPFGains(variant=THESIS, yaw_rate_law=YawRateLaw.CASCADE,
                                   side_slip=SideSlip.ZERO_BETA_DDOT),
                        s_path(), CASE1_X0, CASE1_T, 0.005)
 
@@ -97,7 +100,7 @@ def case1_lyapunov_ct():
     No fixed-step sampled loop down to 1 kHz survives this run (the yaw rate reaches
     ~100 rad/s near t = 49 s); the stiff solver resolves it.
     """
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains())
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS))
     path = s_path()
     ref = Reference(u_d=CASE1_UD)
     sol = solve_ivp(closed_loop_rhs(ctl, path, ref), (0.0, CASE1_T), np.append(CASE1_X0, 0.0),
@@ -215,7 +218,7 @@ def test_v2_derivative_is_5_15(actuation):
     """
     rng = np.random.default_rng(20240515)
     path = PolynomialPath(*S_PATH_TABLE_5_2, tau_range=(-50.0, 200.0))
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains(actuation=actuation, beta_d=0.05))
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, actuation=actuation, beta_d=0.05))
     ud0, ud1, ud2 = 1.2, 0.05, -0.01
 
     def ref_at(t):
@@ -250,7 +253,7 @@ def test_v2_non_increasing_kinematic_loop():
     while the side-slip is small (1 - m_u/m_v = 0.0046), see the report.
     """
     path = PolynomialPath(*S_PATH_TABLE_5_2, tau_range=(-50.0, 250.0))
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains())
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS))
     ud = 1.5
     ref = Reference(u_d=ud)
     m = SIRENE
@@ -288,7 +291,7 @@ def test_v2_non_increasing_kinematic_loop():
 # ---------------------------------------------------------------------------------------
 def test_well_posed_for_sirene_at_zero_side_slip():
     """beta = 0 is the worst case of (5.25): c = 1 - m_u/m_v = 0.0046 exactly, finite."""
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains())
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS))
     path = s_path()
     ref = Reference(u_d=1.5)
     st = VehicleState(60.0, -20.0, math.pi / 2, 0.1, 0.0, 0.0)
@@ -316,7 +319,7 @@ def test_well_posed_at_rest_and_barely_stern_dominant():
     barely = SIRENE.with_changes(X_udot=SIRENE.Y_vdot + 1e-6 * SIRENE.m_v - 0.0, name="barely")
     assert 0.0 < 1.0 - barely.mass_ratio < 2e-6
     for model in (SIRENE, barely):
-        ctl = AUVPathFollowing(model, AUVPFGains())
+        ctl = AUVPathFollowing(model, AUVPFGains(variant=THESIS))
         for st in (VehicleState(0.0, 2.0, 0.2, 0.0, 0.0, 0.0),
                    VehicleState(0.0, -1.0, 0.0, 1.0, 0.0, 0.0),
                    VehicleState(0.0, 0.0, 0.0, 1.0, 0.0, 0.0)):
@@ -332,7 +335,7 @@ def test_well_posed_at_rest_and_barely_stern_dominant():
 def test_errors_and_outputs_known_answer():
     """Straight line along x: (5.1) and (5.3)-(5.5) by hand; the output contract."""
     L = 5.0
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains(lookahead_m=L))
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, lookahead_m=L))
     path = StraightLine(start_m=(0.0, 0.0), heading_rad=0.0)
     ref = Reference(u_d=1.5, u_d_dot=0.0)
     st = VehicleState(x=4.0, y=3.0, psi=0.1, u=1.0, v=0.1, r=0.02)
@@ -363,11 +366,11 @@ def test_errors_and_outputs_known_answer():
 
 
 def test_zero_beta_ddot_option():
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains(side_slip=SideSlip.ZERO_BETA_DDOT))
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, side_slip=SideSlip.ZERO_BETA_DDOT))
     out, _ = ctl.step(VehicleState(2.0, 1.0, 0.4, 1.2, 0.3, 0.1), s_path(), Reference(u_d=1.5),
                       AUVPFMemory(3.0), 0.02)
     assert out.extras["beta_ddot"] == 0.0
-    ctl_m = AUVPathFollowing(SIRENE, AUVPFGains())
+    ctl_m = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS))
     out_m, _ = ctl_m.step(VehicleState(2.0, 1.0, 0.4, 1.2, 0.3, 0.1), s_path(), Reference(u_d=1.5),
                           AUVPFMemory(3.0), 0.02)
     assert out_m.extras["beta_ddot"] != 0.0
@@ -375,7 +378,7 @@ def test_zero_beta_ddot_option():
 
 
 def test_init_memory():
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains())
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS))
     path = s_path()
     ref = Reference(u_d=1.5)
     assert ctl.init_memory(VehicleState(*CASE1_X0), path, ref, tau0=0.0).tau == 0.0
@@ -391,12 +394,12 @@ def test_init_memory():
 def test_not_stern_dominant_refused():
     bow = SIRENE.with_changes(X_udot=-400.0, name="bow")        # m_u 4400 > m_v 4310
     with pytest.raises(NotSternDominantError, match=r"bow.*4400/4310.*m_u/m_v < 1"):
-        AUVPathFollowing(bow, AUVPFGains())
+        AUVPathFollowing(bow, AUVPFGains(variant=THESIS))
     equal = SIRENE.with_changes(X_udot=SIRENE.Y_vdot, name="equal")
     with pytest.raises(NotSternDominantError, match="1.0000"):
         AUVPathFollowing(equal)
     with pytest.raises(TypeError, match="model: expected AUVParams"):
-        AUVPathFollowing("SIRENE", AUVPFGains())
+        AUVPathFollowing("SIRENE", AUVPFGains(variant=THESIS))
     with pytest.raises(TypeError, match="gains: expected AUVPFGains"):
         AUVPathFollowing(SIRENE, {"k1": 0.5})
 
@@ -422,7 +425,7 @@ def test_gains_validation(kwargs, exc, pattern):
 
 
 def test_gain_defaults_are_table_5_3():
-    g = AUVPFGains()
+    g = AUVPFGains(variant=THESIS)
     assert (g.k0, g.k1, g.k2, g.k3, g.k4) == (0.1, 0.5, 0.1, 0.1, 0.1)
     assert g.side_slip is SideSlip.MODEL and g.actuation is Actuation.UNDER
     assert g.yaw_rate_law is YawRateLaw.LYAPUNOV and g.lookahead_m is None

@@ -8,6 +8,7 @@ from typing import Any, Mapping
 
 from .coordination import _read_coordination
 from .errors import MissionError
+from .feasibility import check_feasibility
 from .path import _read_path
 from .schema import RESERVED_TABLES, Mission, VehicleSpec
 from .settings import _read_mission, _read_report, _read_sim, _read_world
@@ -83,8 +84,11 @@ def parse_mission(data: Mapping[str, Any], file: str = "<string>") -> Mission:
     else:
         _refuse_offsets_without_formation(file, raw_vehicles)
     root.finish(known_elsewhere=RESERVED_TABLES)
-    return Mission(file=file, info=info, sim=sim, path_spec=path_spec, path=path, world=world,
-                   report=report, vehicles=tuple(vehicles), coordination=coordination)
+    mission = Mission(file=file, info=info, sim=sim, path_spec=path_spec, path=path,
+                      world=world, report=report, vehicles=tuple(vehicles),
+                      coordination=coordination)
+    check_feasibility(mission)
+    return mission
 
 
 def load_mission(path: str | FsPath) -> Mission:
