@@ -122,14 +122,13 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from .allocation import _steady_sway as steady_sway  # the one home of the steady-turn sway
-from .command_filter import filter_step
 from .frenet import curvature_rates, frame, frenet_error_rates
 from .guidance import los_angle, los_lookahead
 from .law_variant import LawVariant, design_limits
 from .models import AUVParams
 from .paths import Path
 from .transition import Actuation, Blend, transition_factor
+from .yaw_chain import advance, yaw_moment
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = ["YawRateLaw", "SideSlip", "AUVPFGains", "AUVPFMemory", "AUVPathFollowing"]
@@ -295,13 +294,13 @@ class AUVPFMemory:
         Path parameter of the virtual target P (the thesis integrates its arc length s;
         here ``tau_dot = s_dot / ubar``).
     filt : tuple of 3 float or None
-        ROBUST only: the yaw-rate command filter's state ``(r_c, r_c_dot)`` and the
-        low-passed side-slip rate; ``None`` until the first period (then started from
-        the measured yaw rate).
+        ROBUST only: the command filters' state ``(r_c, r_c_dot, v_c, v_c_dot)``
+        (:mod:`autopilot.yaw_chain`); ``None`` until the first period (then started from
+        the measured yaw rate and sway).
     """
 
     tau: float
-    filt: tuple[float, float, float] | None = None
+    filt: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -625,30 +624,20 @@ class AUVPathFollowing:
         # (5.12) grows with |ye| vt without bound and keeps the command saturated
         omega_d = psilos_dot - k2 * e + cc * s_dot
 
-        # --- robust yaw channel: course -> sway -> yaw rate (docs/robust-laws.md) ------
-        filt = memory.filt
-        if filt is None:
-            r_c, r_c_dot, v_c, v_c_dot = r, 0.0, v, 0.0
-        else:
-            r_c, r_c_dot, v_c, v_c_dot = filt
+        # --- robust yaw channel: course -> sway -> yaw rate (autopilot.yaw_chain) -------
+        filt = memory.filt if memory.filt is not None else (r, 0.0, v, 0.0)
         w_cmd = W if omega_d > W else (-W if omega_d < -W else omega_d)
         u_s = u if u > g.vt_min_m_s else g.vt_min_m_s
-        v_d = steady_sway(mdl, u_s, w_cmd)               # the sway of a steady turn at w_cmd
-        a_v = v_c_dot - g.k_v * (v - v_c)                 # sway acceleration asked
-        r_under = -(d_v * v + m_v * a_v) / (m_u * u_s)    # the yaw rate that makes it (5.10)
-        raw = f * r_under + (1.0 - f) * (w_cmd - bdot_c)  # fully actuated: beta is commanded
-        r_d = W if raw > W else (-W if raw < -W else raw)
-        z = r - r_c
-        tau_r = m_r * (r_c_dot - k_r * z) - (m_u - m_v) * u * v + d_r * r
+        tau_r, r_d, v_d = yaw_moment(mdl, W, f, w_cmd, bdot_c, u, v, r, u_s, d_v, d_r, filt,
+                                     g.k_v, k_r)
+        z = r - filt[0]
 
         V2 = 0.5 * (xe * xe + ye * ye + e * e + z * z)
 
         # --- advance the memory over the period -------------------------------------
         if dt > 0.0:
-            r_c, r_c_dot = filter_step(r_c, r_c_dot, r_d, dt, g.filter_omega_rad_s,
-                                       g.filter_zeta, W, g.yaw_accel_max_rad_s2)
-            v_c, v_c_dot = filter_step(v_c, v_c_dot, v_d, dt, g.filter_omega_rad_s,
-                                       g.filter_zeta, math.inf, g.sway_accel_max_m_s2)
+            filt = advance(filt, r_d, v_d, dt, g.filter_omega_rad_s, g.filter_zeta, W,
+                           g.yaw_accel_max_rad_s2, g.sway_accel_max_m_s2)
         tau_new = tau + tau_dot * dt
         if tau_new < path.tau_min:
             tau_new = path.tau_min
@@ -656,9 +645,9 @@ class AUVPathFollowing:
             tau_new = path.tau_max
 
         out = ControlOutput(
-            tau_u, tau_v, tau_r, xe, ye, psie, tau_new, tau_new, V2, u_d, r_c, beta_dot,
+            tau_u, tau_v, tau_r, xe, ye, psie, tau_new, tau_new, V2, u_d, filt[0], beta_dot,
             {"beta": beta, "beta_ddot": 0.0, "psi_los": psilos, "f": f, "r_d": r_d,
-             "c": 1.0, "s_dot": s_dot, "tau_dot": tau_dot, "r_c_dot": r_c_dot,
-             "v_d": v_d, "v_c": v_c},
+             "c": 1.0, "s_dot": s_dot, "tau_dot": tau_dot, "r_c_dot": filt[1],
+             "v_d": v_d, "v_c": filt[2]},
         )
-        return out, AUVPFMemory(tau_new, (r_c, r_c_dot, v_c, v_c_dot))
+        return out, AUVPFMemory(tau_new, filt)

@@ -125,13 +125,14 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
-from .allocation import _steady_sway as steady_sway  # the one home of the steady-turn sway
 from .command_filter import filter_step
 from .frenet import frame, tracking_error_rates
+from .guidance import los_angle
 from .law_variant import LawVariant, design_limits
 from .models import AUVParams
 from .paths import Path
 from .transition import Actuation, Blend, transition_factor
+from .yaw_chain import advance, yaw_moment
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = [
@@ -227,7 +228,11 @@ class AUVPTGains:
     surge_accel_max_m_s2, sway_accel_max_m_s2, yaw_accel_max_rad_s2 : float
         ROBUST: rate limits of the surge, sway and yaw-rate command filters.
     k_sway : float
-        ROBUST: sway error gain, 1/s (the yaw rate makes the sway of a steady turn).
+        ROBUST: sway error gain, 1/s (the yaw rate makes the sway of a steady turn). The
+        course gain used is ``min(k_psi, k_sway / 2)``.
+    course_lead_s : float
+        ROBUST: the path's turn ``cc s_dot`` is fed forward from this many seconds ahead
+        (``cc + gc s_dot lead``), s (>= 0; 0 = off).
     """
 
     k_x: float = 1.0
@@ -257,8 +262,10 @@ class AUVPTGains:
     sway_accel_max_m_s2: float = 0.2
     yaw_accel_max_rad_s2: float = 0.3
     k_sway: float = 0.5
+    course_lead_s: float = 0.0
 
     def __post_init__(self) -> None:
+        _check_pos("course_lead_s", self.course_lead_s, ">= 0", allow_zero=True)
         for name in ("speed_min_m_s", "filter_omega_rad_s", "filter_zeta",
                      "surge_accel_max_m_s2", "sway_accel_max_m_s2", "yaw_accel_max_rad_s2",
                      "k_sway"):
@@ -622,114 +629,111 @@ class AUVPathTracking:
                      memory: AUVPTMemory, dt: float) -> tuple[ControlOutput, AUVPTMemory]:
         """The ROBUST variant of :meth:`step` (docs/robust-laws.md, "Path tracking").
 
-        Errors (5.43), Phi_e (5.50), the PT target (5.54) and the kinematic commands
-        ``vt_c``, ``A1`` (5.54) are the thesis's; then ``vt_c`` is clipped to
-        ``[speed_min_m_s, speed_max_m_s]`` (a vehicle that cannot reverse waits for the
-        target by slowing down, while the target's own law catches up) and ``A1`` to
-        ``yaw_rate_max_rad_s``; the surge, the sway of a steady turn at ``A1`` and the yaw
-        rate that makes that sway go through command filters (never differentiated).
+        The PT target's law is the thesis's (5.50), (5.54), ``tau_dot = tau_d_dot -
+        k_v tanh(Phi_e)``, with Phi_e written in the target's Serret-Frenet frame (the
+        same number: ``vbar (xe cos psi_e + ye sin psi_e)`` of (5.50) is
+        ``-vbar xe_F``). The vehicle follows the path at the PT target as the robust path
+        following does (helmsman LOS, course -> sway -> yaw rate, command filters), and
+        its speed makes the along-track error to the target decay:
+        ``vt_c cos psi_e = s_dot - k_x tanh(xe_F)``, clipped to the speed range.
         """
         g = self.gains
         mdl = self.model
         m_u, m_v, m_r, m_uv = self._c
         lam = g.lam
         one_lam = 1.0 - lam
-        gam = g.gamma
-        kx, kv = g.k_x, g.k_v
         vmax, W = design_limits(mdl)
         if g.speed_max_m_s is not None:
             vmax = g.speed_max_m_s
         if g.yaw_rate_max_rad_s is not None:
             W = g.yaw_rate_max_rad_s
         vmin = g.speed_min_m_s
+        L = mdl.length_m
 
         x, y, psi, u, v, r = state.x, state.y, state.psi, state.u, state.v, state.r
         tau = memory.tau
         taud, td = ref.tau_d, ref.tau_d_dot
-        xr, yr, psir, vb, wb, _vbp, _wbp, _vbpp = _geometry(path, tau)
+        xF, yF, x1, y1, x2, y2, x3, y3 = path.scalar_derivatives(tau)[:8]
+        psiF, ub, wb, cc, gc, _ubp, _wbp = frame(x1, y1, x2, y2, x3, y3)
+        cF, sF = x1 / ub, y1 / ub
 
-        # --- side-slip, course, errors (5.43) -----------------------------------
+        # --- Frenet errors at the PT target, course error -----------------------------
         vt = math.hypot(u, v)
         beta = math.atan2(v, u) if vt > 0.0 else 0.0
         cb = math.cos(beta)
-        psiW = psi + beta
-        cW, sW = math.cos(psiW), math.sin(psiW)
-        dx, dy = xr - x, yr - y
-        xe = cW * dx + sW * dy
-        ye = -sW * dx + cW * dy
-        psie = _wrap(psir - psiW)
-        c, s = math.cos(psie), math.sin(psie)
-        S, _Sp = _sinc(psie)
+        dx, dy = x - xF, y - yF
+        xe = cF * dx + sF * dy
+        ye = -sF * dx + cF * dy
+        psie = _wrap(psi + beta - psiF)
+        cpe, spe = math.cos(psie), math.sin(psie)
 
-        # --- PT target (5.50), (5.54) -------------------------------------------
-        Phi = one_lam * (vb * xe * c + vb * ye * s + psie * wb / gam) + lam * g.k_tau * (tau - taud)
-        taudot = td - kv * math.tanh(Phi)
+        # --- PT target (5.50), (5.54) ---------------------------------------------------
+        Phi = one_lam * (-ub * xe - psie * wb / g.gamma) + lam * g.k_tau * (tau - taud)
+        taudot = td - g.k_v * math.tanh(Phi)
+        s_dot = ub * taudot
 
-        # --- bounded kinematic commands (5.54) -----------------------------------
-        # the along-track term bounded as (4.32) and the cross-track term of A1 bounded
-        # at the look-ahead Delta = 2 L: far from the target they saturate (and the
-        # commands are clipped) instead of asking for reversing or spinning
-        raw = kx * math.tanh(xe) + vb * td * c
+        # --- speed: the along-track error to the target decays (bounded, 4.32) -----------
+        raw = (s_dot - g.k_x * math.tanh(xe)) / (cpe if cpe > 0.5 else 0.5)
         vt_c = vmin if raw < vmin else (vmax if raw > vmax else raw)
-        Dl = 2.0 * mdl.length_m
-        A1 = wb * td + gam * Dl * math.tanh(ye / Dl) * vb * td * S + g.k_psi * psie
-        w_cmd = W if A1 > W else (-W if A1 < -W else A1)
 
-        # --- filters' state --------------------------------------------------------
-        filt = memory.filt
-        if filt is None:
-            u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot = u, 0.0, v, 0.0, r, 0.0
-        else:
-            u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot = filt
+        # --- course: helmsman LOS in the target's frame (5.3) ---------------------------
+        Delta = 2.0 * L
+        ye_dot = -cc * s_dot * xe + vt * spe
+        psilos, psilos_dot = los_angle(ye, ye_dot, Delta, 0.0)
+        e = psie - psilos
+        # the course loop kept twice as slow as the sway loop that turns the course
+        # (time-scale separation; docs/robust-laws.md): min(k_psi, k_sway / 2)
+        k_course = g.k_psi if g.k_psi < 0.5 * g.k_sway else 0.5 * g.k_sway
+        # the path's turn fed forward from course_lead_s ahead (the yaw channel's lag)
+        omega_d = psilos_dot + (cc + gc * s_dot * g.course_lead_s) * s_dot - k_course * e
+        w_cmd = W if omega_d > W else (-W if omega_d < -W else omega_d)
 
-        # --- surge: total speed vt_c at the measured side-slip ----------------------
+        # --- filters' state: (r_c, r_c_dot, v_c, v_c_dot, u_c, u_c_dot) ---------------------
+        filt = memory.filt if memory.filt is not None else (r, 0.0, v, 0.0, u, 0.0)
+        u_c, u_c_dot = filt[4], filt[5]
+
+        # --- surge: total speed vt_c at the measured side-slip ------------------------------
         d_u = -mdl.X_u - mdl.X_uu * abs(u)
         d_v = -mdl.Y_v - mdl.Y_vv * abs(v)
         d_r = -mdl.N_r - mdl.N_rr * abs(r)
-        k_u = g.k_vt / m_u
-        udot = u_c_dot - k_u * (u - u_c)
+        udot = u_c_dot - (g.k_vt / m_u) * (u - u_c)
         tau_u = m_u * udot - m_v * v * r + d_u * u
 
-        # --- sway and yaw rate: course -> sway -> yaw rate ---------------------------
-        u_s = u if u > 0.05 else 0.05
-        v_d = steady_sway(mdl, u_s, w_cmd)
-        a_v = v_c_dot - g.k_sway * (v - v_c)
-        r_under = -(d_v * v + m_v * a_v) / (m_u * u_s)
+        # --- sway (fully actuated / transition) and the yaw channel -------------------------
         f, _fp = self.transition(vt)
         bdot_c = -g.k_beta * beta                          # (5.33), beta_d = 0
+        vt_s = vt if vt > 0.05 else 0.05
+        vdot_u = -(m_u * u * r + d_v * v) / m_v
+        bdot_u = (u * vdot_u - v * udot) / (vt_s * vt_s)
         if f < 1.0:
-            vt_s = vt if vt > 0.05 else 0.05
-            vdot_u = -(m_u * u * r + d_v * v) / m_v
-            bdot_u = (u * vdot_u - v * udot) / (vt_s * vt_s)
             cbs = cb if cb > 1e-3 else 1e-3
             tau_v = (1.0 - f) * (m_v * vt_s / cbs) * (bdot_c - bdot_u)   # (5.35), (5.64)
         else:
             tau_v = 0.0
-        rr = f * r_under + (1.0 - f) * (w_cmd - bdot_c)
-        r_d = W if rr > W else (-W if rr < -W else rr)
-        z_w = r - r_c
-        tau_r = m_r * (r_c_dot - (g.k_w / m_r) * z_w) - m_uv * u * v + d_r * r
+        u_s = u if u > 0.05 else 0.05
+        tau_r, r_d, v_d = yaw_moment(mdl, W, f, w_cmd, bdot_c, u, v, r, u_s, d_v, d_r,
+                                     filt[:4], g.k_sway, g.k_w / m_r)
+        z_w = r - filt[0]
 
         # --- advance the memory -----------------------------------------------------
-        u_t = vt_c * cb
         if dt > 0.0:
-            wn, ze = g.filter_omega_rad_s, g.filter_zeta
-            u_c, u_c_dot = filter_step(u_c, u_c_dot, u_t, dt, wn, ze, vmax, g.surge_accel_max_m_s2)
-            v_c, v_c_dot = filter_step(v_c, v_c_dot, v_d, dt, wn, ze, math.inf,
-                                       g.sway_accel_max_m_s2)
-            r_c, r_c_dot = filter_step(r_c, r_c_dot, r_d, dt, wn, ze, W, g.yaw_accel_max_rad_s2)
-        V = lyapunov_kinematic(xe, ye, psie, tau, taud, g)
+            yaw = advance(filt[:4], r_d, v_d, dt, g.filter_omega_rad_s, g.filter_zeta, W,
+                          g.yaw_accel_max_rad_s2, g.sway_accel_max_m_s2)
+            u_c, u_c_dot = filter_step(u_c, u_c_dot, vt_c * cb, dt, g.filter_omega_rad_s,
+                                       g.filter_zeta, vmax, g.surge_accel_max_m_s2)
+            filt = (*yaw, u_c, u_c_dot)
+        V = (0.5 * one_lam * (xe * xe + ye * ye + e * e / g.gamma)
+             + 0.5 * lam * g.k_tau * (tau - taud) ** 2)
         z_vt = vt - vt_c
         tau_new = tau + taudot * dt
         out = ControlOutput(
             tau_u=tau_u, tau_v=tau_v, tau_r=tau_r, xe=xe, ye=ye, psie=psie,
-            path_param=tau_new, path_param_ref=taud, lyapunov=V, u_cmd=vt_c, r_cmd=r_c,
-            beta_dot=f * ((u * (-(m_u * u * r + d_v * v) / m_v) - v * udot) / max(vt * vt, 1e-6))
-            + (1.0 - f) * bdot_c,
+            path_param=tau_new, path_param_ref=taud, lyapunov=V, u_cmd=vt_c, r_cmd=filt[0],
+            beta_dot=f * bdot_u + (1.0 - f) * bdot_c,
             extras={
                 "Phi_e": Phi, "tau_dot": taudot, "z_vt": z_vt, "z_w": z_w,
-                "V_dyn": V + 0.5 * (m_u * z_vt * z_vt + m_r * z_w * z_w), "f": f, "A1": w_cmd,
-                "r_d": r_d, "v_d": v_d, "u_c": u_c,
+                "V_dyn": V + 0.5 * (m_u * z_vt * z_vt + m_r * z_w * z_w), "f": f,
+                "A1": w_cmd, "psi_los": psilos, "r_d": r_d, "v_d": v_d,
             },
         )
-        return out, AUVPTMemory(tau=tau_new, filt=(u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot))
+        return out, AUVPTMemory(tau=tau_new, filt=filt)

@@ -215,3 +215,49 @@ def test_robust_pt_case2_stays_within_the_limits(model):
         vt_peak = max(vt_peak, math.hypot(x[3], x[4]))
     assert r_peak <= 1.05 * w_max
     assert vt_peak <= speed_max
+
+
+# --- path tracking, case 2, underactuated, robust, 50 Hz with thrusters -------------------------
+def _case2(model: str):
+    from test_auv_pt import distance_to_path, settle_time
+    d = _example("auv_pt_case2.toml")
+    d["defaults"]["model"] = model
+    tel = run_mission(parse_mission(d, file="<case2>")).telemetry
+    out = {}
+    for vid, lam in ((1, 0.1), (2, 0.5), (3, 0.99)):
+        m = tel["id"] == vid
+        t = tel["t"][m]
+        dp = distance_to_path(Sinusoid(), tel["x"][m], tel["y"][m], tau0=-10.0)
+        dtg = tel["dist_target"][m]
+        out[lam] = dict(t_path=settle_time(t, dp, 1.0), t_target=settle_time(t, dtg, 1.0),
+                        late_path=float(dp[t > 130.0].max()),
+                        late_target=float(dtg[t > 130.0].max()),
+                        r=float(np.abs(tel["r"][m]).max()),
+                        vt=float(np.hypot(tel["u"][m], tel["v"][m]).max()),
+                        sat=float(tel["saturated"][m].mean()))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model, params", [("sirene", SIRENE), ("infante", INFANTE)])
+def test_case2_underactuated_converges_and_the_lambda_trend_holds(model, params):
+    """Thesis case 2 from its start, underactuated, 50 Hz, thrusters on (about 23 s each).
+
+    Measured (time to stay within 1 m of the path / of the TT target, s):
+    SIRENE 23.3 / 40.3 / 48.7 and inf / 67.9 / 49.1; INFANTE 29.5 / 41.4 / 44.5 and
+    145.2 / 56.8 / 46.7 for lambda 0.1 / 0.5 / 0.99. Final distance to the path about
+    0.3 m for every lambda (the yaw channel's lag on the sinusoid's turns).
+    """
+    runs = _case2(model)
+    t_path = [runs[lam]["t_path"] for lam in (0.1, 0.5, 0.99)]
+    t_target = [runs[lam]["t_target"] for lam in (0.1, 0.5, 0.99)]
+    assert all(math.isfinite(t) for t in t_path), t_path
+    assert t_path[0] < t_path[1] < t_path[2], t_path          # spatial: slower as lambda grows
+    assert t_target[0] > t_target[1] > t_target[2], t_target  # temporal: faster
+    assert math.isfinite(t_target[1]) and math.isfinite(t_target[2])
+    speed_max, w_max = design_limits(params)
+    for lam, run in runs.items():
+        assert run["late_path"] < 0.4, (lam, run)
+        assert run["r"] <= 1.02 * w_max and run["vt"] <= speed_max, (lam, run)
+        assert run["sat"] <= 0.05, (lam, run)
+    assert runs[0.5]["late_target"] < 0.4 and runs[0.99]["late_target"] < 0.4

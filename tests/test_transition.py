@@ -18,7 +18,7 @@ from autopilot.auv_pf import AUVPathFollowing, AUVPFGains, AUVPFMemory, YawRateL
 from autopilot.law_variant import LawVariant
 from autopilot.models import SIRENE
 from autopilot.paths import PolynomialPath, S_PATH_TABLE_5_2
-from autopilot.transition import Actuation
+from autopilot.transition import Actuation, Blend
 from autopilot.types import Reference, VehicleState
 from vehicle_sim.plant import derivatives, rk4_step
 
@@ -77,12 +77,12 @@ def max_steps(run):
 @pytest.fixture(scope="module")
 def hard_switch():
     """FULL below (vt1 + vt2)/2 = 0.75 m/s, UNDER above: the switch the blend replaces."""
-    full = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, actuation=Actuation.FULL, yaw_rate_law=YawRateLaw.CASCADE))
-    under = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, actuation=Actuation.UNDER, yaw_rate_law=YawRateLaw.CASCADE))
+    full = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, blend=Blend.ARCSINE, actuation=Actuation.FULL, yaw_rate_law=YawRateLaw.CASCADE))
+    under = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, blend=Blend.ARCSINE, actuation=Actuation.UNDER, yaw_rate_law=YawRateLaw.CASCADE))
     return run_ramp(lambda vt: full if vt < 0.75 else under)
 
 
-THESIS = LawVariant.THESIS   # the literal law: these tests reproduce the thesis
+THESIS = LawVariant.THESIS   # the literal law and its arcsine blend (5.38): the thesis
 
 # Stated bounds per law (N, N, N m per 0.02 s period). Measured on this run: CASCADE
 # (5.21): 84 N, 16 N, 88 N m; LYAPUNOV (5.12): 85 N, 13 N, 874 N m, the tau_r figure being
@@ -95,14 +95,14 @@ STEP_BOUNDS = {YawRateLaw.CASCADE: (120.0, 25.0, 150.0),
 @pytest.fixture(scope="module", params=[YawRateLaw.CASCADE, YawRateLaw.LYAPUNOV],
                 ids=["cascade", "lyapunov"])
 def blended(request):
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, actuation=Actuation.TRANSITION,
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, blend=Blend.ARCSINE, actuation=Actuation.TRANSITION,
                                               yaw_rate_law=request.param))
     return request.param, run_ramp(lambda vt: ctl)
 
 
 def test_ramp_crosses_the_band(blended):
     law, run = blended
-    g = AUVPFGains(variant=THESIS)
+    g = AUVPFGains(variant=THESIS, blend=Blend.ARCSINE)
     assert run["vt"][0] < g.vt1_m_s and run["vt"][-1] > 1.9
     assert run["f"][0] == 0.0 and run["f"][-1] == 1.0
     inside = (run["vt"] > g.vt1_m_s) & (run["vt"] < g.vt2_m_s)
@@ -122,7 +122,7 @@ def test_no_command_jumps(blended, hard_switch):
 
 def test_tau_v_fades_to_zero_at_vt2(blended):
     law, run = blended
-    vt2 = AUVPFGains(variant=THESIS).vt2_m_s
+    vt2 = AUVPFGains(variant=THESIS, blend=Blend.ARCSINE).vt2_m_s
     above = run["vt"] >= vt2
     assert above.sum() > 1000
     assert np.all(run["tau_v"][above] == 0.0)
@@ -152,7 +152,7 @@ def test_full_actuation_low_speed_holds_beta(beta_d):
     """FULL at 0.3 m/s along the whole S-path, tight turns included: beta -> beta_d and
     the path is followed (measured late |ye| 2e-3 m). Underactuated, the same run at 50 Hz
     diverges at t = 49.5 s on SIRENE (1 - m_u/m_v = 0.0046)."""
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, actuation=Actuation.FULL, beta_d=beta_d))
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, blend=Blend.ARCSINE, actuation=Actuation.FULL, beta_d=beta_d))
     run = run_ramp(lambda vt: ctl, T=220.0, x0=(0.0, 3.0, 0.5, 0.3, 0.0, 0.0),
                    speed=lambda t: (0.3, 0.0, 0.0))
     settled = run["t"] > 40.0
@@ -167,7 +167,7 @@ def test_full_actuation_low_speed_holds_beta(beta_d):
 # Unit checks of the blend
 # ---------------------------------------------------------------------------------------
 def _outputs(actuation, vt, beta=0.2):
-    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, actuation=actuation))
+    ctl = AUVPathFollowing(SIRENE, AUVPFGains(variant=THESIS, blend=Blend.ARCSINE, actuation=actuation))
     st = VehicleState(3.0, 8.0, 0.9, vt * math.cos(beta), vt * math.sin(beta), 0.05)
     out, _ = ctl.step(st, s_path(), Reference(u_d=1.0, u_d_dot=0.01), AUVPFMemory(12.0), DT_CTRL)
     return out
@@ -190,7 +190,7 @@ def test_commands_continuous_in_speed_across_the_band_ends():
     of the square-root kind: shrinking the gap from 1e-4 to 1e-8 of the speed shrinks the
     difference about 100 times (a jump would not shrink).
     """
-    g = AUVPFGains(variant=THESIS)
+    g = AUVPFGains(variant=THESIS, blend=Blend.ARCSINE)
     for edge in (g.vt1_m_s, g.vt2_m_s):
         gaps = {}
         for eps in (1e-4, 1e-8):
