@@ -119,12 +119,12 @@ Singularities kept away: ``vt`` is floored at ``gains.vt_min_m_s`` where it divi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 
 from .frenet import curvature_rates, frame, frenet_error_rates
 from .guidance import los_angle, los_lookahead
-from .law_variant import LawVariant, design_limits
+from .law_variant import LawVariant, motion_limits
 from .models import AUVParams
 from .paths import Path
 from .transition import Actuation, Blend, transition_factor
@@ -210,8 +210,9 @@ class AUVPFGains:
         ``ROBUST`` (default: bounded, command-filtered yaw-rate command, side-slip rate
         low-passed; docs/robust-laws.md) or ``THESIS`` (the literal law, 5.12-5.27).
     yaw_rate_max_rad_s : float or None
-        ROBUST: bound of the yaw-rate command, rad/s; ``None``: the model's design
-        envelope (:func:`autopilot.law_variant.design_limits`: SIRENE 0.55, INFANTE 0.2).
+        ROBUST: bound of the yaw-rate command, rad/s; ``None``: the largest steady turn
+        at the current surge speed that the default thrusters hold with at most 1 rad of
+        side-slip (:func:`autopilot.law_variant.motion_limits`).
     yaw_accel_max_rad_s2 : float
         ROBUST: rate limit of the command filter (yaw acceleration asked), rad/s^2.
     filter_omega_rad_s, filter_zeta : float
@@ -325,6 +326,7 @@ class AUVPathFollowing:
 
     model: AUVParams
     gains: AUVPFGains = AUVPFGains()
+    _limits: object = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, AUVParams):
@@ -332,6 +334,8 @@ class AUVPathFollowing:
         if not isinstance(self.gains, AUVPFGains):
             raise TypeError(f"gains: expected AUVPFGains, got {type(self.gains).__name__}")
         self.model.check_stern_dominant()
+        if self.gains.variant is LawVariant.ROBUST:
+            object.__setattr__(self, "_limits", motion_limits(self.model))
 
     # ------------------------------------------------------------------------------
     def init_memory(self, state: VehicleState, path: Path, ref: Reference,
@@ -565,7 +569,7 @@ class AUVPathFollowing:
         k_r = g.k3 if g.k_r is None else g.k_r
         W = g.yaw_rate_max_rad_s
         if W is None:
-            W = design_limits(mdl)[1]
+            W = self._limits.yaw_rate_max(state.u)
 
         x, y, psi, u, v, r = state.x, state.y, state.psi, state.u, state.v, state.r
         u_d, u_d_dot = ref.u_d, ref.u_d_dot

@@ -128,7 +128,7 @@ from enum import Enum
 from .command_filter import filter_step
 from .frenet import frame, tracking_error_rates
 from .guidance import los_angle
-from .law_variant import LawVariant, design_limits
+from .law_variant import LawVariant, motion_limits
 from .models import AUVParams
 from .paths import Path
 from .transition import Actuation, Blend, transition_factor
@@ -220,9 +220,10 @@ class AUVPTGains:
         converge from the thesis's case-2 start; see the doc).
     speed_min_m_s, speed_max_m_s : float
         ROBUST: range of the total-speed command, m/s; ``speed_max_m_s = None`` is the
-        model's design envelope (:func:`autopilot.law_variant.design_limits`).
+        model's design speed (:func:`autopilot.law_variant.motion_limits`).
     yaw_rate_max_rad_s : float or None
-        ROBUST: bound of the course- and yaw-rate commands, rad/s (None: the envelope).
+        ROBUST: bound of the course- and yaw-rate commands, rad/s (None: the largest
+        steady turn at the current surge speed, :func:`autopilot.law_variant.motion_limits`).
     filter_omega_rad_s, filter_zeta : float
         ROBUST: natural frequency (rad/s) and damping of the command filters.
     surge_accel_max_m_s2, sway_accel_max_m_s2, yaw_accel_max_rad_s2 : float
@@ -230,6 +231,10 @@ class AUVPTGains:
     k_sway : float
         ROBUST: sway error gain, 1/s (the yaw rate makes the sway of a steady turn). The
         course gain used is ``min(k_psi, k_sway / 2)``.
+    k_r : float or None
+        ROBUST: yaw-rate error gain, 1/s (None: ``k_w / m_r``). It sets how far the yaw
+        rate can exceed its command while a thruster lags: about ``lag * dtau_r/dt /
+        (m_r k_r)``.
     course_lead_s : float
         ROBUST: the path's turn ``cc s_dot`` is fed forward from this many seconds ahead
         (``cc + gc s_dot lead``), s (>= 0; 0 = off).
@@ -263,6 +268,7 @@ class AUVPTGains:
     yaw_accel_max_rad_s2: float = 0.3
     k_sway: float = 0.5
     course_lead_s: float = 0.0
+    k_r: float | None = 2.0
 
     def __post_init__(self) -> None:
         _check_pos("course_lead_s", self.course_lead_s, ">= 0", allow_zero=True)
@@ -270,7 +276,7 @@ class AUVPTGains:
                      "surge_accel_max_m_s2", "sway_accel_max_m_s2", "yaw_accel_max_rad_s2",
                      "k_sway"):
             _check_pos(name, getattr(self, name))
-        for name in ("speed_max_m_s", "yaw_rate_max_rad_s"):
+        for name in ("speed_max_m_s", "yaw_rate_max_rad_s", "k_r"):
             if getattr(self, name) is not None:
                 _check_pos(name, getattr(self, name))
         if self.speed_max_m_s is not None and not self.speed_max_m_s > self.speed_min_m_s:
@@ -378,6 +384,7 @@ class AUVPathTracking:
     actuation: Actuation = Actuation.UNDER
     target_start: TargetStart = TargetStart.SCHEDULE
     _c: tuple = field(init=False, repr=False, compare=False)
+    _limits: object = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, AUVParams):
@@ -391,6 +398,8 @@ class AUVPathTracking:
         self.model.check_stern_dominant()
         m = self.model
         object.__setattr__(self, "_c", (m.m_u, m.m_v, m.m_r, m.m_uv))
+        if self.gains.variant is LawVariant.ROBUST:
+            object.__setattr__(self, "_limits", motion_limits(m))
 
     # ------------------------------------------------------------------------------
     def init_memory(self, state: VehicleState, path: Path, ref: Reference,
@@ -642,11 +651,9 @@ class AUVPathTracking:
         m_u, m_v, m_r, m_uv = self._c
         lam = g.lam
         one_lam = 1.0 - lam
-        vmax, W = design_limits(mdl)
-        if g.speed_max_m_s is not None:
-            vmax = g.speed_max_m_s
-        if g.yaw_rate_max_rad_s is not None:
-            W = g.yaw_rate_max_rad_s
+        lim = self._limits
+        vmax = lim.speed_max_m_s if g.speed_max_m_s is None else g.speed_max_m_s
+        W = lim.yaw_rate_max(state.u) if g.yaw_rate_max_rad_s is None else g.yaw_rate_max_rad_s
         vmin = g.speed_min_m_s
         L = mdl.length_m
 
@@ -712,7 +719,7 @@ class AUVPathTracking:
             tau_v = 0.0
         u_s = u if u > 0.05 else 0.05
         tau_r, r_d, v_d = yaw_moment(mdl, W, f, w_cmd, bdot_c, u, v, r, u_s, d_v, d_r,
-                                     filt[:4], g.k_sway, g.k_w / m_r)
+                                     filt[:4], g.k_sway, g.k_w / m_r if g.k_r is None else g.k_r)
         z_w = r - filt[0]
 
         # --- advance the memory -----------------------------------------------------

@@ -18,7 +18,7 @@ import pytest
 
 from autopilot.auv_pf import AUVPathFollowing, AUVPFGains, YawRateLaw
 from autopilot.auv_pt import AUVPathTracking, AUVPTGains
-from autopilot.law_variant import LawVariant, design_limits
+from autopilot.law_variant import LawVariant, motion_limits
 from autopilot.models import INFANTE, SIRENE
 from autopilot.paths import PolynomialPath, S_PATH_TABLE_5_2, Sinusoid
 from autopilot.transition import Actuation, Blend
@@ -106,10 +106,11 @@ def test_case1_robust_converges_at_50_hz_with_thrusters(case1_robust):
 def test_case1_robust_limits_hold_in_the_motion(case1_robust):
     """Item 2: the vehicle's actual yaw rate and speed, not only the commands."""
     tel = case1_robust
-    speed_max, w_max = design_limits(SIRENE)
-    assert np.max(np.abs(tel["r"])) <= 1.02 * w_max             # measured 0.51 of 0.825
-    assert np.max(np.abs(tel["r_cmd"])) <= w_max + 1e-9
-    assert np.max(np.hypot(tel["u"], tel["v"])) <= speed_max    # measured 1.6 m/s
+    lim = motion_limits(SIRENE)
+    w_max = np.array([lim.yaw_rate_max(u) for u in tel["u"]])
+    assert np.all(np.abs(tel["r"]) <= 1.02 * w_max + 0.01)      # measured peak 0.51 rad/s
+    assert np.all(np.abs(tel["r_cmd"]) <= w_max + 0.01)
+    assert np.max(tel["u"]) <= lim.speed_max_m_s                # surge; measured 1.55 m/s
     assert np.max(np.abs(tel["tau_r"])) < 2.0e3                 # the thesis law: 4.2 MN m
 
 
@@ -129,38 +130,53 @@ def test_case1_robust_at_10_hz_without_thrusters():
         for _ in range(10):
             x = rk4_step(lambda s: derivatives(SIRENE, s, tau), x, 0.01)
     assert np.max(np.abs(ye[-100:])) < 0.05                     # measured 0.017 m
-    assert np.max(np.abs(r)) < design_limits(SIRENE)[1]
+    assert np.max(np.abs(r)) < 0.6                              # measured 0.52 rad/s
 
 
 # --- the validator ----------------------------------------------------------------------------
-def test_validator_refuses_infante_on_the_s_path_at_1_5_m_s():
-    """INFANTE's yaw-rate limit (0.3 rad/s) cannot take the S-path's 0.35 1/m at 1.5 m/s."""
+def _case1_with(model, speed, variant, thrusters=True):
+    d = _case1_50hz_thrusters(model, variant=variant)
+    d["defaults"]["reference"]["speed_m_s"] = speed
+    d["world"]["thrusters"]["enabled"] = thrusters
+    return d
+
+
+def test_validator_refuses_a_turn_the_thrusters_cannot_hold():
+    """INFANTE at 3 m/s through the S-path's 0.351 1/m: 1.05 rad/s; its stern pair (13.1 kN
+    each) gives at most 7.3 kN m of yaw moment while making the 13.2 kN of surge force."""
     with pytest.raises(MissionError) as err:
-        parse_mission(_case1_50hz_thrusters("infante"), file="case1-infante.toml")
+        parse_mission(_case1_with("infante", 3.0, "thesis"), file="x.toml")
     msg = str(err.value)
-    assert "vehicle[0].controller" in msg
-    assert "infeasible turn: INFANTE at 1.5 m/s" in msg
-    assert "curvature 0.351 1/m" in msg and "0.526 rad/s" in msg
-    assert "yaw-rate limit is 0.3 rad/s" in msg and "a speed <= 0.856 m/s" in msg
+    assert msg.startswith('x.toml: vehicle[0].controller = "auv-pf": infeasible turn: '
+                          "INFANTE at 3 m/s on the path's curvature 0.351 1/m")
+    assert "needs a steady yaw rate of 1.05 rad/s, i.e. a surge force of 1.321e+04 N and a " \
+           "yaw moment of 1.314e+04 N m" in msg
+    assert "push -5080 N (stern_port) and 1.829e+04 N (stern_stbd) within " \
+           "-1.306e+04..1.306e+04 N each" in msg
+    assert "at most 7260 N m of yaw moment" in msg
+    # ideal actuators (the thesis's setting) and the literal law: nothing to refuse
+    parse_mission(_case1_with("infante", 3.0, "thesis", thrusters=False), file="x.toml")
 
 
-def test_validator_refuses_what_the_thrusters_cannot_turn():
-    """With the limit raised, the thrusters still cannot hold INFANTE's 1.05 rad/s turn."""
-    d = _case1_50hz_thrusters("infante", yaw_rate_max_rad_s=2.0)
-    d["defaults"]["reference"]["speed_m_s"] = 3.0
-    with pytest.raises(MissionError, match=r"needs a steady yaw rate of 1.05 rad/s, i\.e\. a "
-                                           r"surge force of .* N and a yaw moment of .* N m.*"
-                                           r"give at most .* N m of yaw moment"):
-        parse_mission(d, file="x.toml")
-    d["world"]["thrusters"]["enabled"] = False     # ideal actuators: only the law's limit
-    parse_mission(d, file="x.toml")
+def test_validator_refuses_the_robust_law_beyond_its_limits():
+    with pytest.raises(MissionError, match=r"INFANTE at 3 m/s .* needs a steady yaw rate of "
+                                           r"1.05 rad/s, but the law's yaw-rate limit at that "
+                                           r"speed is 0.694 rad/s; expected a lower speed, a "
+                                           r"gentler path \(curvature <= 0.231 1/m"):
+        parse_mission(_case1_with("infante", 3.0, "robust", thrusters=False), file="x.toml")
+    with pytest.raises(MissionError, match=r"speed out of the envelope: SIRENE is asked for "
+                                           r"2.5 m/s along the path, but its design speed .* is "
+                                           r"2 m/s"):
+        parse_mission(_case1_with("sirene", 2.5, "robust"), file="x.toml")
 
 
-def test_validator_leaves_the_thesis_law_and_feasible_cases_alone():
-    parse_mission(_case1_50hz_thrusters("sirene"), file="ok.toml")
-    d = _case1_50hz_thrusters("infante", variant="thesis")
-    del d["world"]
-    parse_mission(d, file="thesis.toml")           # no limit in the literal law
+def test_validator_accepts_the_thesis_cases():
+    for model in ("sirene", "infante"):
+        parse_mission(_case1_50hz_thrusters(model), file="case1.toml")
+    parse_mission(_example("auv_pt_case2.toml"), file="case2.toml")
+    d = _example("auv_pt_case2.toml")
+    d["defaults"]["model"] = "infante"
+    parse_mission(d, file="case2.toml")
 
 
 # --- the transition ---------------------------------------------------------------------------
@@ -202,8 +218,8 @@ def test_robust_pt_case2_stays_within_the_limits(model):
     x = np.array(CASE2_X0)
     ref = Reference(t=0.0, tau_d=0.0, tau_d_dot=1.0)
     mem = ctl.init_memory(VehicleState(*x), path, ref)
-    speed_max, w_max = design_limits(model)
-    r_peak = vt_peak = 0.0
+    lim = motion_limits(model)
+    r_over = vt_peak = 0.0
     for k in range(3000):
         t = k * 0.02
         out, mem = ctl.step(VehicleState(*map(float, x)), path,
@@ -211,10 +227,10 @@ def test_robust_pt_case2_stays_within_the_limits(model):
         tau = (out.tau_u, out.tau_v, out.tau_r)
         x = rk4_step(lambda s: derivatives(model, s, tau), x, 0.02)
         assert np.all(np.isfinite(x)), t
-        r_peak = max(r_peak, abs(x[5]))
-        vt_peak = max(vt_peak, math.hypot(x[3], x[4]))
-    assert r_peak <= 1.05 * w_max
-    assert vt_peak <= speed_max
+        r_over = max(r_over, abs(x[5]) / lim.yaw_rate_max(x[3]))
+        vt_peak = max(vt_peak, x[3])
+    assert r_over <= 1.1                       # measured 1.02 (SIRENE), 1.09 (INFANTE)
+    assert vt_peak <= lim.speed_max_m_s        # the surge speed the envelope bounds
 
 
 # --- path tracking, case 2, underactuated, robust, 50 Hz with thrusters -------------------------
@@ -222,8 +238,10 @@ def _case2(model: str):
     from test_auv_pt import distance_to_path, settle_time
     d = _example("auv_pt_case2.toml")
     d["defaults"]["model"] = model
+    d["mission"]["duration_s"] = 150.0
     tel = run_mission(parse_mission(d, file="<case2>")).telemetry
     out = {}
+    lim = motion_limits({"sirene": SIRENE, "infante": INFANTE}[model])
     for vid, lam in ((1, 0.1), (2, 0.5), (3, 0.99)):
         m = tel["id"] == vid
         t = tel["t"][m]
@@ -232,8 +250,9 @@ def _case2(model: str):
         out[lam] = dict(t_path=settle_time(t, dp, 1.0), t_target=settle_time(t, dtg, 1.0),
                         late_path=float(dp[t > 130.0].max()),
                         late_target=float(dtg[t > 130.0].max()),
-                        r=float(np.abs(tel["r"][m]).max()),
-                        vt=float(np.hypot(tel["u"][m], tel["v"][m]).max()),
+                        r_over=float(np.max(np.abs(tel["r"][m]) / np.array(
+                            [lim.yaw_rate_max(u) for u in tel["u"][m]]))),
+                        u=float(tel["u"][m].max()),
                         sat=float(tel["saturated"][m].mean()))
     return out
 
@@ -244,9 +263,10 @@ def test_case2_underactuated_converges_and_the_lambda_trend_holds(model, params)
     """Thesis case 2 from its start, underactuated, 50 Hz, thrusters on (about 23 s each).
 
     Measured (time to stay within 1 m of the path / of the TT target, s):
-    SIRENE 23.3 / 40.3 / 48.7 and inf / 67.9 / 49.1; INFANTE 29.5 / 41.4 / 44.5 and
-    145.2 / 56.8 / 46.7 for lambda 0.1 / 0.5 / 0.99. Final distance to the path about
-    0.3 m for every lambda (the yaw channel's lag on the sinusoid's turns).
+    SIRENE 19.2 / 38.2 / 46.8 and inf / 67.4 / 47.2; INFANTE 27.8 / 38.4 / 40.0 and
+    144.5 / 52.3 / 40.2 for lambda 0.1 / 0.5 / 0.99. Final distance to the path 0.35 m
+    (SIRENE) and 0.27 m (INFANTE) for every lambda (the yaw channel's lag on the
+    sinusoid's turns).
     """
     runs = _case2(model)
     t_path = [runs[lam]["t_path"] for lam in (0.1, 0.5, 0.99)]
@@ -255,9 +275,9 @@ def test_case2_underactuated_converges_and_the_lambda_trend_holds(model, params)
     assert t_path[0] < t_path[1] < t_path[2], t_path          # spatial: slower as lambda grows
     assert t_target[0] > t_target[1] > t_target[2], t_target  # temporal: faster
     assert math.isfinite(t_target[1]) and math.isfinite(t_target[2])
-    speed_max, w_max = design_limits(params)
+    lim = motion_limits(params)
     for lam, run in runs.items():
         assert run["late_path"] < 0.4, (lam, run)
-        assert run["r"] <= 1.02 * w_max and run["vt"] <= speed_max, (lam, run)
+        assert run["r_over"] <= 1.1 and run["u"] <= lim.speed_max_m_s, (lam, run)
         assert run["sat"] <= 0.05, (lam, run)
     assert runs[0.5]["late_target"] < 0.4 and runs[0.99]["late_target"] < 0.4

@@ -8,10 +8,11 @@ path law:
   PT/TT ``ubar tau_dot`` of its schedule;
 * the largest curvature |cc| of the stretch of path the run can cover (from its start
   parameter, the duration times the speed, 20 % margin), sampled;
-* the yaw rate a steady turn there needs, ``r = speed |cc|``, against the yaw-rate limit
-  of the robust law (``yaw_rate_max_rad_s``, or the model's design envelope,
-  :func:`autopilot.law_variant.design_limits`); the thesis's literal law has no limit
-  and is not checked against it;
+* robust law: the speed against the model's design speed, and the yaw rate a steady
+  turn there needs, ``r = speed |cc|``, against the law's yaw-rate limit at that speed
+  (``yaw_rate_max_rad_s``, or :func:`autopilot.law_variant.motion_limits`: what the
+  thrusters hold with at most 1 rad of side-slip); the thesis's literal law has no limit
+  and is not checked against them;
 * with ``[world.thrusters] enabled``: the generalized force of that steady turn
   (:func:`autopilot.allocation.steady_turn_force`, the model's own 5.10) against what
   the stern thrusters of the default table can give (each ``T = tau_u/2 +- tau_r/(2 y)``
@@ -27,7 +28,7 @@ import math
 import numpy as np
 
 from autopilot.allocation import default_table, steady_turn_force
-from autopilot.law_variant import LawVariant, design_limits
+from autopilot.law_variant import LawVariant, motion_limits
 from autopilot.loop import Mode
 from autopilot.models import AUVParams
 
@@ -99,20 +100,30 @@ def check_feasibility(mission) -> None:
         d = turn_demand(mission, spec)
         gains = spec.law.gains_type(**spec.gains)
         variant = getattr(gains, "variant", LawVariant.THESIS)
+        lim = motion_limits(model)
         w_max = getattr(gains, "yaw_rate_max_rad_s", None)
         if w_max is None:
-            w_max = design_limits(model)[1]
+            w_max = lim.yaw_rate_max(d.speed_m_s)
+        if variant is LawVariant.ROBUST and d.speed_m_s > lim.speed_max_m_s:
+            raise MissionError(
+                mission.file, _where(spec),
+                f"speed out of the envelope: {model.name} is asked for {d.speed_m_s:.3g} m/s "
+                f"along the path, but its design speed (what its thrusters are sized for) is "
+                f"{lim.speed_max_m_s:.3g} m/s",
+                value=spec.controller.value, expected=f"a speed <= {lim.speed_max_m_s:.3g} m/s")
         head = (f"{model.name} at {d.speed_m_s:.3g} m/s on the path's curvature "
                 f"{d.curvature_1_m:.3g} 1/m (tau = {d.tau:.4g}) needs a steady yaw rate of "
                 f"{d.yaw_rate_rad_s:.3g} rad/s")
         if variant is LawVariant.ROBUST and d.yaw_rate_rad_s > w_max:
             raise MissionError(
                 mission.file, _where(spec),
-                f"infeasible turn: {head}, but the law's yaw-rate limit is {w_max:.3g} rad/s",
+                f"infeasible turn: {head}, but the law's yaw-rate limit at that speed is "
+                f"{w_max:.3g} rad/s",
                 value=spec.controller.value,
-                expected=(f"a speed <= {w_max / max(d.curvature_1_m, 1e-12):.3g} m/s, a "
-                          f"gentler path, or gains.yaw_rate_max_rad_s >= "
-                          f"{d.yaw_rate_rad_s:.3g} (within the thrusters' limits)"))
+                expected=(f"a lower speed, a gentler path (curvature <= "
+                          f"{w_max / max(d.speed_m_s, 1e-12):.3g} 1/m at this speed), or "
+                          f"gains.yaw_rate_max_rad_s >= {d.yaw_rate_rad_s:.3g} (within the "
+                          f"thrusters' limits)"))
         if not th.enabled:
             continue
         tau_u, _, tau_r, v = steady_turn_force(model, d.speed_m_s, d.yaw_rate_rad_s)
@@ -131,8 +142,8 @@ def check_feasibility(mission) -> None:
             mission.file, _where(spec),
             f"infeasible turn: {head}, i.e. a surge force of {tau_u:.4g} N and a yaw "
             f"moment of {abs(tau_r):.4g} N m (side-slip {math.atan2(v, d.speed_m_s):.3g} rad); "
-            f"the stern thrusters ({stbd.name}, {port.name}: {lo_t:.4g}..{hi_t:.4g} N each) "
-            f"ask {need[0]:.4g} and {need[1]:.4g} N and give at most {avail:.4g} N m of yaw "
-            f"moment with that surge force",
+            f"the stern thrusters would have to push {need[0]:.4g} N ({port.name}) and "
+            f"{need[1]:.4g} N ({stbd.name}) within {lo_t:.4g}..{hi_t:.4g} N each, and give at "
+            f"most {avail:.4g} N m of yaw moment with that surge force",
             value=spec.controller.value,
             expected="a lower speed or a gentler path")
