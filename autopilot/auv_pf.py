@@ -134,6 +134,7 @@ from .types import ControlOutput, Reference, VehicleState
 __all__ = ["YawRateLaw", "SideSlip", "AUVPFGains", "AUVPFMemory", "AUVPathFollowing"]
 
 _TWO_PI = 2.0 * math.pi
+_ROBUST = LawVariant.ROBUST
 _COS_BETA_MIN = 1e-3
 
 
@@ -386,7 +387,7 @@ class AUVPathFollowing:
             ``r_d`` ((5.12) at the measured r) and ``c`` (the denominator of (5.25)).
         """
         g = self.gains
-        if g.variant is LawVariant.ROBUST:
+        if g.variant is _ROBUST:
             return self._step_robust(state, path, ref, memory, dt)
         mdl = self.model
         m_u = mdl.m_u
@@ -594,9 +595,9 @@ class AUVPathFollowing:
 
         # --- surge (5.11) ------------------------------------------------------------
         udot = u_d_dot - k4 * (u - u_d)
-        d_u = float(mdl.d_u(u))
-        d_v = float(mdl.d_v(v))
-        d_r = float(mdl.d_r(r))
+        d_u = -mdl.X_u - mdl.X_uu * abs(u)                # (5.10) damping, inline
+        d_v = -mdl.Y_v - mdl.Y_vv * abs(v)
+        d_r = -mdl.N_r - mdl.N_rr * abs(r)
         tau_u = m_u * udot - m_v * v * r + d_u * u
 
         # --- side-slip rate at the measured state; sway force (5.33), (5.35), (5.40) -----

@@ -145,6 +145,7 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
+_ROBUST = LawVariant.ROBUST
 
 
 class SpeedLaw(Enum):
@@ -449,7 +450,7 @@ class AUVPathTracking:
             rate, rad/s), ``course_rate`` (omega_W), ``vt_ddot``, ``course_accel``.
         """
         g = self.gains
-        if g.variant is LawVariant.ROBUST:
+        if g.variant is _ROBUST:
             return self._step_robust(state, path, ref, memory, dt)
         mdl = self.model
         m_u, m_v, m_r, m_uv = self._c
@@ -631,7 +632,7 @@ class AUVPathTracking:
                 "course_rate": wW, "vt_ddot": vt_ddot, "course_accel": wW_dot,
             },
         )
-        return out, AUVPTMemory(tau=tau_new)
+        return out, AUVPTMemory(tau_new)
 
     # ------------------------------------------------------------------------------
     def _step_robust(self, state: VehicleState, path: Path, ref: Reference,

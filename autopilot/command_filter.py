@@ -51,8 +51,9 @@ def filter_step(x1: float, x2: float, alpha: float, dt: float, omega_n: float, z
     a = alpha if alpha < magnitude else magnitude
     if a < -magnitude:
         a = -magnitude
-    n = int(math.ceil(omega_n * dt / 0.2))
-    h = dt / n if n > 1 else dt
+    q = omega_n * dt
+    n = 1 if q <= 0.2 else int(math.ceil(q / 0.2))
+    h = dt / n
     kp = 0.5 * omega_n / zeta
     kd = 2.0 * zeta * omega_n
     for _ in range(n):

@@ -194,7 +194,6 @@ def _ramp_steps(blend: Blend, variant: LawVariant):
     return res
 
 
-@pytest.mark.slow
 def test_smooth_blend_has_no_step_in_the_band():
     """Item 6: the largest tau_v step inside the band against the largest outside it, on
     the ramp 0.2 -> 2 m/s of tests/test_transition.py (thesis law): arcsine 10.6 times
@@ -257,7 +256,6 @@ def _case2(model: str):
     return out
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("model, params", [("sirene", SIRENE), ("infante", INFANTE)])
 def test_case2_underactuated_converges_and_the_lambda_trend_holds(model, params):
     """Thesis case 2 from its start, underactuated, 50 Hz, thrusters on (about 23 s each).
