@@ -125,10 +125,14 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
+from .command_filter import filter_step
 from .frenet import frame, tracking_error_rates
+from .guidance import los_angle
+from .law_variant import LawVariant, motion_limits
 from .models import AUVParams
 from .paths import Path
-from .transition import Actuation, transition_factor
+from .transition import Actuation, Blend, transition_factor
+from .yaw_chain import advance, yaw_moment
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = [
@@ -141,6 +145,7 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
+_ROBUST = LawVariant.ROBUST
 
 
 class SpeedLaw(Enum):
@@ -206,7 +211,34 @@ class AUVPTGains:
         Smoothing width eps of the floor, m/s (> 0).
     course_rate_max : float
         Bound W on the course-rate command, ``A1 -> W tanh(A1/W)``, rad/s (> 0;
-        ``math.inf`` = off, the thesis's law).
+        ``math.inf`` = off, the thesis's law). THESIS variant only (ROBUST bounds it at
+        ``yaw_rate_max_rad_s``).
+    blend : Blend
+        Shape of the transition factor (default the C1 smoothstep; ``ARCSINE`` = 5.63).
+    variant : LawVariant
+        ``THESIS`` (default for now, the literal 5.43-5.64) or ``ROBUST``
+        (docs/robust-laws.md: bounded, no NaN, within the limits, but it does not yet
+        converge from the thesis's case-2 start; see the doc).
+    speed_min_m_s, speed_max_m_s : float
+        ROBUST: range of the total-speed command, m/s; ``speed_max_m_s = None`` is the
+        model's design speed (:func:`autopilot.law_variant.motion_limits`).
+    yaw_rate_max_rad_s : float or None
+        ROBUST: bound of the course- and yaw-rate commands, rad/s (None: the largest
+        steady turn at the current surge speed, :func:`autopilot.law_variant.motion_limits`).
+    filter_omega_rad_s, filter_zeta : float
+        ROBUST: natural frequency (rad/s) and damping of the command filters.
+    surge_accel_max_m_s2, sway_accel_max_m_s2, yaw_accel_max_rad_s2 : float
+        ROBUST: rate limits of the surge, sway and yaw-rate command filters.
+    k_sway : float
+        ROBUST: sway error gain, 1/s (the yaw rate makes the sway of a steady turn). The
+        course gain used is ``min(k_psi, k_sway / 2)``.
+    k_r : float or None
+        ROBUST: yaw-rate error gain, 1/s (None: ``k_w / m_r``). It sets how far the yaw
+        rate can exceed its command while a thruster lags: about ``lag * dtau_r/dt /
+        (m_r k_r)``.
+    course_lead_s : float
+        ROBUST: the path's turn ``cc s_dot`` is fed forward from this many seconds ahead
+        (``cc + gc s_dot lead``), s (>= 0; 0 = off).
     """
 
     k_x: float = 1.0
@@ -225,8 +257,36 @@ class AUVPTGains:
     vt_floor: float = 0.0
     vt_floor_width: float = 0.1
     course_rate_max: float = math.inf
+    blend: Blend = Blend.SMOOTHSTEP
+    variant: LawVariant = LawVariant.THESIS
+    speed_min_m_s: float = 0.3
+    speed_max_m_s: float | None = None
+    yaw_rate_max_rad_s: float | None = None
+    filter_omega_rad_s: float = 3.0
+    filter_zeta: float = 1.0
+    surge_accel_max_m_s2: float = 0.2
+    sway_accel_max_m_s2: float = 0.2
+    yaw_accel_max_rad_s2: float = 0.3
+    k_sway: float = 0.5
+    course_lead_s: float = 0.0
+    k_r: float | None = 2.0
 
     def __post_init__(self) -> None:
+        _check_pos("course_lead_s", self.course_lead_s, ">= 0", allow_zero=True)
+        for name in ("speed_min_m_s", "filter_omega_rad_s", "filter_zeta",
+                     "surge_accel_max_m_s2", "sway_accel_max_m_s2", "yaw_accel_max_rad_s2",
+                     "k_sway"):
+            _check_pos(name, getattr(self, name))
+        for name in ("speed_max_m_s", "yaw_rate_max_rad_s", "k_r"):
+            if getattr(self, name) is not None:
+                _check_pos(name, getattr(self, name))
+        if self.speed_max_m_s is not None and not self.speed_max_m_s > self.speed_min_m_s:
+            raise ValueError(f"speed_max_m_s: expected a value > speed_min_m_s = "
+                             f"{self.speed_min_m_s!r}, got {self.speed_max_m_s!r}")
+        if not isinstance(self.blend, Blend):
+            raise TypeError(f"blend: expected a Blend, got {self.blend!r}")
+        if not isinstance(self.variant, LawVariant):
+            raise TypeError(f"variant: expected a LawVariant, got {self.variant!r}")
         for name in ("k_x", "k_psi", "gamma", "k_tau", "k_vt", "k_w", "k_beta",
                      "k_transition", "vt_floor_width"):
             _check_pos(name, getattr(self, name))
@@ -252,9 +312,12 @@ class AUVPTGains:
 
 @dataclass(frozen=True, slots=True)
 class AUVPTMemory:
-    """Controller memory: the PT target's path parameter ``tau`` (unit of the path)."""
+    """Controller memory: the PT target's path parameter ``tau`` (unit of the path) and,
+    ROBUST only, the command filters' states ``(u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot)``
+    (``None`` until the first period)."""
 
     tau: float
+    filt: tuple | None = None
 
 
 def _wrap(a: float) -> float:
@@ -322,6 +385,7 @@ class AUVPathTracking:
     actuation: Actuation = Actuation.UNDER
     target_start: TargetStart = TargetStart.SCHEDULE
     _c: tuple = field(init=False, repr=False, compare=False)
+    _limits: object = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, AUVParams):
@@ -335,6 +399,8 @@ class AUVPathTracking:
         self.model.check_stern_dominant()
         m = self.model
         object.__setattr__(self, "_c", (m.m_u, m.m_v, m.m_r, m.m_uv))
+        if self.gains.variant is LawVariant.ROBUST:
+            object.__setattr__(self, "_limits", motion_limits(m))
 
     # ------------------------------------------------------------------------------
     def init_memory(self, state: VehicleState, path: Path, ref: Reference,
@@ -354,7 +420,7 @@ class AUVPathTracking:
         if self.actuation is Actuation.FULL:
             return 0.0, 0.0
         g = self.gains
-        return transition_factor(vt, g.vt1, g.vt2, g.k_transition)
+        return transition_factor(vt, g.vt1, g.vt2, g.k_transition, g.blend)
 
     # ------------------------------------------------------------------------------
     def step(self, state: VehicleState, path: Path, ref: Reference, memory: AUVPTMemory,
@@ -384,6 +450,8 @@ class AUVPathTracking:
             rate, rad/s), ``course_rate`` (omega_W), ``vt_ddot``, ``course_accel``.
         """
         g = self.gains
+        if g.variant is _ROBUST:
+            return self._step_robust(state, path, ref, memory, dt)
         mdl = self.model
         m_u, m_v, m_r, m_uv = self._c
         lam = g.lam
@@ -564,4 +632,116 @@ class AUVPathTracking:
                 "course_rate": wW, "vt_ddot": vt_ddot, "course_accel": wW_dot,
             },
         )
-        return out, AUVPTMemory(tau=tau_new)
+        return out, AUVPTMemory(tau_new)
+
+    # ------------------------------------------------------------------------------
+    def _step_robust(self, state: VehicleState, path: Path, ref: Reference,
+                     memory: AUVPTMemory, dt: float) -> tuple[ControlOutput, AUVPTMemory]:
+        """The ROBUST variant of :meth:`step` (docs/robust-laws.md, "Path tracking").
+
+        The PT target's law is the thesis's (5.50), (5.54), ``tau_dot = tau_d_dot -
+        k_v tanh(Phi_e)``, with Phi_e written in the target's Serret-Frenet frame (the
+        same number: ``vbar (xe cos psi_e + ye sin psi_e)`` of (5.50) is
+        ``-vbar xe_F``). The vehicle follows the path at the PT target as the robust path
+        following does (helmsman LOS, course -> sway -> yaw rate, command filters), and
+        its speed makes the along-track error to the target decay:
+        ``vt_c cos psi_e = s_dot - k_x tanh(xe_F)``, clipped to the speed range.
+        """
+        g = self.gains
+        mdl = self.model
+        m_u, m_v, m_r, m_uv = self._c
+        lam = g.lam
+        one_lam = 1.0 - lam
+        lim = self._limits
+        vmax = lim.speed_max_m_s if g.speed_max_m_s is None else g.speed_max_m_s
+        W = lim.yaw_rate_max(state.u) if g.yaw_rate_max_rad_s is None else g.yaw_rate_max_rad_s
+        vmin = g.speed_min_m_s
+        L = mdl.length_m
+
+        x, y, psi, u, v, r = state.x, state.y, state.psi, state.u, state.v, state.r
+        tau = memory.tau
+        taud, td = ref.tau_d, ref.tau_d_dot
+        xF, yF, x1, y1, x2, y2, x3, y3 = path.scalar_derivatives(tau)[:8]
+        psiF, ub, wb, cc, gc, _ubp, _wbp = frame(x1, y1, x2, y2, x3, y3)
+        cF, sF = x1 / ub, y1 / ub
+
+        # --- Frenet errors at the PT target, course error -----------------------------
+        vt = math.hypot(u, v)
+        beta = math.atan2(v, u) if vt > 0.0 else 0.0
+        cb = math.cos(beta)
+        dx, dy = x - xF, y - yF
+        xe = cF * dx + sF * dy
+        ye = -sF * dx + cF * dy
+        psie = _wrap(psi + beta - psiF)
+        cpe, spe = math.cos(psie), math.sin(psie)
+
+        # --- PT target (5.50), (5.54) ---------------------------------------------------
+        Phi = one_lam * (-ub * xe - psie * wb / g.gamma) + lam * g.k_tau * (tau - taud)
+        taudot = td - g.k_v * math.tanh(Phi)
+        s_dot = ub * taudot
+
+        # --- speed: the along-track error to the target decays (bounded, 4.32) -----------
+        raw = (s_dot - g.k_x * math.tanh(xe)) / (cpe if cpe > 0.5 else 0.5)
+        vt_c = vmin if raw < vmin else (vmax if raw > vmax else raw)
+
+        # --- course: helmsman LOS in the target's frame (5.3) ---------------------------
+        Delta = 2.0 * L
+        ye_dot = -cc * s_dot * xe + vt * spe
+        psilos, psilos_dot = los_angle(ye, ye_dot, Delta, 0.0)
+        e = psie - psilos
+        # the course loop kept twice as slow as the sway loop that turns the course
+        # (time-scale separation; docs/robust-laws.md): min(k_psi, k_sway / 2)
+        k_course = g.k_psi if g.k_psi < 0.5 * g.k_sway else 0.5 * g.k_sway
+        # the path's turn fed forward from course_lead_s ahead (the yaw channel's lag)
+        omega_d = psilos_dot + (cc + gc * s_dot * g.course_lead_s) * s_dot - k_course * e
+        w_cmd = W if omega_d > W else (-W if omega_d < -W else omega_d)
+
+        # --- filters' state: (r_c, r_c_dot, v_c, v_c_dot, u_c, u_c_dot) ---------------------
+        filt = memory.filt if memory.filt is not None else (r, 0.0, v, 0.0, u, 0.0)
+        u_c, u_c_dot = filt[4], filt[5]
+
+        # --- surge: total speed vt_c at the measured side-slip ------------------------------
+        d_u = -mdl.X_u - mdl.X_uu * abs(u)
+        d_v = -mdl.Y_v - mdl.Y_vv * abs(v)
+        d_r = -mdl.N_r - mdl.N_rr * abs(r)
+        udot = u_c_dot - (g.k_vt / m_u) * (u - u_c)
+        tau_u = m_u * udot - m_v * v * r + d_u * u
+
+        # --- sway (fully actuated / transition) and the yaw channel -------------------------
+        f, _fp = self.transition(vt)
+        bdot_c = -g.k_beta * beta                          # (5.33), beta_d = 0
+        vt_s = vt if vt > 0.05 else 0.05
+        vdot_u = -(m_u * u * r + d_v * v) / m_v
+        bdot_u = (u * vdot_u - v * udot) / (vt_s * vt_s)
+        if f < 1.0:
+            cbs = cb if cb > 1e-3 else 1e-3
+            tau_v = (1.0 - f) * (m_v * vt_s / cbs) * (bdot_c - bdot_u)   # (5.35), (5.64)
+        else:
+            tau_v = 0.0
+        u_s = u if u > 0.05 else 0.05
+        tau_r, r_d, v_d = yaw_moment(mdl, W, f, w_cmd, bdot_c, u, v, r, u_s, d_v, d_r,
+                                     filt[:4], g.k_sway, g.k_w / m_r if g.k_r is None else g.k_r)
+        z_w = r - filt[0]
+
+        # --- advance the memory -----------------------------------------------------
+        if dt > 0.0:
+            yaw = advance(filt[:4], r_d, v_d, dt, g.filter_omega_rad_s, g.filter_zeta, W,
+                          g.yaw_accel_max_rad_s2, g.sway_accel_max_m_s2)
+            u_c, u_c_dot = filter_step(u_c, u_c_dot, vt_c * cb, dt, g.filter_omega_rad_s,
+                                       g.filter_zeta, vmax, g.surge_accel_max_m_s2)
+            filt = (*yaw, u_c, u_c_dot)
+        V = (0.5 * one_lam * (xe * xe + ye * ye + e * e / g.gamma)
+             + 0.5 * lam * g.k_tau * (tau - taud) ** 2)
+        z_vt = vt - vt_c
+        tau_new = tau + taudot * dt
+        out = ControlOutput(
+            tau_u=tau_u, tau_v=tau_v, tau_r=tau_r, xe=xe, ye=ye, psie=psie,
+            path_param=tau_new, path_param_ref=taud, lyapunov=V, u_cmd=vt_c, r_cmd=filt[0],
+            beta_dot=f * bdot_u + (1.0 - f) * bdot_c,
+            extras={
+                "Phi_e": Phi, "tau_dot": taudot, "z_vt": z_vt, "z_w": z_w,
+                "V_dyn": V + 0.5 * (m_u * z_vt * z_vt + m_r * z_w * z_w), "f": f,
+                "A1": w_cmd, "psi_los": psilos, "r_d": r_d, "v_d": v_d,
+            },
+        )
+        return out, AUVPTMemory(tau=tau_new, filt=filt)

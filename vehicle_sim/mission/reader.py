@@ -8,6 +8,7 @@ from typing import Any, Mapping
 
 from .coordination import _read_coordination, check_backstepping
 from .errors import MissionError
+from .feasibility import check_feasibility
 from .path import _read_path
 from .schema import RESERVED_TABLES, Mission, VehicleSpec
 from .settings import _read_failsafe, _read_mission, _read_report, _read_sim, _read_world
@@ -85,9 +86,11 @@ def parse_mission(data: Mapping[str, Any], file: str = "<string>") -> Mission:
         _refuse_offsets_without_formation(file, raw_vehicles)
         check_backstepping(root, vehicles, sim)
     root.finish(known_elsewhere=RESERVED_TABLES)
-    return Mission(file=file, info=info, sim=sim, path_spec=path_spec, path=path, world=world,
-                   report=report, vehicles=tuple(vehicles), coordination=coordination,
-                   failsafe=failsafe)
+    mission = Mission(file=file, info=info, sim=sim, path_spec=path_spec, path=path,
+                      world=world, report=report, vehicles=tuple(vehicles),
+                      coordination=coordination, failsafe=failsafe)
+    check_feasibility(mission)
+    return mission
 
 
 def load_mission(path: str | FsPath) -> Mission:
