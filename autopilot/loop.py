@@ -49,15 +49,22 @@ __all__ = [
 
 
 class Mode(Enum):
-    """Autopilot modes; the values are the MAVLink custom mode numbers (docs/mavlink.md)."""
+    """Autopilot modes; the values are the MAVLink custom mode numbers (docs/mavlink.md).
 
-    IDLE = 0
-    HOLD = 1
-    TRAJECTORY_TRACKING = 2
+    The vehicle reports MAV_AUTOPILOT_ARDUPILOTMEGA and MAV_TYPE_SUBMARINE, so ground
+    stations name ``custom_mode`` with ArduSub's table: the modes that have an ArduSub
+    counterpart use its number (IDLE = MANUAL 19, HOLD = POSHOLD 16, PATH_FOLLOWING =
+    AUTO 3, PATH_TRACKING = GUIDED 4, ABORT = SURFACE 9); the two that have none use
+    numbers ArduSub does not (30, 31).
+    """
+
+    IDLE = 19
+    HOLD = 16
+    TRAJECTORY_TRACKING = 30
     PATH_FOLLOWING = 3
     PATH_TRACKING = 4
-    COORDINATED = 5
-    ABORT = 6
+    COORDINATED = 31
+    ABORT = 9
 
 
 PATH_MODES = frozenset({Mode.TRAJECTORY_TRACKING, Mode.PATH_FOLLOWING, Mode.PATH_TRACKING,

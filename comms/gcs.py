@@ -559,6 +559,7 @@ class GroundStation:
         self._link_listeners: list[Callable[[int, LinkState, LinkState], None]] = []
         self._tlogs: dict[int, TlogWriter] = {}
         self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._link_seq: dict[int, int] = {}      # per-vehicle sequence numbers (pack)
         self._rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._rx.robust_parsing = True
         if signing_key is not None:
@@ -713,20 +714,28 @@ class GroundStation:
         self._link_listeners.append(fn)
 
     # ------------------------------------------------------------------ sending
-    def pack(self, msg) -> bytes:
-        """The frame of ``msg`` as we send it (signed if we sign; advances our sequence
-        number)."""
+    def pack(self, msg, vehicle_id: int | None = None) -> bytes:
+        """The frame of ``msg`` as we send it (signed if we sign). The sequence number is
+        the link's own (one counter per vehicle, so each link and its .tlog see 0, 1, 2...
+        with no gap, as MAVLink counts loss per link); ``vehicle_id = None`` uses and
+        advances the station-wide counter."""
         with self._tx_lock:
             if self._tx.signing.sign_outgoing:
                 self._tx.signing.timestamp = max(self._tx.signing.timestamp, _signing_now())
-            buf = msg.pack(self._tx)
-            self._tx.seq = (self._tx.seq + 1) & 0xFF
+            if vehicle_id is None:
+                buf = msg.pack(self._tx)
+                self._tx.seq = (self._tx.seq + 1) & 0xFF
+            else:
+                seq = self._link_seq.get(vehicle_id, 0)
+                self._tx.seq = seq
+                buf = msg.pack(self._tx)
+                self._link_seq[vehicle_id] = (seq + 1) & 0xFF
         return buf
 
     def send(self, vehicle_id: int, msg) -> bytes:
         """Pack and send one message to a vehicle (and log it in its .tlog); the frame."""
         link = self.vehicle(vehicle_id)
-        buf = self.pack(msg)
+        buf = self.pack(msg, vehicle_id)
         self._send_raw(vehicle_id, link.address, buf)
         return buf
 
@@ -749,11 +758,10 @@ class GroundStation:
         """Our HEARTBEAT (MAV_TYPE_GCS) to every registered vehicle."""
         msg = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                                 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
-        buf = self.pack(msg)
         with self._lock:
             targets = [(vid, v.address) for vid, v in self._vehicles.items()]
         for vid, addr in targets:
-            self._send_raw(vid, addr, buf)
+            self._send_raw(vid, addr, self.pack(msg, vid))
 
     # ------------------------------------------------------------------ receive thread
     def _run(self) -> None:
@@ -1475,8 +1483,9 @@ class VehicleSession:
 
     # --- sending ----------------------------------------------------------------------
     def pack(self, msg) -> bytes:
-        """The frame of ``msg`` as the station sends it (advances its sequence number)."""
-        return self.gcs.pack(msg)
+        """The frame of ``msg`` as the station sends it to this vehicle (advances the
+        link's sequence number)."""
+        return self.gcs.pack(msg, self.sysid)
 
     def send(self, msg) -> bytes:
         """Send ``msg`` to the vehicle; the frame sent."""

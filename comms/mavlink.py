@@ -38,7 +38,7 @@ answered ``MAV_RESULT_FAILED``.
 
 Commands (COMMAND_LONG and COMMAND_INT). The endpoint answers SET_MESSAGE_INTERVAL,
 GET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES,
-REQUEST_PROTOCOL_VERSION and DO_SET_MISSION_CURRENT itself and hands every other command
+REQUEST_PROTOCOL_VERSION, GET_HOME_POSITION and DO_SET_MISSION_CURRENT itself and hands every other command
 to the vehicle (which answers ``MAV_RESULT_UNSUPPORTED`` for what it does not know).
 Retransmissions: a COMMAND_LONG with ``confirmation > 0`` that repeats a command (same
 sender, command id and seven parameters) executed within ``dedupe_window_s`` (wall, 5 s)
@@ -118,6 +118,7 @@ _HANDLED_HERE = frozenset({
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
     mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT,
+    mavlink.MAV_CMD_GET_HOME_POSITION,
 })
 
 
@@ -354,7 +355,8 @@ class VehicleEndpoint:
         self.mission = MissionServer(handler.mission_install, handler.mission_set_current,
                                      self.send_to, self.statustext,
                                      timeout_s=mission_timeout_s, retries=mission_retries,
-                                     clock=clock)
+                                     clock=clock,
+                                     check_item=getattr(handler, "mission_check_item", None))
         self.statustexts_sent = 0
 
     # --- lifetime -----------------------------------------------------------------------
@@ -705,7 +707,7 @@ class VehicleEndpoint:
             after.append((mavlink.MAVLink_message_interval_message(mid, us), False))
             return CommandReply(mavlink.MAV_RESULT_ACCEPTED)
         if cmd in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-                   mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION):
+                   mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION, mavlink.MAV_CMD_GET_HOME_POSITION):
             if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
                 mid = _finite_int(p[0], 0, 2**24 - 1)
                 if mid is None:
@@ -715,6 +717,10 @@ class VehicleEndpoint:
                 broadcast = p[6] == 2
             elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 mid, broadcast = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, False
+            elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+                # superseded by REQUEST_MESSAGE(HOME_POSITION) but not removed; MAVProxy
+                # and QGC still poll it
+                mid, broadcast = mavlink.MAVLINK_MSG_ID_HOME_POSITION, False
             else:
                 mid, broadcast = MSG_ID_PROTOCOL_VERSION, False
             msgs = self.requested_messages(mid)

@@ -53,6 +53,7 @@ __all__ = [
     "pwm_to_thrust",
     "time_boot_ms",
     "CAPABILITIES",
+    "AUTOPILOT",
     "FIRMWARE_VERSION",
     "x25_crc",
     "pack_frame",
@@ -66,6 +67,11 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+#: HEARTBEAT ``autopilot``: ArduPilot's, so that every ground station carries parameter
+#: values C-cast (MAVSDK and MAVProxy encode bytewise for any other autopilot) and names
+#: the custom modes with ArduSub's table (docs/mavlink.md, "Ground stations").
+AUTOPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 
 #: Names of the NAMED_VALUE_FLOAT stream, in emission order (at most 10 characters).
 NAMED_FLOAT_NAMES = ("PATH_TAU", "BETA", "COORD_ERR")
@@ -433,7 +439,7 @@ def encode_heartbeat(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     if s.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     return [mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_GENERIC, base & 0xFF,
+        mavlink.MAV_TYPE_SUBMARINE, AUTOPILOT, base & 0xFF,
         s.custom_mode & 0xFFFFFFFF, s.system_state, 3)]
 
 
@@ -489,6 +495,12 @@ def _mission_current(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     return [mavlink.MAVLink_mission_current_message(
         min(max(s.mission_seq, 0), 65535), min(max(s.mission_total, 0), 65535),
         s.mission_state, s.mission_mode)]
+
+
+def _extended_sys_state(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    # no VTOL, and "landed" has no meaning for an underwater vehicle: both UNDEFINED
+    return [mavlink.MAVLink_extended_sys_state_message(
+        mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_UNDEFINED)]
 
 
 def _named_floats(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
@@ -578,6 +590,9 @@ STREAMS: tuple[StreamSpec, ...] = (
     StreamSpec(mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, "NAMED_VALUE_FLOAT", 5.0, _named_floats),
     StreamSpec(mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT, "NAMED_VALUE_INT", 1.0, _named_ints),
     StreamSpec(mavlink.MAVLINK_MSG_ID_VFR_HUD, "VFR_HUD", 2.0, _vfr_hud),
+    # off by default; REQUEST_MESSAGE and SET_MESSAGE_INTERVAL serve it (MAVSDK asks)
+    StreamSpec(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, "EXTENDED_SYS_STATE", 0.0,
+               _extended_sys_state),
 )
 
 STREAM_BY_ID: dict[int, StreamSpec] = {s.msg_id: s for s in STREAMS}

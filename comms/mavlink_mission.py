@@ -24,6 +24,8 @@ MISSION_ITEM) -> MISSION_ACK. Vehicle-side rules:
 * a MISSION_ACK from the ground station during an upload cancels it (no answer);
 * a MISSION_COUNT from the same ground station restarts the upload; from another one
   while an upload runs it is refused with ``MAV_MISSION_DENIED``;
+* an item the vehicle's ``check_item`` refuses (e.g. an unsupported frame) ends the
+  upload at once with the vehicle's MAV_MISSION_RESULT;
 * ``count`` above ``max_items`` is refused with ``MAV_MISSION_NO_SPACE``; ``count = 0``
   clears the mission (through ``install`` with no items);
 * only ``MAV_MISSION_TYPE_MISSION`` is stored: uploads of fence or rally plans are refused
@@ -163,6 +165,9 @@ class MissionServer:
         Upload timing and size (see the module docstring).
     clock : callable
         Wall clock, s (``time.monotonic``).
+    check_item : callable ``(item) -> (MAV_MISSION_RESULT, reason)`` or None, optional
+        The vehicle's check of one item as it arrives (e.g. an unsupported frame): a
+        refusal ends the upload at that item, before the rest is requested.
     """
 
     def __init__(self, install: Callable[[list[MissionItem]], tuple[int, str]],
@@ -171,12 +176,15 @@ class MissionServer:
                  statustext: Callable[[int, str], None], *,
                  timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
                  max_items: int = DEFAULT_MAX_ITEMS,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 check_item: Callable[[MissionItem], tuple[int, str] | None] | None = None
+                 ) -> None:
         if not (math.isfinite(timeout_s) and timeout_s > 0):
             raise ValueError(f"timeout_s: expected a duration > 0 s, got {timeout_s!r}")
         if not (isinstance(retries, int) and retries >= 0):
             raise ValueError(f"retries: expected an integer >= 0, got {retries!r}")
         self._install = install
+        self._check_item = check_item
         self._set_current = set_current
         self._send = send
         self._statustext = statustext
@@ -264,6 +272,11 @@ class MissionServer:
                    else mavlink.MAV_MISSION_INVALID_PARAM6_Y)
             self._fail(res, f"item {seq}: {exc} is not a finite coordinate")
             return
+        if self._check_item is not None:
+            bad = self._check_item(item)
+            if bad is not None:          # refused at this item, not after the last one
+                self._fail(*bad)
+                return
         up.items.append(item)
         up.tries = 0
         if len(up.items) == up.count:

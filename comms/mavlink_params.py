@@ -9,20 +9,27 @@ callback that applies a value (returning an error text to refuse it). The protoc
   ``param_count``, in table order;
 * PARAM_REQUEST_READ by name (``param_index = -1``) or by index: that PARAM_VALUE;
   an unknown name or index gets no answer (as the protocol says);
-* PARAM_SET: checked in this order: known name; ``param_type`` equal to the declared
-  type; a finite value; an integer value for integer types; inside ``[lo, hi]``; then the
-  vehicle's own check (e.g. the control law's gain validation). The answer is always one
-  PARAM_VALUE, sent to every peer: the new value when accepted, the *old* value when
-  refused (plus a STATUSTEXT saying why, which the endpoint sends).
+* PARAM_SET: checked in this order: known name; a known ``param_type`` (any
+  MAV_PARAM_TYPE, whatever the declared type: see below); a finite value; an integer
+  value for integer types; inside ``[lo, hi]``; then the vehicle's own check (e.g. the
+  control law's gain validation). The answer is always one PARAM_VALUE, sent to every
+  peer, with the declared type: the new value when accepted, the *old* value when refused
+  (plus a STATUSTEXT saying why, which the endpoint sends).
 
 Values travel as the float ``param_value`` with C-cast encoding for integer types (the
 integer value converted to float, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST), which is
-exact for the integers used here.
+exact for the integers used here. As on ArduPilot, the value of a PARAM_SET is that float
+whatever type the setter names: MAVProxy and pymavlink name REAL32 for every parameter of
+an ArduPilot vehicle, so ``param set FS_GCS_ACTION 1`` arrives as REAL32 1.0 and sets the
+INT32 parameter to 1. A bytewise-encoded integer (PX4's encoding: the int32's bytes read
+as a float, 1 -> 1.4e-45) is not an integer value and is refused, with a STATUSTEXT that
+names the encoding.
 """
 from __future__ import annotations
 
 import math
 import re
+import struct
 from dataclasses import dataclass
 from enum import Enum
 from typing import Callable, Iterable
@@ -32,6 +39,8 @@ from pymavlink.dialects.v20 import common as mavlink
 __all__ = ["ParamType", "ParamSpec", "SetOutcome", "ParamTable"]
 
 _NAME_RE = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")
+#: MAV_PARAM_TYPE values (UINT8 .. REAL64).
+_MIN_TYPE, _MAX_TYPE = mavlink.MAV_PARAM_TYPE_UINT8, mavlink.MAV_PARAM_TYPE_REAL64
 
 
 class ParamType(Enum):
@@ -160,19 +169,18 @@ class ParamTable:
         if i is None:
             return SetOutcome(False, math.nan, f"unknown parameter {name!r}")
         spec, old = self.specs[i], self._values[i]
-        if ptype is not None and ptype != spec.ptype.value:
-            want = spec.ptype.name
-            try:
-                got = ParamType(ptype).name
-            except ValueError:
-                got = f"type {ptype}"
-            return SetOutcome(False, old, f"{name}: wrong type {got}, expected {want}")
+        if ptype is not None and not (_MIN_TYPE <= ptype <= _MAX_TYPE):
+            return SetOutcome(False, old, f"{name}: unknown param_type {ptype}")
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or not math.isfinite(value):
             return SetOutcome(False, old, f"{name}: value {value!r} is not a finite number")
         value = float(value)
         if spec.ptype is ParamType.INT32 and value != int(value):
-            return SetOutcome(False, old, f"{name}: {value:g} is not an integer")
+            hint = ""
+            bits = struct.unpack("<i", struct.pack("<f", value))[0]
+            if value != 0.0 and abs(value) < 1.2e-38 and spec.lo <= bits <= spec.hi:
+                hint = f" (bytewise-encoded {bits}? this vehicle carries integers C-cast)"
+            return SetOutcome(False, old, f"{name}: {value:g} is not an integer{hint}")
         if not (spec.lo <= value <= spec.hi):
             unit = f" {spec.unit}" if spec.unit and spec.unit not in ("enum", "bool") else ""
             return SetOutcome(False, old, f"{name}: {value:g} out of range "

@@ -6,7 +6,7 @@ stop, upload, param, watch, run.
     fleet launch MISSION.toml [--speedup K] [--base-port P|auto] [--restart]
     fleet status  [TARGETS] [--json]
     fleet arm     [TARGETS] [--force]          fleet disarm [TARGETS] [--force]
-    fleet mode MODE [TARGETS]                  (idle, hold, tt, pf, pt, coordinated, abort or 0..6)
+    fleet mode MODE [TARGETS]                  (idle, hold, tt, pf, pt, coordinated, abort or its number)
     fleet start   [TARGETS]                    (MAV_CMD_MISSION_START)
     fleet stop    [TARGETS] [--disarm]         (mode HOLD: stop and keep heading)
     fleet upload  [TARGETS] (--waypoints X,Y X,Y ... | --loiter X,Y,R[,TURNS] | --file F) [--speed V]
@@ -248,7 +248,8 @@ def parse_mode(text: str) -> int:
         try:
             Mode(v)
         except ValueError:
-            raise _UsageError(f"mode {text!r}: expected 0..{max(m.value for m in Mode)}") from None
+            raise _UsageError(f"mode {text!r}: expected one of the custom mode numbers "
+                              + ", ".join(str(m.value) for m in Mode)) from None
         return v
     if t in _MODE_ALIASES:
         return _MODE_ALIASES[t]

@@ -151,7 +151,7 @@ def test_targets_errors():
     assert code == 2 and "no such running fleet" in err
     code, _, err = run_cli("mode", "sideways", "--vehicles", "1")
     assert code == 2 and "mode 'sideways'" in err
-    assert parse_mode("PF") == 3 and parse_mode("path-tracking") == 4 and parse_mode("6") == 6
+    assert parse_mode("PF") == 3 and parse_mode("path-tracking") == 4 and parse_mode("9") == 9
 
 
 def test_sigint_stops_the_fleet(launched):

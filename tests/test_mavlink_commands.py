@@ -64,9 +64,9 @@ def test_arm_denied_without_a_path_says_why(gcs):
 
 def test_set_mode_long_int_and_legacy_and_arm_in_hold(gcs):
     n = len(gcs.statustexts)
-    assert gcs.set_mode(1).result == M.MAV_RESULT_ACCEPTED
+    assert gcs.set_mode(16).result == M.MAV_RESULT_ACCEPTED
     gcs.wait_statustext("Mode HOLD", since=n)
-    hb = gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 1, timeout=3)
+    hb = gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 16, timeout=3)
     assert hb.base_mode & M.MAV_MODE_FLAG_STABILIZE_ENABLED
     ack = gcs.arm(True)                              # HOLD needs no path
     assert ack.result == M.MAV_RESULT_ACCEPTED
@@ -81,14 +81,14 @@ def test_set_mode_long_int_and_legacy_and_arm_in_hold(gcs):
     ack = gcs.command_long(M.MAV_CMD_DO_SET_MODE, 0.0, 1.0)
     assert ack.result == M.MAV_RESULT_DENIED
     # COMMAND_INT
-    ack = gcs.command_int(M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 0.0)
+    ack = gcs.command_int(M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 19.0)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 0, timeout=3)
+    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 19, timeout=3)
     # legacy SET_MODE, acknowledged with its message id
-    gcs.send(M.MAVLink_set_mode_message(VID, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1))
+    gcs.send(M.MAVLink_set_mode_message(VID, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 16))
     ack = gcs.wait("COMMAND_ACK", lambda m: m.command == M.MAVLINK_MSG_ID_SET_MODE, timeout=3)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 1, timeout=3)
+    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 16, timeout=3)
     assert gcs.arm(False).result == M.MAV_RESULT_ACCEPTED
     gcs.wait("HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout=3)
 

@@ -223,7 +223,7 @@ def test_follow_a_waypoint_path_to_the_end(gcs):
         reached.append(gcs.wait("MISSION_ITEM_REACHED", timeout=15).seq)
     assert reached == [0, 1, 2, 3]
     gcs.wait_statustext("Mission complete", timeout=5)
-    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 1, timeout=3)     # HOLD
+    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 16, timeout=3)     # HOLD
     gcs.wait("MISSION_CURRENT", lambda m: m.mission_state == M.MISSION_STATE_COMPLETE,
              timeout=3)
 

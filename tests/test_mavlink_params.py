@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import pytest
 
@@ -29,8 +30,13 @@ def _table(log):
     ("GAIN", -0.5, REAL, "out of range"),
     ("GAIN", math.nan, REAL, "not a finite number"),
     ("GAIN", math.inf, REAL, "not a finite number"),
-    ("GAIN", 2.0, INT, "GAIN: wrong type INT32, expected REAL32"),
+    ("GAIN", 2.0, 0, "GAIN: unknown param_type 0"),
+    ("GAIN", 2.0, 11, "GAIN: unknown param_type 11"),
     ("CHOICE", 1.5, INT, "CHOICE: 1.5 is not an integer"),
+    ("CHOICE", 1.5, REAL, "CHOICE: 1.5 is not an integer"),
+    # MAVSDK's encoding for a non-ArduPilot autopilot: the int32 1's bytes as a float
+    ("CHOICE", struct.unpack("<f", struct.pack("<i", 1))[0], INT,
+     "(bytewise-encoded 1? this vehicle carries integers C-cast)"),
     ("CHOICE", 3.0, INT, "out of range 0 a, 1 b, 2 c"),
     ("GAIN", 13.0, REAL, "GAIN: the law says no"),
     ("NOPE", 1.0, REAL, "unknown parameter 'NOPE'"),
@@ -107,12 +113,15 @@ def test_set_read_back_and_refuse_out_of_range(gcs):
     assert gcs.param_get("FS_GCS_TIMEOUT").param_value == 7.5
 
 
-def test_wrong_type_and_non_integer_refused(gcs):
+def test_c_cast_whatever_the_setter_names_and_non_integer_refused(gcs):
+    # as ArduPilot: the value is the float, whatever param_type the setter names
+    # (MAVProxy and pymavlink name REAL32 for every parameter of an ArduPilot vehicle)
     pv = gcs.param_set("FS_GCS_ACTION", 1.0, REAL)
-    assert pv.param_value == 0.0 and pv.param_type == INT
-    assert "wrong type REAL32" in gcs.wait_statustext("FS_GCS_ACTION")
+    assert pv.param_value == 1.0 and pv.param_type == INT
+    assert gcs.param_set("FS_GCS_TIMEOUT", 6.0, INT).param_value == 6.0
     pv = gcs.param_set("FS_GCS_ACTION", 1.5, INT)
-    assert pv.param_value == 0.0
+    assert pv.param_value == 1.0
+    assert "1.5 is not an integer" in gcs.wait_statustext("FS_GCS_ACTION")
     pv = gcs.param_set("FS_GCS_ACTION", 2.0, INT)
     assert pv.param_value == 2.0
     assert gcs.param_set("FS_GCS_ACTION", 0.0, INT).param_value == 0.0

@@ -117,14 +117,14 @@ def test_signed_station_is_served_and_telemetry_is_signed(vehicle):
     with vehicle_session(vehicle.addr, VID, signing_key=KEY, heartbeat_hz=5) as g:
         hb = g.wait("HEARTBEAT", timeout=5)
         assert hb.get_msgbuf()[2] & 0x01                     # MAVLINK_IFLAG_SIGNED
-        assert g.set_mode(1).result == M.MAV_RESULT_ACCEPTED
+        assert g.set_mode(16).result == M.MAV_RESULT_ACCEPTED
 
 
 def test_unsigned_and_badly_signed_commands_are_refused_and_counted(vehicle):
     with vehicle_session(vehicle.addr, VID, signing_key=KEY, heartbeat_hz=5) as g, \
             vehicle_session(vehicle.addr, VID, signing_key=None, heartbeat_hz=0) as u:
         g.wait("HEARTBEAT", timeout=5)
-        g.set_mode(1)
+        g.set_mode(16)
         s0 = _status(g)
         u.send(M.MAVLink_command_long_message(VID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
                                               0, 0, 0, 0, 0, 0))
@@ -146,7 +146,7 @@ def test_a_replayed_signed_command_is_refused(vehicle):
     with vehicle_session(vehicle.addr, VID, signing_key=KEY, heartbeat_hz=5) as g, \
             vehicle_session(vehicle.addr, VID, heartbeat_hz=0) as attacker:
         g.wait("HEARTBEAT", timeout=5)
-        g.set_mode(1)
+        g.set_mode(16)
         arm_frame = g.pack(M.MAVLink_command_long_message(
             VID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
         g.send_raw(arm_frame)

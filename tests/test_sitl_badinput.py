@@ -68,7 +68,7 @@ def test_each_kind_of_bad_input_is_counted_once_and_ignored():
     with SitlProcess(VID, speedup=SPEEDUP) as proc, \
             vehicle_session(proc.addr, VID, heartbeat_hz=5) as g:
         g.wait("HEARTBEAT", timeout=5)
-        assert g.set_mode(1).result == M.MAV_RESULT_ACCEPTED    # HOLD: arming would succeed
+        assert g.set_mode(16).result == M.MAV_RESULT_ACCEPTED    # HOLD: arming would succeed
         s0 = _status(g)
         n = 10
         kinds = {

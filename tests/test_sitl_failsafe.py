@@ -106,11 +106,11 @@ def test_gcs_loss_at_speedup_20_holds(gcs):
     before, last, after, fired = _lose_gcs(gcs, 32, 5.0)
     _check_timing(before, last, after, fired, 5.0)
     assert "action hold" in gcs.statustexts[-1] or "action hold" in " ".join(gcs.statustexts[-3:])
-    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 1
+    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 16
              and m.system_status == M.MAV_STATE_CRITICAL, timeout=3)
     _regain(gcs)
     hb = gcs.wait("HEARTBEAT", lambda m: m.system_status == M.MAV_STATE_ACTIVE, timeout=3)
-    assert hb.custom_mode == 1                          # the action is not undone
+    assert hb.custom_mode == 16                          # the action is not undone
 
 
 def test_gcs_loss_abort_action(gcs):
@@ -118,11 +118,11 @@ def test_gcs_loss_abort_action(gcs):
     gcs.param_set("FS_GCS_ACTION", 2, M.MAV_PARAM_TYPE_INT32)
     before, last, after, fired = _lose_gcs(gcs, 32, 2.0)
     _check_timing(before, last, after, fired, 2.0)
-    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 6
+    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 9
              and m.system_status == M.MAV_STATE_EMERGENCY, timeout=3)
     _regain(gcs)
     assert gcs.arm(True).result == M.MAV_RESULT_ACCEPTED      # still armed: no-op
-    assert gcs.set_mode(1).result == M.MAV_RESULT_ACCEPTED    # leaving ABORT: select a mode
+    assert gcs.set_mode(16).result == M.MAV_RESULT_ACCEPTED    # leaving ABORT: select a mode
 
 
 def test_leaving_the_geofence_aborts_and_clears_when_back(gcs):
@@ -131,7 +131,7 @@ def test_leaving_the_geofence_aborts_and_clears_when_back(gcs):
     assert gcs.param_set("FENCE_RADIUS", 25.0).param_value == 25.0
     txt = gcs.wait_statustext("Failsafe GEOFENCE", timeout=10, since=n)
     assert "> FENCE_RADIUS 25 m" in txt and "action ABORT" in txt
-    hb = gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 6, timeout=3)
+    hb = gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 9, timeout=3)
     assert hb.system_status == M.MAV_STATE_EMERGENCY
     st = gcs.wait("SYS_STATUS", timeout=3)
     assert st.onboard_control_sensors_present & M.MAV_SYS_STATUS_GEOFENCE
@@ -145,7 +145,7 @@ def test_leaving_the_geofence_aborts_and_clears_when_back(gcs):
     gcs.wait_statustext("Back inside the geofence", timeout=3, since=n)
     st = gcs.wait("SYS_STATUS", lambda m: m.onboard_control_sensors_health
                   & M.MAV_SYS_STATUS_GEOFENCE, timeout=3)
-    assert gcs.wait("HEARTBEAT", timeout=3).custom_mode == 6    # ABORT stays latched
+    assert gcs.wait("HEARTBEAT", timeout=3).custom_mode == 9    # ABORT stays latched
 
 
 def test_thruster_saturation_is_reported_after_its_time_and_cleared(gcs):

@@ -38,8 +38,8 @@ def test_first_heartbeat_within_2_s_with_identity_and_clean_sigterm():
             assert elapsed < 2.0, f"first HEARTBEAT {elapsed:.2f} s after start"
             assert hb.get_srcSystem() == 7 and hb.get_srcComponent() == 1
             assert hb.type == mavlink.MAV_TYPE_SUBMARINE
-            assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
-            assert hb.custom_mode == 3          # PATH_FOLLOWING, waiting for a path
+            assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA   # docs/mavlink.md
+            assert hb.custom_mode == 19         # IDLE (MANUAL): a fresh vehicle is in no path mode
             assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             assert hb.system_status == mavlink.MAV_STATE_STANDBY
@@ -82,8 +82,8 @@ def test_two_clients_both_get_telemetry_and_both_command():
         for g in (a, b):
             g.wait("ATTITUDE", timeout=2)
             g.wait("LOCAL_POSITION_NED", timeout=2)
-        assert a.set_mode(1).result == mavlink.MAV_RESULT_ACCEPTED          # HOLD, from A
-        b.wait("HEARTBEAT", lambda m: m.custom_mode == 1, timeout=3)        # B sees it
+        assert a.set_mode(16).result == mavlink.MAV_RESULT_ACCEPTED          # HOLD, from A
+        b.wait("HEARTBEAT", lambda m: m.custom_mode == 16, timeout=3)        # B sees it
         ack = b.arm(True)                                                    # B arms
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
         assert ack.target_system == 254

@@ -21,7 +21,8 @@ from autopilot.paths import Circle, Path, WaypointPath
 from comms.mavlink_codec import LocalGeo, mavlink
 from comms.mavlink_mission import GLOBAL_FRAMES, MissionItem
 
-__all__ = ["PlanKind", "PathPlan", "build_plan", "MAX_SPEED_M_S", "MIN_LOITER_RADIUS_M"]
+__all__ = ["PlanKind", "PathPlan", "build_plan", "check_item", "MAX_SPEED_M_S",
+           "MIN_LOITER_RADIUS_M"]
 
 #: Largest speed a mission, a command or CRUISE_SPEED may ask for, m/s.
 MAX_SPEED_M_S = 5.0
@@ -110,6 +111,16 @@ def _item_xy(it: MissionItem, geo: LocalGeo) -> tuple[tuple[float, float] | None
     return None, _F.MAV_MISSION_UNSUPPORTED_FRAME, \
         (f"item {it.seq}: frame {it.frame} not supported (global frames or "
          f"MAV_FRAME_LOCAL_NED)")
+
+
+def check_item(it: MissionItem, geo: LocalGeo) -> tuple[int, str] | None:
+    """The refusal of one item on its own, as it arrives (a positional item in a frame
+    the vehicle does not support), or None; :func:`build_plan` checks the rest."""
+    if it.command in (_F.MAV_CMD_NAV_WAYPOINT, _F.MAV_CMD_NAV_LOITER_TURNS):
+        xy, res, why = _item_xy(it, geo)
+        if xy is None and res == _F.MAV_MISSION_UNSUPPORTED_FRAME:
+            return res, why
+    return None
 
 
 def build_plan(items: Sequence[MissionItem], geo: LocalGeo, *,

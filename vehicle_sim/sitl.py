@@ -81,7 +81,7 @@ from comms.mavlink_signing import SigningState
 
 from . import telemetry
 from .gain_params import GainParam, gain_specs, set_gain
-from .mission_plan import MAX_SPEED_M_S, PathPlan, PlanKind, build_plan
+from .mission_plan import MAX_SPEED_M_S, PathPlan, PlanKind, build_plan, check_item
 from .pacing import Pacer
 from .rig import Rig
 
@@ -226,7 +226,9 @@ class Sitl:
         self.k = 0
         self.t = 0.0
         self.armed = False
-        self.mode: Mode = self.vehicle.mode
+        # a fresh vehicle is disarmed in IDLE (MANUAL to the ground stations), never in a
+        # path mode with no path (which peers show as AUTO)
+        self.mode: Mode = Mode.IDLE
         self.controllers: dict[Mode, Any] = dict(setup.controllers)
         self.model = self.vehicle.task.model
         self.hold = self.vehicle.task.hold
@@ -402,12 +404,18 @@ class Sitl:
             if not int(p[0]) & _F.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return CommandReply(_F.MAV_RESULT_DENIED,
                                     "SET_MODE: only custom modes (base_mode bit 1) are supported")
+            if math.isfinite(p[2]) and p[2] != 0.0:
+                # custom_sub_mode: this vehicle's modes have none (ArduSub's numbering);
+                # refusing it beats accepting a PX4-style request and changing nothing
+                return CommandReply(_F.MAV_RESULT_DENIED,
+                                    f"SET_MODE: custom_sub_mode {p[2]:g} not supported "
+                                    f"(ArduSub mode numbers, no sub modes)")
             try:
                 mode = Mode(int(p[1]))
             except ValueError:
                 return CommandReply(_F.MAV_RESULT_DENIED,
-                                    f"SET_MODE: unknown custom mode {p[1]:g} "
-                                    f"(0..{max(m.value for m in Mode)})")
+                                    f"SET_MODE: unknown custom mode {p[1]:g} (one of "
+                                    + " ".join(str(m.value) for m in Mode) + ")")
             if mode is self.mode and (not self.armed or self.vehicle.mode is mode):
                 return CommandReply(_F.MAV_RESULT_ACCEPTED)
             why = self._select(mode, "GCS")
@@ -439,16 +447,9 @@ class Sitl:
             return CommandReply(_F.MAV_RESULT_ACCEPTED)
         if self.armed:
             return CommandReply(_F.MAV_RESULT_ACCEPTED)
-        if self.mode is Mode.ABORT:
-            return CommandReply(_F.MAV_RESULT_DENIED,
-                                "Arming denied: mode ABORT; select another mode first")
-        if self.mode in PATH_MODES:
-            ok, why = self.vehicle.task.can_enter(self.mode)
-            if not ok:
-                return CommandReply(_F.MAV_RESULT_DENIED, f"Arming denied: {why}")
-        if Failsafe.GEOFENCE in self.failsafe.flags and not force:
-            return CommandReply(_F.MAV_RESULT_DENIED,
-                                "Arming denied: outside the geofence (force with 21196)")
+        why = self.arming_check(force)
+        if why:
+            return CommandReply(_F.MAV_RESULT_DENIED, f"Arming denied: {why}")
         try:
             self._enter(self.mode)
         except ValueError as exc:
@@ -456,6 +457,19 @@ class Sitl:
         self.armed = True
         self.endpoint.statustext(_F.MAV_SEVERITY_INFO, f"Armed in {self.mode.name}")
         return CommandReply(_F.MAV_RESULT_ACCEPTED)
+
+    def arming_check(self, force: bool = False) -> str | None:
+        """Why arming in the selected mode would be denied now (None: it would be
+        accepted); the SYS_STATUS PREARM_CHECK health bit reports it (``force = False``)."""
+        if self.mode is Mode.ABORT:
+            return "mode ABORT; select another mode first"
+        if self.mode in PATH_MODES:
+            ok, why = self.vehicle.task.can_enter(self.mode)
+            if not ok:
+                return why
+        if Failsafe.GEOFENCE in self.failsafe.flags and not force:
+            return "outside the geofence (force with 21196)"
+        return None
 
     def _mission_start(self, first: float) -> CommandReply:
         if not self.armed:
@@ -540,6 +554,10 @@ class Sitl:
             except ValueError as exc:
                 self._select(Mode.HOLD, f"new mission: {exc}")
         return _F.MAV_MISSION_ACCEPTED, ""
+
+    def mission_check_item(self, item: MissionItem) -> tuple[int, str] | None:
+        """An item refused as it arrives (:func:`vehicle_sim.mission_plan.check_item`)."""
+        return check_item(item, self.geo)
 
     def mission_set_current(self, seq: int) -> str | None:
         tau, why = self._tau_of_item(seq)

@@ -40,9 +40,13 @@ MODE_FLAGS: dict[Mode, int] = {
     Mode.ABORT: 0,
 }
 
+#: No GPS: the vehicle sends no GPS_RAW_INT (its position is the simulator's, in
+#: LOCAL_POSITION_NED and GLOBAL_POSITION_INT), so it claims none.
 _SENSORS = (_F.MAV_SYS_STATUS_SENSOR_3D_GYRO | _F.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | _F.MAV_SYS_STATUS_SENSOR_3D_MAG | _F.MAV_SYS_STATUS_SENSOR_GPS
-            | _F.MAV_SYS_STATUS_AHRS)
+            | _F.MAV_SYS_STATUS_SENSOR_3D_MAG | _F.MAV_SYS_STATUS_AHRS)
+#: Present and enabled always; healthy when arming in the selected mode would be
+#: accepted (:meth:`vehicle_sim.sitl.Sitl.arming_check`), as ArduPilot reports it.
+_PREARM = _F.MAV_SYS_STATUS_PREARM_CHECK
 _CONTROLS = (_F.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
              | _F.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
              | _F.MAV_SYS_STATUS_SENSOR_YAW_POSITION
@@ -68,6 +72,8 @@ class TelemetrySource(Protocol):
     endpoint: Any       # comms.mavlink.VehicleEndpoint (its ``counters``)
     failsafe: FailsafeMonitor
     pacer: Pacer
+
+    def arming_check(self, force: bool = False) -> str | None: ...
 
 
 def snapshot(s: TelemetrySource, m: VehicleState, need_nav: bool = True) -> VehicleSnapshot:
@@ -135,12 +141,14 @@ def snapshot(s: TelemetrySource, m: VehicleState, need_nav: bool = True) -> Vehi
         state = _F.MAV_STATE_ACTIVE
     else:
         state = _F.MAV_STATE_STANDBY
-    present = _SENSORS | _CONTROLS | _FENCE | (_MOTORS if table is not None else 0)
-    enabled = _SENSORS | (_CONTROLS | (_MOTORS if table is not None else 0)
-                          if armed else 0)
+    present = _SENSORS | _CONTROLS | _FENCE | _PREARM | (_MOTORS if table is not None else 0)
+    enabled = _SENSORS | _PREARM | (_CONTROLS | (_MOTORS if table is not None else 0)
+                                    if armed else 0)
     if s.params.get("FENCE_ENABLE"):
         enabled |= _FENCE
     health = present
+    if not armed and s.arming_check() is not None:
+        health &= ~_PREARM
     if Failsafe.THRUST_SATURATION in flags:
         health &= ~_MOTORS
     if Failsafe.GEOFENCE in flags:
@@ -157,7 +165,7 @@ def snapshot(s: TelemetrySource, m: VehicleState, need_nav: bool = True) -> Vehi
         r_rad_s=m.r, vn_m_s=vn, ve_m_s=ve, nav=nav, path_param=path_param,
         side_slip_rad=side_slip, coord_error=coord, servo_pwm=pwm, mission_seq=seq,
         mission_total=plan.total_items, mission_state=mstate,
-        mission_mode=1 if in_mission else (2 if plan.path is not None else 0),
+        mission_mode=1 if in_mission else 2,
         sensors_present=present, sensors_enabled=enabled, sensors_health=health,
         load_permille=pacer.load_permille, errors_comm=cnt.errors_comm,
         errors_count=cnt.errors_count(), failsafe_flags=int(flags),
