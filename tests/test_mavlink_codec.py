@@ -77,7 +77,7 @@ def test_units_on_the_wire():
 
 def test_heartbeat_flags():
     hb = encode_heartbeat(_snap())[0]
-    assert hb.type == M.MAV_TYPE_SUBMARINE and hb.autopilot == M.MAV_AUTOPILOT_GENERIC
+    assert hb.type == M.MAV_TYPE_SUBMARINE and hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode == (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
                             | M.MAV_MODE_FLAG_AUTO_ENABLED)
     hb = encode_heartbeat(_snap(armed=False, mode_flags=0, custom_mode=6))[0]
@@ -172,4 +172,4 @@ def test_pack_frame_is_bitwise_pymavlinks_pack():
         mav.seq = seq
         assert pack_frame(msg, seq, sysid, comp) == msg.pack(mav), msg.get_type()
         kinds.add(msg.get_type())
-    assert len(kinds) == 18      # 12 streams, STATUSTEXT, 5 replies
+    assert len(kinds) == 19      # 13 streams, STATUSTEXT, 5 replies

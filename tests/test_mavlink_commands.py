@@ -13,7 +13,7 @@ from collections import defaultdict
 import pytest
 
 from comms.mavlink_codec import MSG_ID_PROTOCOL_VERSION
-from comms.gcs import VehicleSession, mavlink
+from comms.gcs import VehicleSession, mavlink, waypoint_items
 from vehicle_sim.process import SitlProcess
 
 from _support import sitl_gcs
@@ -52,7 +52,12 @@ _ALL = {"HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "ATTITUDE", "LOCAL_POSITION_NE
 
 
 def test_arm_denied_without_a_path_says_why(gcs):
-    gcs.set_mode(3)
+    # a fresh vehicle is in IDLE; PATH_FOLLOWING is refused without a path...
+    assert gcs.set_mode(3).result == M.MAV_RESULT_DENIED
+    # ...so select it with one, then clear the mission: the mode stays, arming is denied
+    assert gcs.upload_mission(waypoint_items([(0, 0), (20, 0)])) == M.MAV_MISSION_ACCEPTED
+    assert gcs.set_mode(3).result == M.MAV_RESULT_ACCEPTED
+    assert gcs.upload_mission([]) == M.MAV_MISSION_ACCEPTED
     n = len(gcs.statustexts)
     ack = gcs.arm(True)
     assert ack.result == M.MAV_RESULT_DENIED

@@ -189,6 +189,7 @@ def test_nan_item_is_refused_and_counted(gcs):
 
 def test_fence_and_rally_uploads_unsupported_but_clear_all_works(gcs):
     _old(gcs)
+    assert gcs.set_mode(3).result == M.MAV_RESULT_ACCEPTED   # PATH_FOLLOWING, with a path
     gcs.send(M.MAVLink_mission_count_message(VID, 1, 1, M.MAV_MISSION_TYPE_FENCE))
     assert gcs.wait("MISSION_ACK", timeout=3).type == M.MAV_MISSION_UNSUPPORTED
     gcs.send(M.MAVLink_mission_clear_all_message(VID, 1, M.MAV_MISSION_TYPE_ALL))

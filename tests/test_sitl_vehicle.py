@@ -68,6 +68,7 @@ def test_mission_file_vehicle_has_its_path_law_gains_and_the_other_modes():
 def test_a_failing_law_aborts_with_a_fault_and_a_mode_change_clears_it(default):
     s = default
     assert s.mission_install(waypoint_items([(0, 5), (50, 5), (90, 30)]))[0] == 0
+    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 3.0).result == M.MAV_RESULT_ACCEPTED   # PF (starts IDLE)
 
     @dataclass(frozen=True)
     class Broken:
@@ -93,7 +94,7 @@ def test_a_failing_law_aborts_with_a_fault_and_a_mode_change_clears_it(default):
     assert any("Failsafe FAULT" in t and "division by zero" in t for t in s.texts)
     assert all(math.isfinite(v) for v in s.rig.world.state)
     assert s.snapshot().system_state == M.MAV_STATE_EMERGENCY
-    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 1.0)
+    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 16.0)
     assert r.result == M.MAV_RESULT_ACCEPTED
     assert Failsafe.FAULT not in s.flags and s.mode is Mode.HOLD
 
@@ -101,6 +102,7 @@ def test_a_failing_law_aborts_with_a_fault_and_a_mode_change_clears_it(default):
 def test_a_non_finite_command_is_a_fault(default):
     s = default
     assert s.mission_install(waypoint_items([(0, 5), (50, 5), (90, 30)]))[0] == 0
+    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 3.0).result == M.MAV_RESULT_ACCEPTED   # PF (starts IDLE)
 
     @dataclass(frozen=True)
     class NaNLaw:
@@ -145,7 +147,7 @@ def test_pt_and_tt_run_on_an_uploaded_path_and_the_mission_completes(default):
 
 def test_disarmed_vehicle_puts_out_no_thrust(default):
     s = default
-    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 1.0).result == M.MAV_RESULT_ACCEPTED
+    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 16.0).result == M.MAV_RESULT_ACCEPTED
     for _ in range(5):
         s.step()
     assert s.vehicle.tau == (0.0, 0.0, 0.0)

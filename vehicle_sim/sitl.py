@@ -61,8 +61,10 @@ bits) and reported by STATUSTEXT when it fires and clears.
 """
 from __future__ import annotations
 
+import importlib
 import math
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -88,6 +90,8 @@ from .rig import Rig
 __all__ = ["SitlSettings", "FleetLink", "VehicleSetup", "Sitl"]
 
 _F = mavlink
+#: Imported beside the loop at start (:meth:`Sitl.run_loop`).
+_WARM_MODULE = "scipy.interpolate"
 
 
 # --------------------------------------------------------------------------------------
@@ -226,9 +230,7 @@ class Sitl:
         self.k = 0
         self.t = 0.0
         self.armed = False
-        # a fresh vehicle is disarmed in IDLE (MANUAL to the ground stations), never in a
-        # path mode with no path (which peers show as AUTO)
-        self.mode: Mode = Mode.IDLE
+        self.mode: Mode = self.vehicle.mode
         self.controllers: dict[Mode, Any] = dict(setup.controllers)
         self.model = self.vehicle.task.model
         self.hold = self.vehicle.task.hold
@@ -254,6 +256,11 @@ class Sitl:
             signing=signing, geo=self.geo, mission_timeout_s=settings.mission_timeout_s,
             mission_retries=settings.mission_retries, clock=clock)
         self._refresh_task()
+        # a fresh vehicle starts disarmed in its path mode only when it has that mode's
+        # path (from the mission file); otherwise in IDLE (MANUAL to the ground stations),
+        # never in a path mode with no path (which peers show as AUTO)
+        if self.mode in PATH_MODES and not self.vehicle.task.can_enter(self.mode)[0]:
+            self.mode = Mode.IDLE
         self.vehicle.set_mode(Mode.IDLE, self._measure(), 0.0)
 
     # ------------------------------------------------------------------ parameters -----
@@ -287,6 +294,10 @@ class Sitl:
             ParamSpec("HOLD_K_U", R, h.k_u, 0.0, 100.0, "1/s", "HOLD surge brake gain"),
             ParamSpec("HOLD_K_PSI", R, h.k_psi, 0.0, 100.0, "1/s^2", "HOLD heading gain"),
             ParamSpec("HOLD_K_R", R, h.k_r, 0.0, 100.0, "1/s", "HOLD yaw-rate damping gain"),
+            ParamSpec("ARMING_CHECK", I, 1, 1, 1, "",
+                      "arming checks, ArduPilot's name: 1 = all on, always (the arming rules "
+                      "cannot be turned off; MAVProxy reads it to say whether they are)",
+                      range_doc="1"),
         ]
         gains, by_name = gain_specs(self.controllers, self.setup.fixed_gains,
                                     {sp.name for sp in specs})
@@ -714,6 +725,12 @@ class Sitl:
         paced = self.settings.speedup > 0
         dur = self.settings.duration_s
         ep = self.endpoint
+        if _WARM_MODULE not in sys.modules:
+            # a waypoint path needs scipy.interpolate (imported lazily, 0.5-5 s): load it
+            # beside the loop now, so that the first mission upload does not stall the
+            # loop (no HEARTBEAT, no MISSION_ACK for seconds: MAVSDK gives up the upload)
+            threading.Thread(target=importlib.import_module, args=(_WARM_MODULE,),
+                             name="warm-import", daemon=True).start()
         pacer.start()
         done = False
         with ep:
