@@ -75,10 +75,17 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INVALID = 2
 
-_MODE_ALIASES = {"idle": 0, "hold": 1, "tt": 2, "trajectory-tracking": 2,
-                 "trajectory_tracking": 2, "pf": 3, "path-following": 3, "path_following": 3,
-                 "pt": 4, "path-tracking": 4, "path_tracking": 4, "coordinated": 5, "co": 5,
-                 "abort": 6, "surface": 6}
+_MODE_ALIASES = {"idle": Mode.IDLE.value, "manual": Mode.IDLE.value,
+                 "hold": Mode.HOLD.value, "poshold": Mode.HOLD.value,
+                 "tt": Mode.TRAJECTORY_TRACKING.value,
+                 "trajectory-tracking": Mode.TRAJECTORY_TRACKING.value,
+                 "trajectory_tracking": Mode.TRAJECTORY_TRACKING.value,
+                 "pf": Mode.PATH_FOLLOWING.value, "path-following": Mode.PATH_FOLLOWING.value,
+                 "path_following": Mode.PATH_FOLLOWING.value, "auto": Mode.PATH_FOLLOWING.value,
+                 "pt": Mode.PATH_TRACKING.value, "path-tracking": Mode.PATH_TRACKING.value,
+                 "path_tracking": Mode.PATH_TRACKING.value, "guided": Mode.PATH_TRACKING.value,
+                 "coordinated": Mode.COORDINATED.value, "co": Mode.COORDINATED.value,
+                 "abort": Mode.ABORT.value, "surface": Mode.ABORT.value}
 
 
 class _UsageError(ValueError):

@@ -65,7 +65,7 @@ def test_gcs_loss_at_real_time_fires_within_one_period_and_warns_by_default():
         _check_timing(before, last, after, fired, 1.0)
         assert "action warn" in g.statustexts[-1]
         hb = g.wait("HEARTBEAT", lambda m: m.system_status == M.MAV_STATE_CRITICAL, timeout=3)
-        assert hb.custom_mode == 3                                    # warn: mode unchanged
+        assert hb.custom_mode == 19                                   # warn: mode unchanged (IDLE)
         g.wait("NAMED_VALUE_INT", lambda m: m.name == "FAILSAFE"
                and m.value & Failsafe.GCS_LOST, timeout=3)
         _regain(g)

@@ -725,10 +725,11 @@ class Sitl:
         paced = self.settings.speedup > 0
         dur = self.settings.duration_s
         ep = self.endpoint
-        if _WARM_MODULE not in sys.modules:
-            # a waypoint path needs scipy.interpolate (imported lazily, 0.5-5 s): load it
-            # beside the loop now, so that the first mission upload does not stall the
-            # loop (no HEARTBEAT, no MISSION_ACK for seconds: MAVSDK gives up the upload)
+        if self.plan.path is None and _WARM_MODULE not in sys.modules:
+            # a waypoint path needs scipy.interpolate (imported lazily, 0.5-5 s): for a
+            # vehicle waiting for its path (an upload), load it beside the loop now, so
+            # that the first upload does not stall the loop (no HEARTBEAT, no MISSION_ACK
+            # for seconds: MAVSDK gives up the upload); a fleet member has its path
             threading.Thread(target=importlib.import_module, args=(_WARM_MODULE,),
                              name="warm-import", daemon=True).start()
         pacer.start()
