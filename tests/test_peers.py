@@ -200,6 +200,10 @@ def test_mavproxy_drives_the_vehicle(tmp_path):
             mp.poll("status MISSION_CURRENT", r"mission_state : 4, mission_mode : 2")
             n = mp.send("disarm")
             mp.expect(r"DISARMED", n)
+            # an ArduSub mode this vehicle does not have: refused, with the reason
+            n = mp.send("mode ACRO")
+            mp.expect(r"DO_SET_MODE: DENIED", n)
+            mp.expect(r"unknown custom mode 1 \(one of 19 16 30 3 4 31 9\)", n)
             # the two laws ArduSub has no name for: by number, shown as Mode(N)
             n = mp.send("mode 30")
             mp.expect(r"Mode TRAJECTORY_TRACKING \(GCS\)", n)
@@ -314,6 +318,8 @@ def test_mavsdk_mode_failure_is_mavsdks_own(mavsdk_run):
 # --------------------------------------------------------------------------------------
 def test_mavlogdump_and_mavloss_read_fleet_run_tlogs(tmp_path):
     pytest.importorskip("zenoh")
+    if not ((BIN / "mavloss.py").exists() and (BIN / "mavlogdump.py").exists()):
+        pytest.skip(f"pymavlink's mavloss.py / mavlogdump.py not in {BIN}")
     mission = write_mission(tmp_path / "lines.toml",
                             kinematic_mission("two-lines", 10.0, [(1, 0.0, -2.0), (2, 0.0, 2.0)]))
     out = tmp_path / "run"

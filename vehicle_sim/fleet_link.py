@@ -2,7 +2,7 @@
 
 ``auv-sitl --mission FILE --zenoh-connect ENDPOINT`` on a mission with ``[formation]``
 is a fleet member: the onboard vehicle (:class:`autopilot.vehicle.Vehicle`) has the mode
-COORDINATED (custom mode 5) with the mission's law, MISSION_START enters it, and in it
+COORDINATED (custom mode 31) with the mission's law, MISSION_START enters it, and in it
 every control period runs what the in-process runner (:func:`fleet.sim.run_mission`)
 runs for one vehicle, in the same order: the record due is published (every
 ``[channel] message_period_s``, the same staggered phase as in-process: the vehicle's
