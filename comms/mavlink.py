@@ -356,7 +356,8 @@ class VehicleEndpoint:
                                      self.send_to, self.statustext,
                                      timeout_s=mission_timeout_s, retries=mission_retries,
                                      clock=clock,
-                                     check_item=getattr(handler, "mission_check_item", None))
+                                     check_item=getattr(handler, "mission_check_item", None),
+                                     prepare=getattr(handler, "mission_prepare", None))
         self.statustexts_sent = 0
 
     # --- lifetime -----------------------------------------------------------------------

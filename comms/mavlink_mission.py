@@ -24,6 +24,10 @@ MISSION_ITEM) -> MISSION_ACK. Vehicle-side rules:
 * a MISSION_ACK from the ground station during an upload cancels it (no answer);
 * a MISSION_COUNT from the same ground station restarts the upload; from another one
   while an upload runs it is refused with ``MAV_MISSION_DENIED``;
+* while the vehicle is getting ready (``prepare`` answers False: the first upload of a
+  vehicle without a path loads the waypoint-spline module beside the loop) item 0 is
+  requested only once it is ready, within the upload's whole retry budget; the loop never
+  waits for it;
 * an item the vehicle's ``check_item`` refuses (e.g. an unsupported frame) ends the
   upload at once with the vehicle's MAV_MISSION_RESULT;
 * ``count`` above ``max_items`` is refused with ``MAV_MISSION_NO_SPACE``; ``count = 0``
@@ -146,6 +150,7 @@ class _Upload:
     started: float
     last_request: float
     tries: int = 0
+    waiting: bool = False     # the vehicle is not ready yet: item 0 not requested
 
 
 class MissionServer:
@@ -168,6 +173,10 @@ class MissionServer:
     check_item : callable ``(item) -> (MAV_MISSION_RESULT, reason)`` or None, optional
         The vehicle's check of one item as it arrives (e.g. an unsupported frame): a
         refusal ends the upload at that item, before the rest is requested.
+    prepare : callable ``() -> bool``, optional
+        Called when an upload of items begins and then at every :meth:`poll` until it
+        answers True: whether the vehicle can take the upload now (False: it is getting
+        ready beside its loop, e.g. loading a module; item 0 is requested once it is).
     """
 
     def __init__(self, install: Callable[[list[MissionItem]], tuple[int, str]],
@@ -177,14 +186,15 @@ class MissionServer:
                  timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
                  max_items: int = DEFAULT_MAX_ITEMS,
                  clock: Callable[[], float] = time.monotonic,
-                 check_item: Callable[[MissionItem], tuple[int, str] | None] | None = None
-                 ) -> None:
+                 check_item: Callable[[MissionItem], tuple[int, str] | None] | None = None,
+                 prepare: Callable[[], bool] | None = None) -> None:
         if not (math.isfinite(timeout_s) and timeout_s > 0):
             raise ValueError(f"timeout_s: expected a duration > 0 s, got {timeout_s!r}")
         if not (isinstance(retries, int) and retries >= 0):
             raise ValueError(f"retries: expected an integer >= 0, got {retries!r}")
         self._install = install
         self._check_item = check_item
+        self._prepare = prepare
         self._set_current = set_current
         self._send = send
         self._statustext = statustext
@@ -245,12 +255,14 @@ class MissionServer:
         self.upload = _Upload(peer, sysid, compid, count, [], now, now)
         if count == 0:
             self._finish()
+        elif self._prepare is not None and not self._prepare():
+            self.upload.waiting = True          # poll() requests item 0 when ready
         else:
             self._request(self.upload)
 
     def on_item(self, msg, peer) -> None:
         up = self.upload
-        if up is None or up.peer != peer or up.sysid != msg.get_srcSystem():
+        if up is None or up.peer != peer or up.sysid != msg.get_srcSystem() or up.waiting:
             return
         seq = int(msg.seq)
         expected = len(up.items)
@@ -313,6 +325,15 @@ class MissionServer:
         if up is None:
             return
         now = self._clock()
+        if up.waiting:
+            if self._prepare():
+                up.waiting = False
+                self._request(up)
+            elif now - up.started > self.timeout_s * (self.retries + 1):
+                self._fail(mavlink.MAV_MISSION_OPERATION_CANCELLED,
+                           "the vehicle was not ready for an upload in "
+                           f"{self.timeout_s * (self.retries + 1):g} s; previous mission kept")
+            return
         if now - up.last_request < self.timeout_s:
             return
         if up.tries >= self.retries:

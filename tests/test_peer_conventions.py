@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 
 from comms.gcs import GroundStation, mavlink, waypoint_items
-from comms.mavlink_mission import MissionItem
+from comms.mavlink_mission import MissionItem, MissionServer
 from vehicle_sim.process import SitlProcess
 
 from _support import sitl_gcs
@@ -125,3 +125,34 @@ def test_ground_station_numbers_each_link_on_its_own():
         g.send_heartbeat()                              # one frame per link, each its own
         assert seqs == {1: [0, 1, 2, 3], 2: [0, 1, 2]}
         assert g.pack(hb, 1)[4] == 5 and g.pack(hb, 2)[4] == 4
+
+
+def test_first_upload_waits_for_the_vehicle_to_get_ready_without_stalling():
+    """A vehicle not ready for an upload (loading the spline module beside its loop) asks
+    for item 0 only once it is, and gives up within the upload's retry budget."""
+    sent, texts, now = [], [], [0.0]
+    ready = [False]
+    srv = MissionServer(lambda items: (M.MAV_MISSION_ACCEPTED, ""), lambda seq: None,
+                        lambda msg, peer: sent.append(msg), lambda sev, t: texts.append(t),
+                        timeout_s=1.0, retries=2, clock=lambda: now[0],
+                        prepare=lambda: ready[0])
+    count = M.MAVLink_mission_count_message(VID, 1, 2, 0)
+    count._header = M.MAVLink_header(count.id, 0, 0, 255, 190)   # what the parser sets
+    srv.on_count(count, "gcs")
+    assert sent == []                                   # not ready: nothing requested
+    now[0] = 0.5
+    srv.poll()
+    assert sent == []
+    ready[0] = True
+    now[0] = 0.6
+    srv.poll()
+    assert [(m.get_type(), m.seq) for m in sent] == [("MISSION_REQUEST_INT", 0)]
+    # never ready: cancelled after timeout x (retries + 1) = 3 s, with the reason
+    sent.clear()
+    ready[0] = False
+    srv.on_count(count, "gcs")
+    now[0] = 3.7
+    srv.poll()
+    assert [(m.get_type(), m.type) for m in sent] == [("MISSION_ACK",
+                                                       M.MAV_MISSION_OPERATION_CANCELLED)]
+    assert "not ready for an upload in 3 s" in texts[-1]

@@ -90,7 +90,7 @@ from .rig import Rig
 __all__ = ["SitlSettings", "FleetLink", "VehicleSetup", "Sitl"]
 
 _F = mavlink
-#: Imported beside the loop at start (:meth:`Sitl.run_loop`).
+#: Imported beside the loop at the first upload (:meth:`Sitl.mission_prepare`).
 _WARM_MODULE = "scipy.interpolate"
 
 
@@ -256,6 +256,11 @@ class Sitl:
             signing=signing, geo=self.geo, mission_timeout_s=settings.mission_timeout_s,
             mission_retries=settings.mission_retries, clock=clock)
         self._refresh_task()
+        # set once the waypoint-spline module is loaded (mission_prepare)
+        self._warm = threading.Event()
+        self._warm_thread: threading.Thread | None = None
+        if _WARM_MODULE in sys.modules:      # loaded, by this thread (e.g. a file path)
+            self._warm.set()
         # a fresh vehicle starts disarmed in its path mode only when it has that mode's
         # path (from the mission file); otherwise in IDLE (MANUAL to the ground stations),
         # never in a path mode with no path (which peers show as AUTO)
@@ -566,6 +571,27 @@ class Sitl:
                 self._select(Mode.HOLD, f"new mission: {exc}")
         return _F.MAV_MISSION_ACCEPTED, ""
 
+    def mission_prepare(self) -> bool:
+        """Whether an upload can be taken now. A waypoint path needs scipy.interpolate,
+        which :class:`autopilot.paths.WaypointPath` imports lazily (0.5 s, seconds on a
+        busy machine): imported in the loop, at the install, it stalled the loop (no
+        HEARTBEAT, no MISSION_ACK: MAVSDK gave the upload up). The first upload starts
+        the import beside the loop; item 0 is requested once it is done
+        (:class:`comms.mavlink_mission.MissionServer`)."""
+        if self._warm.is_set():
+            return True
+        if self._warm_thread is None:
+            self._warm_thread = threading.Thread(target=self._warm_import, name="warm-import",
+                                                 daemon=True)
+            self._warm_thread.start()
+        return False
+
+    def _warm_import(self) -> None:
+        try:
+            importlib.import_module(_WARM_MODULE)
+        finally:
+            self._warm.set()
+
     def mission_check_item(self, item: MissionItem) -> tuple[int, str] | None:
         """An item refused as it arrives (:func:`vehicle_sim.mission_plan.check_item`)."""
         return check_item(item, self.geo)
@@ -725,13 +751,6 @@ class Sitl:
         paced = self.settings.speedup > 0
         dur = self.settings.duration_s
         ep = self.endpoint
-        if self.plan.path is None and _WARM_MODULE not in sys.modules:
-            # a waypoint path needs scipy.interpolate (imported lazily, 0.5-5 s): for a
-            # vehicle waiting for its path (an upload), load it beside the loop now, so
-            # that the first upload does not stall the loop (no HEARTBEAT, no MISSION_ACK
-            # for seconds: MAVSDK gives up the upload); a fleet member has its path
-            threading.Thread(target=importlib.import_module, args=(_WARM_MODULE,),
-                             name="warm-import", daemon=True).start()
         pacer.start()
         done = False
         with ep:
