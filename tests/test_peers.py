@@ -18,6 +18,7 @@ Every process started here is stopped by pid on every exit path.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import re
@@ -38,8 +39,8 @@ from _support import ROOT, kinematic_mission, run_cli, write_mission
 M = mavlink
 BIN = Path(sys.executable).parent
 MAVPROXY = shutil.which("mavproxy.py", path=str(BIN)) or shutil.which("mavproxy.py")
-HAS_MAVSDK = (subprocess.run([sys.executable, "-c", "import mavsdk.mavsdk"],
-                             capture_output=True).returncode == 0)
+#: Found, not imported: libmavsdk runs only in the driver's own process.
+HAS_MAVSDK = importlib.util.find_spec("mavsdk") is not None
 
 #: The modes a ground station names with ArduSub's table, and ours behind them.
 #: (Each a change from the one before: the vehicle reports a change of mode.)
