@@ -26,8 +26,9 @@ MISSION_ITEM) -> MISSION_ACK. Vehicle-side rules:
   while an upload runs it is refused with ``MAV_MISSION_DENIED``;
 * while the vehicle is getting ready (``prepare`` answers False: the first upload of a
   vehicle without a path loads the waypoint-spline module beside the loop) item 0 is
-  requested only once it is ready, within the upload's whole retry budget; the loop never
-  waits for it;
+  requested only once it is ready (the ground station's repeated MISSION_COUNT meanwhile
+  restarts the wait; after ``READY_WAIT_S`` the upload is cancelled); the loop never waits
+  for it;
 * an item the vehicle's ``check_item`` refuses (e.g. an unsupported frame) ends the
   upload at once with the vehicle's MAV_MISSION_RESULT;
 * ``count`` above ``max_items`` is refused with ``MAV_MISSION_NO_SPACE``; ``count = 0``
@@ -62,6 +63,9 @@ __all__ = [
 DEFAULT_TIMEOUT_S = 1.5
 DEFAULT_RETRIES = 5
 DEFAULT_MAX_ITEMS = 500
+#: Longest wait for the vehicle to get ready for an upload (``prepare``), wall s: the
+#: ground station's own timeouts decide before (it repeats MISSION_COUNT, or gives up).
+READY_WAIT_S = 30.0
 
 #: Frames whose x/y are latitude/longitude (x 1e7 in the integer form).
 GLOBAL_FRAMES = frozenset({
@@ -329,10 +333,10 @@ class MissionServer:
             if self._prepare():
                 up.waiting = False
                 self._request(up)
-            elif now - up.started > self.timeout_s * (self.retries + 1):
+            elif now - up.started > READY_WAIT_S:
                 self._fail(mavlink.MAV_MISSION_OPERATION_CANCELLED,
-                           "the vehicle was not ready for an upload in "
-                           f"{self.timeout_s * (self.retries + 1):g} s; previous mission kept")
+                           f"the vehicle was not ready for an upload in {READY_WAIT_S:g} s; "
+                           "previous mission kept")
             return
         if now - up.last_request < self.timeout_s:
             return

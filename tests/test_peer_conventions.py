@@ -147,12 +147,16 @@ def test_first_upload_waits_for_the_vehicle_to_get_ready_without_stalling():
     now[0] = 0.6
     srv.poll()
     assert [(m.get_type(), m.seq) for m in sent] == [("MISSION_REQUEST_INT", 0)]
-    # never ready: cancelled after timeout x (retries + 1) = 3 s, with the reason
+    # never ready: not cancelled by the item timeouts (3 s here: the station's own
+    # timeouts decide), cancelled after READY_WAIT_S = 30 s, with the reason
     sent.clear()
     ready[0] = False
     srv.on_count(count, "gcs")
     now[0] = 3.7
     srv.poll()
+    assert sent == []
+    now[0] = 30.7
+    srv.poll()
     assert [(m.get_type(), m.type) for m in sent] == [("MISSION_ACK",
                                                        M.MAV_MISSION_OPERATION_CANCELLED)]
-    assert "not ready for an upload in 3 s" in texts[-1]
+    assert "not ready for an upload in 30 s" in texts[-1]
