@@ -6,7 +6,7 @@ stop, upload, param, watch, run.
     fleet launch MISSION.toml [--speedup K] [--base-port P|auto] [--restart]
     fleet status  [TARGETS] [--json]
     fleet arm     [TARGETS] [--force]          fleet disarm [TARGETS] [--force]
-    fleet mode MODE [TARGETS]                  (idle, hold, tt, pf, pt, coordinated, abort or 0..6)
+    fleet mode MODE [TARGETS]                  (idle, hold, tt, pf, pt, coordinated, abort or its number)
     fleet start   [TARGETS]                    (MAV_CMD_MISSION_START)
     fleet stop    [TARGETS] [--disarm]         (mode HOLD: stop and keep heading)
     fleet upload  [TARGETS] (--waypoints X,Y X,Y ... | --loiter X,Y,R[,TURNS] | --file F) [--speed V]
@@ -84,10 +84,17 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INVALID = 2
 
-_MODE_ALIASES = {"idle": 0, "hold": 1, "tt": 2, "trajectory-tracking": 2,
-                 "trajectory_tracking": 2, "pf": 3, "path-following": 3, "path_following": 3,
-                 "pt": 4, "path-tracking": 4, "path_tracking": 4, "coordinated": 5, "co": 5,
-                 "abort": 6, "surface": 6}
+_MODE_ALIASES = {"idle": Mode.IDLE.value, "manual": Mode.IDLE.value,
+                 "hold": Mode.HOLD.value, "poshold": Mode.HOLD.value,
+                 "tt": Mode.TRAJECTORY_TRACKING.value,
+                 "trajectory-tracking": Mode.TRAJECTORY_TRACKING.value,
+                 "trajectory_tracking": Mode.TRAJECTORY_TRACKING.value,
+                 "pf": Mode.PATH_FOLLOWING.value, "path-following": Mode.PATH_FOLLOWING.value,
+                 "path_following": Mode.PATH_FOLLOWING.value, "auto": Mode.PATH_FOLLOWING.value,
+                 "pt": Mode.PATH_TRACKING.value, "path-tracking": Mode.PATH_TRACKING.value,
+                 "path_tracking": Mode.PATH_TRACKING.value, "guided": Mode.PATH_TRACKING.value,
+                 "coordinated": Mode.COORDINATED.value, "co": Mode.COORDINATED.value,
+                 "abort": Mode.ABORT.value, "surface": Mode.ABORT.value}
 
 
 class _UsageError(ValueError):
@@ -322,7 +329,8 @@ def parse_mode(text: str) -> int:
         try:
             Mode(v)
         except ValueError:
-            raise _UsageError(f"mode {text!r}: expected 0..{max(m.value for m in Mode)}") from None
+            raise _UsageError(f"mode {text!r}: expected one of the custom mode numbers "
+                              + ", ".join(str(m.value) for m in Mode)) from None
         return v
     if t in _MODE_ALIASES:
         return _MODE_ALIASES[t]

@@ -189,6 +189,7 @@ def test_nan_item_is_refused_and_counted(gcs):
 
 def test_fence_and_rally_uploads_unsupported_but_clear_all_works(gcs):
     _old(gcs)
+    assert gcs.set_mode(3).result == M.MAV_RESULT_ACCEPTED   # PATH_FOLLOWING, with a path
     gcs.send(M.MAVLink_mission_count_message(VID, 1, 1, M.MAV_MISSION_TYPE_FENCE))
     assert gcs.wait("MISSION_ACK", timeout=3).type == M.MAV_MISSION_UNSUPPORTED
     gcs.send(M.MAVLink_mission_clear_all_message(VID, 1, M.MAV_MISSION_TYPE_ALL))
@@ -223,7 +224,7 @@ def test_follow_a_waypoint_path_to_the_end(gcs):
         reached.append(gcs.wait("MISSION_ITEM_REACHED", timeout=15).seq)
     assert reached == [0, 1, 2, 3]
     gcs.wait_statustext("Mission complete", timeout=5)
-    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 1, timeout=3)     # HOLD
+    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 16, timeout=3)     # HOLD
     gcs.wait("MISSION_CURRENT", lambda m: m.mission_state == M.MISSION_STATE_COMPLETE,
              timeout=3)
 

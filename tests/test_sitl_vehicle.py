@@ -69,6 +69,7 @@ def test_a_failing_law_trips_the_guard_into_hold_with_a_fault_and_a_mode_change_
         default):
     s = default
     assert s.mission_install(waypoint_items([(0, 5), (50, 5), (90, 30)]))[0] == 0
+    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 3.0).result == M.MAV_RESULT_ACCEPTED   # PF (starts IDLE)
 
     @dataclass(frozen=True)
     class Broken:
@@ -97,7 +98,7 @@ def test_a_failing_law_trips_the_guard_into_hold_with_a_fault_and_a_mode_change_
     assert all(math.isfinite(v) for v in s.rig.world.state)
     snap = s.snapshot()
     assert snap.system_state == M.MAV_STATE_CRITICAL and snap.custom_mode == Mode.HOLD.value
-    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 3.0)
+    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 16.0)
     assert r.result == M.MAV_RESULT_ACCEPTED
     assert Failsafe.FAULT not in s.flags and s.mode is Mode.PATH_FOLLOWING
 
@@ -105,6 +106,7 @@ def test_a_failing_law_trips_the_guard_into_hold_with_a_fault_and_a_mode_change_
 def test_a_non_finite_command_is_a_fault(default):
     s = default
     assert s.mission_install(waypoint_items([(0, 5), (50, 5), (90, 30)]))[0] == 0
+    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 3.0).result == M.MAV_RESULT_ACCEPTED   # PF (starts IDLE)
 
     @dataclass(frozen=True)
     class NaNLaw:
@@ -150,7 +152,7 @@ def test_pt_and_tt_run_on_an_uploaded_path_and_the_mission_completes(default):
 
 def test_disarmed_vehicle_puts_out_no_thrust(default):
     s = default
-    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 1.0).result == M.MAV_RESULT_ACCEPTED
+    assert _cmd(s, M.MAV_CMD_DO_SET_MODE, 1.0, 16.0).result == M.MAV_RESULT_ACCEPTED
     for _ in range(5):
         s.step()
     assert s.vehicle.tau == (0.0, 0.0, 0.0)

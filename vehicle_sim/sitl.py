@@ -68,8 +68,10 @@ FAULT and sends the reason as a CRITICAL STATUSTEXT ``Failsafe FAULT: Guard: <re
 """
 from __future__ import annotations
 
+import importlib
 import math
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -88,13 +90,15 @@ from comms.mavlink_signing import SigningState
 
 from . import telemetry
 from .gain_params import GainParam, gain_specs, set_gain
-from .mission_plan import MAX_SPEED_M_S, PathPlan, PlanKind, build_plan
+from .mission_plan import MAX_SPEED_M_S, PathPlan, PlanKind, build_plan, check_item
 from .pacing import Pacer
 from .rig import Rig
 
 __all__ = ["SitlSettings", "FleetLink", "VehicleSetup", "Sitl"]
 
 _F = mavlink
+#: Imported beside the loop at the first upload (:meth:`Sitl.mission_prepare`).
+_WARM_MODULE = "scipy.interpolate"
 
 
 # --------------------------------------------------------------------------------------
@@ -259,6 +263,16 @@ class Sitl:
             signing=signing, geo=self.geo, mission_timeout_s=settings.mission_timeout_s,
             mission_retries=settings.mission_retries, clock=clock)
         self._refresh_task()
+        # set once the waypoint-spline module is loaded (mission_prepare)
+        self._warm = threading.Event()
+        self._warm_thread: threading.Thread | None = None
+        if _WARM_MODULE in sys.modules:      # loaded, by this thread (e.g. a file path)
+            self._warm.set()
+        # a fresh vehicle starts disarmed in its path mode only when it has that mode's
+        # path (from the mission file); otherwise in IDLE (MANUAL to the ground stations),
+        # never in a path mode with no path (which peers show as AUTO)
+        if self.mode in PATH_MODES and not self.vehicle.task.can_enter(self.mode)[0]:
+            self.mode = Mode.IDLE
         self.vehicle.set_mode(Mode.IDLE, self._measure(), 0.0)
 
     # ------------------------------------------------------------------ parameters -----
@@ -292,6 +306,10 @@ class Sitl:
             ParamSpec("HOLD_K_U", R, h.k_u, 0.0, 100.0, "1/s", "HOLD surge brake gain"),
             ParamSpec("HOLD_K_PSI", R, h.k_psi, 0.0, 100.0, "1/s^2", "HOLD heading gain"),
             ParamSpec("HOLD_K_R", R, h.k_r, 0.0, 100.0, "1/s", "HOLD yaw-rate damping gain"),
+            ParamSpec("ARMING_CHECK", I, 1, 1, 1, "",
+                      "arming checks, ArduPilot's name: 1 = all on, always (the arming rules "
+                      "cannot be turned off; MAVProxy reads it to say whether they are)",
+                      range_doc="1"),
         ]
         gains, by_name = gain_specs(self.controllers, self.setup.fixed_gains,
                                     {sp.name for sp in specs})
@@ -409,12 +427,18 @@ class Sitl:
             if not int(p[0]) & _F.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return CommandReply(_F.MAV_RESULT_DENIED,
                                     "SET_MODE: only custom modes (base_mode bit 1) are supported")
+            if math.isfinite(p[2]) and p[2] != 0.0:
+                # custom_sub_mode: this vehicle's modes have none (ArduSub's numbering);
+                # refusing it beats accepting a PX4-style request and changing nothing
+                return CommandReply(_F.MAV_RESULT_DENIED,
+                                    f"SET_MODE: custom_sub_mode {p[2]:g} not supported "
+                                    f"(ArduSub mode numbers, no sub modes)")
             try:
                 mode = Mode(int(p[1]))
             except ValueError:
                 return CommandReply(_F.MAV_RESULT_DENIED,
-                                    f"SET_MODE: unknown custom mode {p[1]:g} "
-                                    f"(0..{max(m.value for m in Mode)})")
+                                    f"SET_MODE: unknown custom mode {p[1]:g} (one of "
+                                    + " ".join(str(m.value) for m in Mode) + ")")
             if mode is self.mode and (not self.armed or self.vehicle.mode is mode):
                 return CommandReply(_F.MAV_RESULT_ACCEPTED)
             why = self._select(mode, "GCS")
@@ -446,16 +470,9 @@ class Sitl:
             return CommandReply(_F.MAV_RESULT_ACCEPTED)
         if self.armed:
             return CommandReply(_F.MAV_RESULT_ACCEPTED)
-        if self.mode is Mode.ABORT:
-            return CommandReply(_F.MAV_RESULT_DENIED,
-                                "Arming denied: mode ABORT; select another mode first")
-        if self.mode in PATH_MODES:
-            ok, why = self.vehicle.task.can_enter(self.mode)
-            if not ok:
-                return CommandReply(_F.MAV_RESULT_DENIED, f"Arming denied: {why}")
-        if Failsafe.GEOFENCE in self.failsafe.flags and not force:
-            return CommandReply(_F.MAV_RESULT_DENIED,
-                                "Arming denied: outside the geofence (force with 21196)")
+        why = self.arming_check(force)
+        if why:
+            return CommandReply(_F.MAV_RESULT_DENIED, f"Arming denied: {why}")
         try:
             self._enter(self.mode)
         except ValueError as exc:
@@ -463,6 +480,19 @@ class Sitl:
         self.armed = True
         self.endpoint.statustext(_F.MAV_SEVERITY_INFO, f"Armed in {self.mode.name}")
         return CommandReply(_F.MAV_RESULT_ACCEPTED)
+
+    def arming_check(self, force: bool = False) -> str | None:
+        """Why arming in the selected mode would be denied now (None: it would be
+        accepted); the SYS_STATUS PREARM_CHECK health bit reports it (``force = False``)."""
+        if self.mode is Mode.ABORT:
+            return "mode ABORT; select another mode first"
+        if self.mode in PATH_MODES:
+            ok, why = self.vehicle.task.can_enter(self.mode)
+            if not ok:
+                return why
+        if Failsafe.GEOFENCE in self.failsafe.flags and not force:
+            return "outside the geofence (force with 21196)"
+        return None
 
     def _mission_start(self, first: float) -> CommandReply:
         if not self.armed:
@@ -547,6 +577,31 @@ class Sitl:
             except ValueError as exc:
                 self._select(Mode.HOLD, f"new mission: {exc}")
         return _F.MAV_MISSION_ACCEPTED, ""
+
+    def mission_prepare(self) -> bool:
+        """Whether an upload can be taken now. A waypoint path needs scipy.interpolate,
+        which :class:`autopilot.paths.WaypointPath` imports lazily (0.5 s, seconds on a
+        busy machine): imported in the loop, at the install, it stalled the loop (no
+        HEARTBEAT, no MISSION_ACK: MAVSDK gave the upload up). The first upload starts
+        the import beside the loop; item 0 is requested once it is done
+        (:class:`comms.mavlink_mission.MissionServer`)."""
+        if self._warm.is_set():
+            return True
+        if self._warm_thread is None:
+            self._warm_thread = threading.Thread(target=self._warm_import, name="warm-import",
+                                                 daemon=True)
+            self._warm_thread.start()
+        return False
+
+    def _warm_import(self) -> None:
+        try:
+            importlib.import_module(_WARM_MODULE)
+        finally:
+            self._warm.set()
+
+    def mission_check_item(self, item: MissionItem) -> tuple[int, str] | None:
+        """An item refused as it arrives (:func:`vehicle_sim.mission_plan.check_item`)."""
+        return check_item(item, self.geo)
 
     def mission_set_current(self, seq: int) -> str | None:
         tau, why = self._tau_of_item(seq)
