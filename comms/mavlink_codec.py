@@ -42,6 +42,8 @@ __all__ = [
     "STREAMS",
     "STREAM_BY_ID",
     "NAMED_FLOAT_NAMES",
+    "NAMED_FORCE_NAMES",
+    "NAMED_NEIGHBOUR_NAME",
     "ProtocolVersionMessage",
     "MSG_ID_PROTOCOL_VERSION",
     "statustext_messages",
@@ -69,6 +71,10 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
 
 #: Names of the NAMED_VALUE_FLOAT stream, in emission order (at most 10 characters).
 NAMED_FLOAT_NAMES = ("PATH_TAU", "BETA", "COORD_ERR")
+#: Names added when the snapshot has them: the law's commanded generalized force
+#: (``tau_n``) and a fleet member's neighbour error (``neighbour_error``).
+NAMED_FORCE_NAMES = ("TAU_U", "TAU_V", "TAU_R")
+NAMED_NEIGHBOUR_NAME = "NBR_ERR"
 
 _RAD2DEG = 180.0 / math.pi
 
@@ -275,6 +281,12 @@ class VehicleSnapshot:
         The NAMED_VALUE_FLOAT values (nan when not defined).
     servo_pwm : tuple of int
         One PWM value (us) per thruster, table order.
+    tau_n : tuple of 3 float or None
+        The law's commanded generalized force ``(tau_u N, tau_v N, tau_r N m)`` of the
+        last period (NAMED_VALUE_FLOAT ``TAU_U``, ``TAU_V``, ``TAU_R``; None: not sent).
+    neighbour_error : float or None
+        A fleet member's coordination value minus the mean of its fresh neighbours'
+        (NAMED_VALUE_FLOAT ``NBR_ERR``; NaN: no fresh neighbour; None: not a member).
     mission_seq, mission_total, mission_state, mission_mode : int
         MISSION_CURRENT fields (MISSION_STATE, and 1 = in mission mode, 2 = suspended).
     sensors_present, sensors_enabled, sensors_health : int
@@ -313,6 +325,8 @@ class VehicleSnapshot:
     side_slip_rad: float = math.nan
     coord_error: float = math.nan
     servo_pwm: tuple[int, ...] = ()
+    tau_n: tuple[float, float, float] | None = None
+    neighbour_error: float | None = None
     mission_seq: int = 0
     mission_total: int = 0
     mission_state: int = 0
@@ -493,9 +507,13 @@ def _mission_current(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
 
 def _named_floats(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     t = time_boot_ms(s.time_s)
-    vals = (s.path_param, s.side_slip_rad, s.coord_error)
+    names, vals = NAMED_FLOAT_NAMES, (s.path_param, s.side_slip_rad, s.coord_error)
+    if s.tau_n is not None:
+        names, vals = names + NAMED_FORCE_NAMES, vals + tuple(s.tau_n)
+    if s.neighbour_error is not None:
+        names, vals = names + (NAMED_NEIGHBOUR_NAME,), vals + (s.neighbour_error,)
     return [mavlink.MAVLink_named_value_float_message(t, name.encode(), v if math.isfinite(v) else math.nan)
-            for name, v in zip(NAMED_FLOAT_NAMES, vals)]
+            for name, v in zip(names, vals)]
 
 
 def _named_ints(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:

@@ -27,23 +27,32 @@ def mode_name(custom_mode: int | None) -> str:
 def status_rows(gcs, ids: Sequence[int], log=None, fleet_mean: bool = False) -> list[dict]:
     """One row per vehicle from what the ground station last heard (JSON-ready).
 
-    ``coord_error`` is the vehicle's COORD_ERR (its reference minus its path parameter),
-    or with ``fleet_mean`` its path parameter minus the fleet's mean (a coordinated
-    fleet, whose vehicles' own reference is their own target)."""
+    Each key has one meaning, the same as the telemetry column of that name
+    (docs/fleet-run.md, "Columns"):
+
+    - ``coord_error``: ``tau_i - mean tau`` over the listed vehicles in COORDINATED (all
+      of them with ``fleet_mean``), from their last PATH_TAU; None for a vehicle that is
+      not coordinated;
+    - ``neighbour_error``: the vehicle's own NBR_ERR, its coordination value minus the
+      mean of its neighbours' as it last heard them (what its coordination law sees);
+    - ``ref_error``: COORD_ERR, ``path_param_ref - path_param`` (0 for PF laws).
+    """
     rows = []
     now = time.monotonic()
-    taus = [gcs.vehicle(v).named.get("PATH_TAU") for v in ids]
+    coordinated = [v for v in ids
+                   if fleet_mean or gcs.vehicle(v).custom_mode == Mode.COORDINATED.value]
+    taus = [gcs.vehicle(v).named.get("PATH_TAU") for v in coordinated]
     taus = [x for x in taus if x is not None and math.isfinite(x)]
-    mean = sum(taus) / len(taus) if taus else None
+    mean = sum(taus) / len(taus) if len(taus) > 1 else None
     for vid in ids:
         v = gcs.vehicle(vid)
         pos = v.get("LOCAL_POSITION_NED")
         nav = v.get("NAV_CONTROLLER_OUTPUT")
         tau = v.named.get("PATH_TAU")
-        cerr = v.named.get("COORD_ERR")
-        if fleet_mean:
-            cerr = (tau - mean) if (tau is not None and mean is not None
-                                    and math.isfinite(tau)) else None
+        ref_err = v.named.get("COORD_ERR")
+        nbr = v.named.get("NBR_ERR")
+        cerr = ((tau - mean) if (vid in coordinated and tau is not None and mean is not None
+                                 and math.isfinite(tau)) else None)
         q = v.link_quality()
         ago = v.last_heard_ago_s(now)
         steps, late = v.named.get("STEPS"), v.named.get("LATE_STEPS")
@@ -59,6 +68,8 @@ def status_rows(gcs, ids: Sequence[int], log=None, fleet_mean: bool = False) -> 
             "xtrack_m": nav.xtrack_error if nav is not None else None,
             "path_param": tau if tau is not None and math.isfinite(tau) else None,
             "coord_error": cerr if cerr is not None and math.isfinite(cerr) else None,
+            "neighbour_error": nbr if nbr is not None and math.isfinite(nbr) else None,
+            "ref_error": ref_err if ref_err is not None and math.isfinite(ref_err) else None,
             "link_quality": q,
             "last_heard_s": ago,
             "late_steps_share": late_share,
@@ -79,9 +90,12 @@ def _c(v, fmt: str, width: int) -> str:
 
 
 def format_status(rows: list[dict]) -> str:
-    """The table ``fleet status`` and ``fleet watch`` print."""
+    """The table ``fleet status``, ``fleet watch`` and ``fleet run``'s live view print:
+    ``coord err`` is ``coord_error`` (``tau_i - mean tau`` of the coordinated vehicles),
+    ``nbr err`` the vehicle's own ``neighbour_error``; ``-`` when not defined."""
     head = (f"{'id':>3} {'link':>7} {'mode':>19} {'armed':>5} {'x m':>9} {'y m':>9} "
-            f"{'xtrack m':>9} {'tau':>9} {'coord err':>9} {'quality':>7} {'heard':>7} "
+            f"{'xtrack m':>9} {'tau':>9} {'coord err':>9} {'nbr err':>9} {'quality':>7} "
+            f"{'heard':>7} "
             f"{'late':>6}")
     lines = [head]
     for r in rows:
@@ -92,6 +106,7 @@ def format_status(rows: list[dict]) -> str:
             f"{r['id']:>3} {r['link']:>7} {r['mode']:>19} {_c(r['armed'], '', 5)} "
             f"{_c(r['x_m'], '.2f', 9)} {_c(r['y_m'], '.2f', 9)} {_c(r['xtrack_m'], '.3f', 9)} "
             f"{_c(r['path_param'], '.3f', 9)} {_c(r['coord_error'], '.3f', 9)} "
+            f"{_c(r.get('neighbour_error'), '.3f', 9)} "
             f"{_c(None if q is None else 100 * q, '.0f', 6)}{'%' if q is not None else ' '} "
             f"{_c(None if ago is None else ago, '.1f', 6)}{'s' if ago is not None else ' '} "
             f"{_c(None if ls is None else 100 * ls, '.1f', 5)}{'%' if ls is not None else ' '}")

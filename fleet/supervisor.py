@@ -813,7 +813,8 @@ class Supervisor:
             xe, ye_geo, psie, fe = geo.errors(vid, spec, grid[k], c["x"][k], c["y"][k],
                                               c["psi"][k], c["beta"][k], tau_pre,
                                               tau_mean[k] if tau_mean.size else None)
-            tau_u, tau_v, tau_r = self._forces(vid, c.get("_servo"), c["u"][k], grid[k])
+            alloc_u, alloc_v, alloc_r, sat = self._forces(vid, c.get("_servo"), c["u"][k],
+                                                          grid[k])
             modes = []
             for mv in c["mode"][k]:
                 try:
@@ -821,16 +822,24 @@ class Supervisor:
                 except ValueError:
                     modes.append(str(mv))
             ye = np.where(np.isfinite(c["ye"][k]), c["ye"][k], ye_geo)
+            in_path = np.array([m not in ("IDLE", "HOLD", "ABORT") for m in modes], bool)
+            u_cmd = np.where(in_path, c["u"][k] + c["aspd_err"][k], np.nan)
             block = {
                 "t": grid[k], "id": np.full(k.size, vid), "x": c["x"][k], "y": c["y"][k],
                 "psi": c["psi"][k], "u": c["u"][k], "v": c["v"][k], "r": c["r"][k],
                 "beta": c["beta"][k], "xe": xe, "ye": ye, "psie": psie,
                 "path_param": c["path_param"][k],
                 "path_param_ref": c["path_param"][k] + np.nan_to_num(c["coord_err"][k]),
-                "tau_u": tau_u, "tau_v": tau_v, "tau_r": tau_r,
+                "tau_u": c["tau_u"][k], "tau_v": c["tau_v"][k], "tau_r": c["tau_r"][k],
                 "mode": np.array(modes, dtype=object),
+                "u_cmd": u_cmd,
                 "ye_geometric": ye_geo,
             }
+            if sat is not None:
+                block.update({"tau_u_alloc": alloc_u, "tau_v_alloc": alloc_v,
+                              "tau_r_alloc": alloc_r, "saturated": sat})
+            else:       # no thrusters: nothing to saturate (fleet sim logs 0 too)
+                block["saturated"] = np.zeros(k.size)
             if fe is not None:
                 block["formation_error"] = fe
                 block["dist_target"] = fe
@@ -851,32 +860,47 @@ class Supervisor:
         return {k: v[order] for k, v in out.items()}
 
     def _forces(self, vid: int, servo, u: np.ndarray, grid: np.ndarray):
-        """Generalized force of the thrusters' commands (from SERVO_OUTPUT_RAW)."""
-        nan = np.full(grid.size, np.nan)
+        """The allocation's resultant force and its saturation, from SERVO_OUTPUT_RAW.
+
+        Returns ``(tau_u_alloc, tau_v_alloc, tau_r_alloc, saturated)``, or four Nones when
+        the vehicle has no thrusters. A PWM of 0 is MAVLink's "no output" (a vehicle
+        without thrusters sends every channel 0): that sample gives NaN, never the
+        reverse limit. ``saturated`` is 1 where a thruster's PWM is at its limit (1100 or
+        1900 us, the allocation's clipped command), as ``fleet sim``'s column. The law's
+        commanded force (``tau_u``...) comes from NAMED_VALUE_FLOAT ``TAU_*``."""
+        none = (None, None, None, None)
         if not servo:
-            return nan, nan.copy(), nan.copy()
+            return none
+        spec = self.specs[vid]
+        th = self.mission.world.thrusters
+        if not getattr(th, "enabled", True):
+            return none
         try:
-            spec = self.specs[vid]
-            th = self.mission.world.thrusters
             table = (unicycle_table(spec.model) if isinstance(spec.model, UnicycleParams)
                      else default_table(spec.model, with_tunnel=th.tunnel,
                                         tunnel_u_half_m_s=th.tunnel_u_half_m_s))
             t0, tm0 = self.log.series(vid).start[0]
-            ts = np.array([s_[0] for s_ in servo]) - t0 + tm0
-            idx = np.searchsorted(ts, grid + 1e-9, side="right") - 1
-            out = np.full((3, grid.size), np.nan)
-            for j, i in enumerate(idx):
-                if i < 0:
-                    continue
-                thrust = []
-                for p, thr in zip(servo[i][1][:table.n], table.thrusters):
-                    cmd = pwm_to_thrust(p, -thr.max_reverse_n, thr.max_forward_n)
-                    thrust.append(-cmd if thr.reversed else cmd)
-                uj = float(u[j]) if np.isfinite(u[j]) else 0.0
-                out[:, j] = table.generalized_force(thrust, uj)
-            return out[0], out[1], out[2]
         except Exception:  # noqa: BLE001 - forces are a nicety; never fail the report
-            return nan, nan.copy(), nan.copy()
+            return none
+        ts = np.array([s_[0] for s_ in servo]) - t0 + tm0
+        idx = np.searchsorted(ts, grid + 1e-9, side="right") - 1
+        out = np.full((4, grid.size), np.nan)
+        for j, i in enumerate(idx):
+            if i < 0:
+                continue
+            pwm = servo[i][1][:table.n]
+            if len(pwm) < table.n or any(p == 0 for p in pwm):
+                continue            # no output on a channel: not a force
+            thrust = []
+            for p, thr in zip(pwm, table.thrusters):
+                cmd = pwm_to_thrust(p, -thr.max_reverse_n, thr.max_forward_n)
+                thrust.append(-cmd if thr.reversed else cmd)
+            uj = float(u[j]) if np.isfinite(u[j]) else 0.0
+            out[:3, j] = table.generalized_force(thrust, uj)
+            out[3, j] = 1.0 if any(p <= 1100 or p >= 1900 for p in pwm) else 0.0
+        if not np.isfinite(out[0]).any():
+            return none
+        return out[0], out[1], out[2], out[3]
 
     def _extra(self, telemetry) -> dict:
         g = self.gcs

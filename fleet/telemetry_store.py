@@ -75,7 +75,7 @@ class _Series:
         self.pos = _Rows(5)             # t, x, y, vn, ve
         self.att = _Rows(3)             # t, psi, r
         self.named: dict[str, _Rows] = {}   # name -> (t, value)
-        self.nav = _Rows(2)             # t, xtrack
+        self.nav = _Rows(3)             # t, xtrack, aspd_error (u_cmd - u)
         self.servo = _Rows(17, servo=True)  # t, pwm tuple
         self.mode = _Rows(3)            # t, custom mode, armed
         self.start: list[tuple] = []    # (t_sim of start, mission time at start)
@@ -131,7 +131,7 @@ class TelemetryLog:
                 rows = s.named[name] = _Rows(2)
             rows.append((t, m.value))
         elif mt == "NAV_CONTROLLER_OUTPUT" and t is not None:
-            s.nav.append((t, m.xtrack_error))
+            s.nav.append((t, m.xtrack_error, m.aspd_error))
         elif mt == "SERVO_OUTPUT_RAW":
             s.servo.append((m.time_usec * 1e-6, tuple(getattr(m, f"servo{i}_raw")
                                                       for i in range(1, 17))))
@@ -223,7 +223,9 @@ class TelemetryLog:
         n = grid.size
         nan = np.full(n, np.nan)
         out = {k: nan.copy() for k in ("x", "y", "psi", "u", "v", "r", "beta", "ye",
-                                        "path_param", "coord_err", "mode", "armed")}
+                                        "aspd_err", "path_param", "coord_err",
+                                        "neighbour_err", "tau_u", "tau_v", "tau_r",
+                                        "mode", "armed")}
         if s is None or not s.start:
             return out
         K = self.speedup if self.speedup > 0 else 1.0
@@ -240,8 +242,10 @@ class TelemetryLog:
                     continue
                 t0, tm0 = starts[i]
                 t = np.array([p[0] for p in piece], dtype=float)
-                if i > 0:       # a restart: its samples before its start are not the mission's
-                    keep = t >= t0 - 1e-9
+                # samples before the segment's start (the launch rig, a restarted process's
+                # configuration) are not the mission's
+                keep = t >= t0 - 1e-9
+                if not keep.all():
                     t = t[keep]
                     piece = [p for p, k in zip(piece, keep) if k]
                 if i < len(walls) and walls[i][0].size:
@@ -249,18 +253,30 @@ class TelemetryLog:
                     tm = t + K * (np.interp(t, ts, w0) - wall_ref)
                 else:
                     tm = tm0 + (t - t0)
-                res.append((tm, piece))
+                if tm.size and tm[0] < tm0 - 1e-9:
+                    # The vehicle's clock put its start before the segment's start on the
+                    # fleet's clock (it was behind its schedule when MISSION_START reached
+                    # it): its start state is the row at tm0, and its samples that fall
+                    # before tm0 are dropped (docs/fleet-run.md, "The t = 0 row").
+                    keep = tm > tm0 + 1e-9
+                    keep[0] = True
+                    tm = tm[keep]
+                    tm[0] = tm0
+                    piece = [p for p, k in zip(piece, keep) if k]
+                res.append((tm, piece, tm0))
             return res
 
         def interp(samples: list[tuple], col: int, angle: bool = False) -> np.ndarray:
             y = nan.copy()
-            for tm, piece in segs(samples):
+            for tm, piece, tm0 in segs(samples):
                 if tm.size == 0:
                     continue
                 vals = np.array([p[col] for p in piece], dtype=float)
                 if angle:
                     vals = np.unwrap(vals)
-                inside = (grid >= tm[0] - 1e-9) & (grid <= tm[-1] + 1e-9)
+                # from the segment's start: its first sample (the start state) stands for
+                # the instants between the start and its arrival on the fleet's clock
+                inside = (grid >= min(tm[0], tm0) - 1e-9) & (grid <= tm[-1] + 1e-9)
                 if tm.size == 1:
                     y[inside] = vals[0]
                 else:
@@ -271,11 +287,12 @@ class TelemetryLog:
 
         def hold(samples: list[tuple], col: int) -> np.ndarray:
             y = nan.copy()
-            for tm, piece in segs(samples):
+            for tm, piece, tm0 in segs(samples):
                 if tm.size == 0:
                     continue
                 vals = np.array([p[col] for p in piece], dtype=float)
                 idx = np.searchsorted(tm, grid + 1e-9, side="right") - 1
+                idx[(idx < 0) & (grid >= tm0 - 1e-9)] = 0     # from the start (see interp)
                 ok = idx >= 0           # held to the end (a later segment overwrites)
                 y[ok] = vals[idx[ok]]
             return y
@@ -289,8 +306,10 @@ class TelemetryLog:
         out["u"] = c * vn + sn * ve
         out["v"] = -sn * vn + c * ve
         out["ye"] = interp(s.nav, 1)
+        out["aspd_err"] = interp(s.nav, 2)
         for name, key in (("PATH_TAU", "path_param"), ("BETA", "beta"),
-                          ("COORD_ERR", "coord_err")):
+                          ("COORD_ERR", "coord_err"), ("NBR_ERR", "neighbour_err"),
+                          ("TAU_U", "tau_u"), ("TAU_V", "tau_v"), ("TAU_R", "tau_r")):
             if name in s.named:
                 out[key] = interp(s.named[name], 1)
         out["mode"] = hold(s.mode, 1)

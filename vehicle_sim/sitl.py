@@ -239,6 +239,11 @@ class Sitl:
         self.cur_wp = 0
         self.mission_started = False
         self.mission_complete = False
+        # On the launch rig until the first path mode starts: disarmed or IDLE, the plant
+        # stays at the mission's start state (a fleet's t = 0 is its start, however long
+        # the configuration took; docs/fleet-run.md, "The t = 0 row").
+        self.launch_hold = True
+        self._launch_state = tuple(float(v) for v in self.rig.world.state)
         self.failsafe = FailsafeMonitor()
         self.pacer = Pacer(settings.speedup, self.dt, settings.pace_quantum_s,
                            settings.max_lag_s, clock)
@@ -369,6 +374,7 @@ class Sitl:
         if mode in PATH_MODES:
             self.mission_started = True
             self.mission_complete = False
+            self.launch_hold = False
 
     def _select(self, mode: Mode, why: str = "", tau_start: float | None = None) -> str | None:
         """Select a mode (and start it when armed); the reason when refused."""
@@ -642,7 +648,11 @@ class Sitl:
             self._failsafe_event(ev)
         self.endpoint.send_due(t)
         try:
-            rig.advance(dt)
+            if self.launch_hold and (not self.armed or self.mode is Mode.IDLE):
+                rig.world.reset(self._launch_state, t0_s=t + dt)
+            else:
+                self.launch_hold = False
+                rig.advance(dt)
             x = rig.world.state
             if not all(math.isfinite(v) for v in x):
                 raise ValueError("non-finite plant state")

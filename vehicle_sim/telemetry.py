@@ -4,7 +4,9 @@ its MAVLink endpoint encodes.
 :func:`snapshot` reads the SITL (:class:`vehicle_sim.sitl.Sitl`, through the attributes
 listed by :class:`TelemetrySource`) and the onboard vehicle's last period: pose and
 velocities, the law's path errors (NAV_CONTROLLER_OUTPUT), thruster PWM, mission progress,
-mode, system state and the SYS_STATUS sensor bits (a latched failsafe clears the health
+the law's commanded generalized force, a fleet member's neighbour error (its coordination
+value minus its neighbours' mean, :func:`neighbour_error`), mode, system state and the
+SYS_STATUS sensor bits (a latched failsafe clears the health
 bit of what failed), link counters and the paced loop's counts.
 """
 from __future__ import annotations
@@ -22,7 +24,7 @@ from .mission_plan import PathPlan, PlanKind
 from .pacing import Pacer
 from .rig import Rig
 
-__all__ = ["MODE_FLAGS", "TelemetrySource", "snapshot"]
+__all__ = ["MODE_FLAGS", "TelemetrySource", "snapshot", "neighbour_error"]
 
 _F = mavlink
 #: HEARTBEAT ``base_mode`` flags of each mode.
@@ -55,6 +57,7 @@ class TelemetrySource(Protocol):
     """What :func:`snapshot` reads of the SITL."""
 
     t: float
+    dt: float
     unix0_us: int
     armed: bool
     mode: Mode
@@ -68,6 +71,35 @@ class TelemetrySource(Protocol):
     endpoint: Any       # comms.mavlink.VehicleEndpoint (its ``counters``)
     failsafe: FailsafeMonitor
     pacer: Pacer
+
+
+def neighbour_error(vehicle: Vehicle, dt: float) -> float | None:
+    """A COORDINATED vehicle's coordination value (what its records carry: its target's
+    path parameter, or its FRP copy for the FRP laws) minus the mean of the values its
+    neighbour table holds, each carried forward to now at the law's reference rate
+    (what the law itself predicts, ``PredictMode.REFERENCE``). NaN when no neighbour has
+    been heard; None outside COORDINATED (not sent).
+
+    This is what the vehicle can see of the coordination: 0 when it agrees with its
+    neighbours; the fleet's ``coord_error`` column (``tau_i - mean tau`` of the whole
+    fleet) needs every vehicle's parameter and is computed on the ground."""
+    st = vehicle.coord
+    if st is None or vehicle.mode is not Mode.COORDINATED:
+        return None
+    t_now = st.k * dt
+    vals = []
+    for j in st.table.ids():
+        e = st.table.entry(j)
+        if e is None or not math.isfinite(e.value):
+            continue
+        try:
+            rate = float(st.law.reference_rate(e.value))
+        except Exception:  # noqa: BLE001 - a law without a reference rate: no prediction
+            rate = 0.0
+        vals.append(e.value + rate * max(0.0, t_now - e.t_s))
+    if not vals:
+        return math.nan
+    return float(st.law.value(st.tau, st.cmem)) - sum(vals) / len(vals)
 
 
 def snapshot(s: TelemetrySource, m: VehicleState, need_nav: bool = True) -> VehicleSnapshot:
@@ -161,4 +193,6 @@ def snapshot(s: TelemetrySource, m: VehicleState, need_nav: bool = True) -> Vehi
         sensors_present=present, sensors_enabled=enabled, sensors_health=health,
         load_permille=pacer.load_permille, errors_comm=cnt.errors_comm,
         errors_count=cnt.errors_count(), failsafe_flags=int(flags),
-        paced_steps=pacer.paced_steps, late_steps=pacer.late_steps)
+        paced_steps=pacer.paced_steps, late_steps=pacer.late_steps,
+        tau_n=tuple(float(x) for x in vehicle.output.tau),
+        neighbour_error=neighbour_error(vehicle, s.dt))
