@@ -21,11 +21,13 @@ import json
 import sys
 import traceback
 from importlib.metadata import version
+from pathlib import Path
 from typing import Sequence
 
 from vehicle_sim.mission import Mission, MissionError, load_mission
 
 from .gcs_cli import add_subcommands  # ground station: run, launch, status, arm, ...
+from .mission_check import coordination_lines, ineffective_keys
 from .progress import Progress
 from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
                      merge_extra, write_outputs)
@@ -87,7 +89,7 @@ def _err(cmd: str, msg: str) -> None:
 
 
 def _warn(cmd: str, mission: Mission) -> None:
-    for w in mission.warnings:
+    for w in list(mission.warnings) + ineffective_keys(mission):
         print(f"fleet {cmd}: warning: {w}", file=sys.stderr)
 
 
@@ -114,7 +116,7 @@ def describe(mission: Mission) -> dict:
              "tau0": v.tau0}
             for v in mission.vehicles
         ],
-        "warnings": list(mission.warnings),
+        "warnings": list(mission.warnings) + ineffective_keys(mission),
     }
 
 
@@ -136,6 +138,8 @@ def _cmd_validate(args) -> int:
         print(f"  id {v.id:3d} {v.name!r}: {v.controller.value} ({v.mode.name}), model "
               f"{v.model.name}, actuation {v.actuation.value}, start x {s.x:g} m, "
               f"y {s.y:g} m, psi {s.psi:.4g} rad, u {s.u:g} m/s")
+    for line in coordination_lines(mission):
+        print(line)
     return EXIT_OK
 
 
@@ -170,7 +174,9 @@ def _cmd_sim(args) -> int:
         print(json.dumps(json.loads((out / "summary.json").read_text()), indent=2))
     elif not args.quiet:
         print(format_summary_table(summary))
-        print(f"\noutputs: {out}/telemetry.csv, {out}/summary.json, {out}/plots/")
+        d = Path(out).resolve()
+        print(f"\noutputs: {d / 'telemetry.csv'}, {d / 'summary.json'}"
+              + ("" if args.no_plots else f", {d / 'plots'}/"))
     return EXIT_OK
 
 

@@ -56,6 +56,7 @@ from comms.mavlink_mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem
 from vehicle_sim.mission import MissionError, PathType, load_mission
 
 from .fleet_status import format_status, mode_name, status_rows
+from .mission_check import ineffective_keys
 from .launcher import VEHICLE_ZENOH_LISTEN, FleetLauncher, LaunchError, open_rendezvous
 from .report import (OutputDirError, check_out_dir, compute_summary, format_summary_table,
                      merge_extra, write_outputs)
@@ -729,11 +730,11 @@ def _cmd_run(args) -> int:
         out_dir = check_out_dir(args.out)
         opts = RunOptions(speedup=args.speedup, base_port=args.base_port, restart=args.restart,
                           live=(False if args.quiet else (True if args.live else None)),
-                          tlogs=not args.no_tlogs, faults=tuple(args.fault or ()))
+                          quiet=args.quiet, tlogs=not args.no_tlogs, faults=tuple(args.fault or ()))
     except (OutputDirError, ValueError) as exc:
         _err("run", str(exc))
         return EXIT_INVALID
-    for w in mission.warnings:
+    for w in list(mission.warnings) + ineffective_keys(mission):
         print(f"fleet run: warning: {w}", file=sys.stderr)
     sup = Supervisor(mission, opts)
     try:
@@ -765,9 +766,12 @@ def _cmd_run(args) -> int:
         print(json.dumps(json.loads((Path(out) / "summary.json").read_text()), indent=2))
     elif not args.quiet:
         print(format_summary_table(summary))
-        tl = ", ".join(f"vehicle_{v.id}.tlog" for v in mission.vehicles) if not args.no_tlogs else ""
-        print(f"\noutputs: {out}/telemetry.csv, {out}/summary.json, {out}/plots/"
-              + (f", {tl}" if tl else ""))
+        d = Path(out).resolve()
+        names = ["telemetry.csv", "summary.json"] + ([] if args.no_plots else ["plots/"])
+        if not args.no_tlogs:
+            names += [f"vehicle_{v.id}.tlog" for v in mission.vehicles]
+        print("\noutputs: " + ", ".join(str(d / n) + ("/" if n.endswith("/") else "")
+                                        for n in names))
     return EXIT_OK
 
 
@@ -793,7 +797,9 @@ def add_subcommands(sub) -> None:
     p.add_argument("--fault", type=_fault, action="append", metavar="T:ID:kill|freeze",
                    help="inject a fault at mission time T (repeatable; demonstrations, tests)")
     p.add_argument("--live", action="store_true", help="live table even when not a terminal")
-    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("--quiet", action="store_true",
+                   help="print nothing on success: no events, no table (mission warnings "
+                        "and errors still go to stderr)")
     p.add_argument("--json", action="store_true", help="print summary.json")
     p.add_argument("--no-plots", action="store_true", help="skip plots/*.png")
     p.add_argument("--no-tlogs", action="store_true", help="skip the .tlog files")
@@ -803,8 +809,10 @@ def add_subcommands(sub) -> None:
                        description="Start one SITL process per vehicle, print each "
                                    "vehicle's endpoint, and keep them running until Ctrl-C.")
     p.add_argument("mission", metavar="MISSION.toml")
-    p.add_argument("--speedup", type=_speedup, default=1.0, metavar="K")
-    p.add_argument("--base-port", type=_base_port, default=14560, metavar="P|auto")
+    p.add_argument("--speedup", type=_speedup, default=1.0, metavar="K",
+                   help="simulation speed over the wall clock (default 1)")
+    p.add_argument("--base-port", type=_base_port, default=14560, metavar="P|auto",
+                   help="vehicle N listens on P + N (default 14560); 'auto': free ports")
     p.add_argument("--restart", action="store_true", help="restart a vehicle that exits")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after S wall seconds (default: until Ctrl-C)")
@@ -833,7 +841,8 @@ def add_subcommands(sub) -> None:
 
     p = sub.add_parser("stop", help="stop: HOLD (and --disarm)")
     _add_targets(p)
-    p.add_argument("--disarm", action="store_true")
+    p.add_argument("--disarm", action="store_true",
+                   help="disarm after entering HOLD (thrusters off)")
     p.set_defaults(gcs_handler=_cmd_stop)
 
     p = sub.add_parser("upload", help="upload a path (waypoints or loiter) or a mission file")
@@ -864,6 +873,7 @@ def add_subcommands(sub) -> None:
 
     p = sub.add_parser("watch", help="live view of a running fleet")
     _add_targets(p)
-    p.add_argument("--interval", type=float, default=0.5, metavar="S")
+    p.add_argument("--interval", type=float, default=0.5, metavar="S",
+                   help="seconds between redraws (default 0.5)")
     p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N redraws")
     p.set_defaults(gcs_handler=_cmd_watch)

@@ -11,8 +11,10 @@ __all__ = ["LiveView"]
 class LiveView:
     """A table of the fleet redrawn in place, and a progress bar, on a terminal stream."""
 
-    def __init__(self, stream: TextIO, enabled: bool, total_s: float, label: str) -> None:
+    def __init__(self, stream: TextIO, enabled: bool, total_s: float, label: str,
+                 quiet: bool = False) -> None:
         self.stream = stream
+        self.quiet = quiet
         self.enabled = enabled
         self.total = total_s
         self.label = label
@@ -42,7 +44,9 @@ class LiveView:
         self._lines = text.count("\n") + 1
 
     def event(self, text: str) -> None:
-        """A line that stays (printed above the table)."""
+        """A line that stays (printed above the table; nothing when ``quiet``)."""
+        if self.quiet:
+            return
         if self.enabled and self._lines:
             self.stream.write(f"\x1b[{self._lines}F\x1b[J")
             self._lines = 0

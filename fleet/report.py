@@ -28,6 +28,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from autopilot.allocation import default_table, unicycle_table
+from autopilot.models import UnicycleParams
+
 __all__ = [
     "TELEMETRY_COLUMNS",
     "SUMMARY_SCHEMA",
@@ -191,6 +194,38 @@ def _target_distance(c: Mapping[str, np.ndarray], mission, spec) -> np.ndarray:
     return np.hypot(c["x"].astype(float) - tgt[0], c["y"].astype(float) - tgt[1])
 
 
+def _course_error_to_target_motion(c: Mapping[str, np.ndarray], xe: np.ndarray,
+                                   ye: np.ndarray, psie: np.ndarray) -> np.ndarray:
+    """The course error relative to the direction the vehicle's target moves in.
+
+    ``psie`` is measured against the path's tangent at the target. On a fixed path that
+    is where a converged vehicle heads; on a path that moves in time (a formation whose
+    scale or pattern changes, ``[formation] scale``/``[[formation.change]]``) the target
+    also moves across the tangent, and a vehicle sitting on its target (position error
+    1e-5 m) heads along the target's velocity, ``psie`` off the tangent by
+    ``atan(path speed / along-path speed)`` (0.10-0.16 rad on
+    ``ch6_circle_10_unicycles`` as the circle shrinks). The target's position is
+    ``(x, y) - R(psi_F) (xe, ye)`` with ``psi_F = psi + beta - psie``; its course is the
+    direction of its finite-difference velocity. NaN where the target moves slower than
+    1 mm/s (no direction)."""
+    t = c["t"].astype(float)
+    out = np.full(t.size, np.nan)
+    if t.size < 3:
+        return out
+    x, y = c["x"].astype(float), c["y"].astype(float)
+    beta = np.nan_to_num(c["beta"].astype(float)) if "beta" in c else np.zeros(t.size)
+    course = c["psi"].astype(float) + beta
+    psi_f = course - psie
+    cf, sf = np.cos(psi_f), np.sin(psi_f)
+    tx = x - (cf * xe - sf * ye)
+    ty = y - (sf * xe + cf * ye)
+    with np.errstate(all="ignore"):
+        vx, vy = np.gradient(tx, t), np.gradient(ty, t)
+    moving = np.hypot(vx, vy) > 1e-3
+    out[moving] = _wrap(course[moving] - np.arctan2(vy[moving], vx[moving]))
+    return out
+
+
 def _vehicle_summary(cols: Mapping[str, np.ndarray], sel: np.ndarray, mission,
                      spec) -> dict[str, Any]:
     t = cols["t"][sel].astype(float)
@@ -199,7 +234,10 @@ def _vehicle_summary(cols: Mapping[str, np.ndarray], sel: np.ndarray, mission,
     xe, ye, psie = g("xe"), g("ye"), _wrap(g("psie"))
     pos = np.hypot(xe, ye)
     rep = mission.report
-    ok = (pos <= rep.converge_position_m) & (np.abs(psie) <= rep.converge_heading_rad)
+    psie_motion = _course_error_to_target_motion(c, xe, ye, psie)
+    heading_ok = ((np.abs(psie) <= rep.converge_heading_rad)
+                  | (np.abs(psie_motion) <= rep.converge_heading_rad))
+    ok = (pos <= rep.converge_position_m) & heading_ok
     t_conv = _time_to_converge(t, ok)
     dist = g("dist_target") if "dist_target" in c else _target_distance(c, mission, spec)
     beta = g("beta")
@@ -362,6 +400,116 @@ def _save(fig, path: Path) -> None:
     fig.savefig(path)
 
 
+def _robust_limits(ax, ys: list[np.ndarray], ts: list[np.ndarray]) -> None:
+    """Axis limits from the 0.5-99.5 percentiles of the panel's data (plus a margin), so
+    a start-up spike (``r_cmd`` of 100 rad/s at t = 0 beside an ``r`` within 3 rad/s)
+    does not flatten the panel; what falls outside is marked by a triangle at the edge
+    and named (value and time) in the panel's corner."""
+    y = np.concatenate([v[np.isfinite(v)] for v in ys]) if ys else np.array([])
+    if y.size < 10:
+        return
+    lo, hi = np.percentile(y, [0.5, 99.5])
+    full_lo, full_hi = float(y.min()), float(y.max())
+    span = max(hi - lo, 1e-9)
+    lo, hi = lo - 0.15 * span, hi + 0.15 * span
+    if full_lo >= lo and full_hi <= hi:
+        return
+    ax.set_ylim(lo, hi)
+    notes = []
+    for v, t in zip(ys, ts):
+        fin = np.isfinite(v)
+        for side, mask in (("max", fin & (v > hi)), ("min", fin & (v < lo))):
+            if not mask.any():
+                continue
+            i = int(np.nanargmax(np.where(mask, np.abs(v), -np.inf)))
+            ax.plot(t[mask], np.full(int(mask.sum()), hi if side == "max" else lo),
+                    "^" if side == "max" else "v", ms=4, color="red", clip_on=False)
+            notes.append((abs(float(v[i])), f"{side} {float(v[i]):.4g} at t = {float(t[i]):g} s"))
+    if notes:
+        notes.sort(reverse=True)
+        ax.text(0.99, 0.97, "clipped: " + "; ".join(n for _, n in notes[:2]),
+                transform=ax.transAxes, ha="right", va="top", fontsize=7, color="red")
+
+
+def _event_times(mission, cols: Mapping[str, np.ndarray]) -> list[tuple[float, str]]:
+    """Instants to mark on the time plots: formation changes (start and end of each
+    blend) and the instants any vehicle's mode changes."""
+    out: list[tuple[float, str]] = []
+    cs = getattr(mission, "coordination", None)
+    if cs is not None:
+        for ch in cs.formation.changes:
+            out.append((float(ch.t_start_s), "formation"))
+            if ch.duration_s > 0:
+                out.append((float(ch.t_start_s + ch.duration_s), "formation"))
+    if "mode" in cols and len(cols["mode"]):
+        seen = set()
+        for vid in sorted(set(int(i) for i in cols["id"])):
+            sel = cols["id"] == vid
+            m, t = cols["mode"][sel], cols["t"][sel].astype(float)
+            for k in np.flatnonzero(m[1:] != m[:-1]) + 1:
+                key = round(float(t[k]), 6)
+                if key not in seen:
+                    seen.add(key)
+                    out.append((float(t[k]), "mode"))
+    return out
+
+
+def _mark_events(ax, events: list[tuple[float, str]]) -> None:
+    for t, kind in events:
+        ax.axvline(t, color="tab:purple" if kind == "formation" else "tab:gray",
+                   ls=":" if kind == "formation" else "-.", lw=0.8, alpha=0.7)
+
+
+def _path_cross_track(mission, c: Mapping[str, np.ndarray]) -> np.ndarray | None:
+    """Signed distance (m) from the vehicle to the nearest point of the mission's path
+    (``lateral > 0`` to the right of the direction of travel, as ``ye``): the same
+    frame for every vehicle and law, where a TT or PT law's ``ye`` is measured at its
+    own target. None for a coordinated mission (each vehicle has its own path; its law's
+    ``ye`` is already on it)."""
+    if getattr(mission, "coordination", None) is not None:
+        return None
+    x, y = c["x"].astype(float), c["y"].astype(float)
+    if x.size == 0:
+        return None
+    path = mission.path
+    taus = np.concatenate([c["path_param"].astype(float), c["path_param_ref"].astype(float)])
+    taus = taus[np.isfinite(taus)]
+    lo, hi = (float(taus.min()), float(taus.max())) if taus.size else (0.0, 1.0)
+    span = max(hi - lo, 1.0)
+    lo, hi = max(path.tau_min, lo - 0.5 * span), min(path.tau_max, hi + 0.5 * span)
+    grid = np.linspace(lo, hi, 3000)
+    px, py = path.position(grid)
+    px, py = np.asarray(px, float), np.asarray(py, float)
+    out = np.full(x.size, np.nan)
+    for b in range(0, x.size, 500):
+        xs, ys = x[b:b + 500], y[b:b + 500]
+        d2 = (xs[:, None] - px[None, :]) ** 2 + (ys[:, None] - py[None, :]) ** 2
+        j = np.argmin(d2, axis=1)
+        j2 = np.clip(j + 1, 1, grid.size - 1)
+        j1 = j2 - 1
+        tx, ty = px[j2] - px[j1], py[j2] - py[j1]
+        norm = np.hypot(tx, ty)
+        norm[norm == 0] = 1.0
+        out[b:b + 500] = (-(ty / norm) * (xs - px[j]) + (tx / norm) * (ys - py[j]))
+    out[~(np.isfinite(x) & np.isfinite(y))] = np.nan
+    return out
+
+
+def _thruster_limits(mission) -> dict[str, tuple[float, float]]:
+    """``name -> (lo, hi)`` thrust limits (N) of the mission's thruster table."""
+    th = mission.world.thrusters
+    if not th.enabled or not mission.vehicles:
+        return {}
+    model = mission.vehicles[0].model
+    try:
+        table = (unicycle_table(model) if isinstance(model, UnicycleParams)
+                 else default_table(model, with_tunnel=th.tunnel,
+                                    tunnel_u_half_m_s=th.tunnel_u_half_m_s))
+    except (TypeError, ValueError):
+        return {}
+    return {t.name: t.bounds_n for t in table.thrusters}
+
+
 def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndarray]) -> list[str]:
     """Draw the run's figures (matplotlib, Agg canvas, no display needed).
 
@@ -412,19 +560,33 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
     _save(fig, plot_dir / "trajectories.png")
     written.append("trajectories.png")
 
+    events = _event_times(mission, cols)
+
     def series(fname, panels, ylabel_title):
         fig, axes = _figure(len(panels))
         for ax, (key, ylabel, dashed) in zip(axes, panels):
+            ys, ts = [], []
+            drawn = False
             for _, label, c in groups:
                 if key not in c:
                     continue
                 y = c[key].astype(float)
                 if key == "psie":
                     y = _wrap(y)
-                line, = ax.plot(c["t"].astype(float), y, lw=1.2, label=label)
-                if dashed and dashed in c:
-                    ax.plot(c["t"].astype(float), c[dashed].astype(float), lw=0.9, ls="--",
-                            color=line.get_color())
+                t = c["t"].astype(float)
+                line, = ax.plot(t, y, lw=1.2, label=label)
+                ys.append(y)
+                ts.append(t)
+                if dashed and dashed in c and np.isfinite(c[dashed].astype(float)).any():
+                    yd = c[dashed].astype(float)
+                    ax.plot(t, yd, lw=0.9, ls="--", color=line.get_color())
+                    ys.append(yd)
+                    ts.append(t)
+                    drawn = True
+            if dashed and not drawn:        # the legend promises only what is drawn
+                ylabel = ylabel.split(" (--")[0]
+            _robust_limits(ax, ys, ts)
+            _mark_events(ax, events)
             ax.set_ylabel(ylabel)
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=8, loc="best")
@@ -441,6 +603,14 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
             c["_dist_target"] = _target_distance(c, mission, specs.get(vid))
         dist_key = "_dist_target"
     err_panels.append((dist_key, "to TT target [m]", None))
+    have_common = False
+    for vid, _, c in groups:
+        yp = _path_cross_track(mission, c)
+        if yp is not None:
+            c["_ye_path"] = yp
+            have_common = True
+    if have_common:
+        err_panels.insert(2, ("_ye_path", "cross-track to path [m]", None))
     series("errors.png", err_panels, "path errors")
     series("speeds.png", [("u", "u [m/s] (-- u_cmd)", "u_cmd"), ("v", "v [m/s]", None),
                           ("r", "r [rad/s] (-- r_cmd)", "r_cmd"), ("beta", "beta [rad]", None)],
@@ -457,9 +627,22 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
     thrusts = sorted(k for k in cols if k.startswith("thrust_"))
     if thrusts:
         fig, axes = _figure(len(thrusts))
+        limits = _thruster_limits(mission)
         for ax, key in zip(axes, thrusts):
+            ys, ts = [], []
             for _, label, c in groups:
                 ax.plot(c["t"].astype(float), c[key].astype(float), lw=1.2, label=label)
+                ys.append(c[key].astype(float))
+                ts.append(c["t"].astype(float))
+            lim = limits.get(key[len("thrust_"):])
+            if lim is not None:
+                for v in lim:
+                    ax.axhline(v, color="red", ls="--", lw=0.9)
+                ax.text(0.01, 0.97, f"limits {lim[0]:.4g} / {lim[1]:.4g} N",
+                        transform=ax.transAxes, va="top", fontsize=7, color="red")
+                ax.set_ylim(min(lim[0], np.nanmin(np.concatenate(ys)) if ys else lim[0]) * 1.1,
+                            max(lim[1], np.nanmax(np.concatenate(ys)) if ys else lim[1]) * 1.1)
+            _mark_events(ax, events)
             ax.set_ylabel(f"{key[len('thrust_'):]} [N]")
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=8, loc="best")
@@ -625,8 +808,11 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
             f"coordination: {co.get('law')}, final disagreement "
             f"{_cell(co.get('final_disagreement'), '.3g')}, formation error "
             f"{_cell(co.get('final_formation_error_m'), '.3f')} m (max "
-            f"{_cell(co.get('max_formation_error_after_transient_m'), '.3f')} m after "
-            f"{_cell(co.get('transient_s'), 'g')} s), {co.get('bytes_per_message')} B/record, "
+            f"{_cell(co.get('max_formation_error_after_transient_m'), '.3f')} m "
+            + (f"for t >= {co.get('transient_s'):g} s, after the transient"
+               if co.get("transient_s") else "over the whole run, start included: no "
+               "[formation] transient_s")
+            + f"), {co.get('bytes_per_message')} B/record, "
             f"{_cell(co.get('mean_bytes_per_s_per_vehicle'), '.2f')} B/s per vehicle")
     lines.append(
         f"fleet: {f.get('vehicles', 0)} vehicle(s), converged: "

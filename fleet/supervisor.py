@@ -146,6 +146,8 @@ class RunOptions:
         Silence (heartbeat periods) after which a vehicle is LOST.
     live : bool or None
         Live table and progress bar (None: when ``stream`` is a terminal).
+    quiet : bool
+        Print no event lines either (``fleet run --quiet``).
     tlogs : bool
         Write ``vehicle_<id>.tlog``.
     grace_s : float
@@ -166,6 +168,7 @@ class RunOptions:
     heartbeat_timeout_s: float | None = None
     lost_periods: float = 1.8
     live: bool | None = None
+    quiet: bool = False
     tlogs: bool = True
     grace_s: float = 3.0
     wall_timeout_s: float | None = None
@@ -242,7 +245,8 @@ class Supervisor:
         if live is None:
             isatty = getattr(self.stream, "isatty", None)
             live = bool(isatty and isatty())
-        self.view = LiveView(self.stream, live, mission.duration_s, mission.name)
+        self.view = LiveView(self.stream, live, mission.duration_s, mission.name,
+                             quiet=options.quiet)
         self.t_wall_start: float | None = None
 
     # ------------------------------------------------------------------ events
