@@ -5,7 +5,8 @@
 vehicle runs the mode COORDINATED, whose speed and schedule come from the coordination
 (``[formation.gains] speed_m_s`` is ``u_d``, ``omega0`` the reference rate), so the
 ``reference`` keys ``speed_m_s``, ``speed_profile`` and ``tau_dot`` of ``[defaults]`` and
-of each ``[[vehicle]]`` are not read by any law. :func:`coordination_lines` describes the
+of each ``[[vehicle]]`` are not read by any law (a ``speed_m_s`` equal to the formation's
+``u_d`` is not reported: nothing is lost). :func:`coordination_lines` describes the
 formation, the graph and the channel.
 """
 from __future__ import annotations
@@ -28,6 +29,10 @@ def ineffective_keys(mission) -> list[str]:
         raw = tomllib.loads(Path(mission.file).read_text())
     except (OSError, tomllib.TOMLDecodeError, TypeError):
         return []
+    try:
+        u_d = getattr(mission.coordination.gains_obj(), "speed_m_s", None)
+    except (TypeError, ValueError):
+        u_d = None
     out = []
     where = [("[defaults.reference]", (raw.get("defaults") or {}).get("reference") or {})]
     for i, veh in enumerate(raw.get("vehicle") or []):
@@ -38,10 +43,14 @@ def ineffective_keys(mission) -> list[str]:
         if not isinstance(tab, dict):
             continue
         for key in _COORDINATED_UNUSED:
+            if key == "speed_m_s" and key in tab and tab[key] == u_d:
+                continue        # the same as the formation's u_d: nothing is lost
             if key in tab:
                 out.append(f"{name} {key} = {tab[key]!r} has no effect: with [formation] "
                            f"every vehicle runs COORDINATED, whose speed and schedule come "
-                           f"from [formation.gains] (speed_m_s = u_d, omega0); set it there")
+                           f"from [formation.gains] (speed_m_s = u_d"
+                           + (f" = {u_d:g} m/s" if isinstance(u_d, (int, float)) else "")
+                           + ", omega0); set it there")
     return out
 
 
