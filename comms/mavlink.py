@@ -482,6 +482,13 @@ class VehicleEndpoint:
         nxt = [self._next_due[m] for m, iv in self.interval_s.items() if iv is not None]
         self._next_any = min(nxt) if nxt else math.inf
 
+    def restart_streams(self) -> None:
+        """Every active stream due at the next :meth:`send_due`, then at its interval
+        from there (a mission start: the ground station's log grid begins at it)."""
+        for mid in self._next_due:
+            self._next_due[mid] = 0.0
+        self._next_any = 0.0
+
     def set_interval(self, msg_id: int, interval_us: float) -> str | None:
         """Change a stream's interval (us of sim time; 0 default, -1 off); reason if not."""
         if msg_id not in self.interval_s:

@@ -208,6 +208,29 @@ class TelemetryLog:
         t0 = s.start[0][0]
         return float(np.interp(t0, ts, w0)) + t0 / (self.speedup or 1.0)
 
+    def _starts(self, s: _Series) -> list[tuple[float, float]]:
+        """``(t_sim, t_mission)`` of each segment's start: the SYSTEM_TIME read back after
+        MISSION_START, or the first period the law ran (the first finite PATH_TAU, up to
+        1 s of simulation earlier) when the vehicle answered the time request some
+        control periods after it handled MISSION_START (a loaded machine: the two
+        commands reach it in different service windows). The t = 0 row is then the
+        start state, not the state some periods into the law."""
+        out = list(s.start)
+        rows = s.named.get("PATH_TAU")
+        if not rows:
+            return out
+        pieces = self._split(list(rows))
+        for i, (t0, tm0) in enumerate(out):
+            if i >= len(pieces):
+                break
+            for t, v in pieces[i]:
+                if t > t0 + 1e-9:
+                    break
+                if t >= t0 - 1.0 and math.isfinite(v):
+                    out[i] = (float(t), tm0)
+                    break
+        return out
+
     def resample(self, vid: int, grid: np.ndarray,
                  wall_ref: float | None = None) -> dict[str, np.ndarray]:
         """Columns for vehicle ``vid`` on the mission-time ``grid`` (NaN where no data).
@@ -231,20 +254,34 @@ class TelemetryLog:
         K = self.speedup if self.speedup > 0 else 1.0
         walls = self._wall0(vid) if wall_ref is not None else []
 
-        def segs(samples: list[tuple]) -> list[tuple[np.ndarray, list]]:
-            """Samples by process segment, on mission time."""
+        starts = self._starts(s)
+
+        def segs(samples: list[tuple], state: bool = False
+                 ) -> list[tuple[np.ndarray, list, float]]:
+            """Samples by process segment, on mission time, from the segment's start.
+
+            Samples before the start (the launch rig, a restarted process's
+            configuration) are not the mission's; with ``state`` (the plant's position
+            and attitude) the last of them is the state at the start (the SITL holds its
+            plant at the start state until its first path mode) and stands at the
+            start's mission time, so the t = 0 row is the start even when the vehicle's
+            streams were not re-phased on its start. A vehicle whose clock put its start
+            before the segment's start on the fleet's clock (it was behind its schedule
+            when MISSION_START reached it) has its samples before it dropped
+            (docs/fleet-run.md, "The t = 0 row")."""
             if not samples:
                 return []
             res = []
-            starts = s.start
             for i, piece in enumerate(self._split(samples)):
                 if not piece or i >= len(starts):
                     continue
                 t0, tm0 = starts[i]
                 t = np.array([p[0] for p in piece], dtype=float)
-                # samples before the segment's start (the launch rig, a restarted process's
-                # configuration) are not the mission's
                 keep = t >= t0 - 1e-9
+                pre = np.flatnonzero(~keep)
+                pinned = state and pre.size > 0
+                if pinned:
+                    keep[pre[-1]] = True
                 if not keep.all():
                     t = t[keep]
                     piece = [p for p, k in zip(piece, keep) if k]
@@ -253,11 +290,7 @@ class TelemetryLog:
                     tm = t + K * (np.interp(t, ts, w0) - wall_ref)
                 else:
                     tm = tm0 + (t - t0)
-                if tm.size and tm[0] < tm0 - 1e-9:
-                    # The vehicle's clock put its start before the segment's start on the
-                    # fleet's clock (it was behind its schedule when MISSION_START reached
-                    # it): its start state is the row at tm0, and its samples that fall
-                    # before tm0 are dropped (docs/fleet-run.md, "The t = 0 row").
+                if tm.size and (pinned or tm[0] < tm0 - 1e-9):
                     keep = tm > tm0 + 1e-9
                     keep[0] = True
                     tm = tm[keep]
@@ -266,12 +299,19 @@ class TelemetryLog:
                 res.append((tm, piece, tm0))
             return res
 
-        def interp(samples: list[tuple], col: int, angle: bool = False) -> np.ndarray:
+        def interp(samples: list[tuple], col: int, angle: bool = False,
+                   state: bool = False) -> np.ndarray:
             y = nan.copy()
-            for tm, piece, tm0 in segs(samples):
+            for tm, piece, tm0 in segs(samples, state):
                 if tm.size == 0:
                     continue
                 vals = np.array([p[col] for p in piece], dtype=float)
+                fin = np.isfinite(vals)
+                if not state and fin.any() and not fin[0]:
+                    # a value not defined yet at the start (PATH_TAU before the law's
+                    # first sample): its first value stands from the start
+                    k0 = int(np.argmax(fin))
+                    tm, vals = tm[k0:], vals[k0:]
                 if angle:
                     vals = np.unwrap(vals)
                 # from the segment's start: its first sample (the start state) stands for
@@ -297,11 +337,11 @@ class TelemetryLog:
                 y[ok] = vals[idx[ok]]
             return y
 
-        out["x"] = interp(s.pos, 1)
-        out["y"] = interp(s.pos, 2)
-        vn, ve = interp(s.pos, 3), interp(s.pos, 4)
-        out["psi"] = interp(s.att, 1, angle=True)
-        out["r"] = interp(s.att, 2)
+        out["x"] = interp(s.pos, 1, state=True)
+        out["y"] = interp(s.pos, 2, state=True)
+        vn, ve = interp(s.pos, 3, state=True), interp(s.pos, 4, state=True)
+        out["psi"] = interp(s.att, 1, angle=True, state=True)
+        out["r"] = interp(s.att, 2, state=True)
         c, sn = np.cos(out["psi"]), np.sin(out["psi"])
         out["u"] = c * vn + sn * ve
         out["v"] = -sn * vn + c * ve

@@ -169,7 +169,7 @@ def test_default_rates_in_simulation_time(gcs):
     expected = {"HEARTBEAT": 1, "SYS_STATUS": 1, "SYSTEM_TIME": 1, "ATTITUDE": 10,
                 "LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 5,
                 "NAV_CONTROLLER_OUTPUT": 5, "SERVO_OUTPUT_RAW": 5, "MISSION_CURRENT": 1,
-                "NAMED_VALUE_FLOAT": 15, "NAMED_VALUE_INT": 3, "VFR_HUD": 2}
+                "NAMED_VALUE_FLOAT": 30, "NAMED_VALUE_INT": 3, "VFR_HUD": 2}  # 6 names at 5 Hz
     for name, hz in expected.items():
         assert abs(counts[name] - 20 * hz) <= max(1, 0.05 * 20 * hz), (name, counts[name])
 

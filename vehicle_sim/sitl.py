@@ -243,7 +243,7 @@ class Sitl:
         # stays at the mission's start state (a fleet's t = 0 is its start, however long
         # the configuration took; docs/fleet-run.md, "The t = 0 row").
         self.launch_hold = True
-        self._launch_state = tuple(float(v) for v in self.rig.world.state)
+        self._launch_state = tuple(float(v) for v in self.rig.world.state[:6])
         self.failsafe = FailsafeMonitor()
         self.pacer = Pacer(settings.speedup, self.dt, settings.pace_quantum_s,
                            settings.max_lag_s, clock)
@@ -375,6 +375,9 @@ class Sitl:
             self.mission_started = True
             self.mission_complete = False
             self.launch_hold = False
+            restart = getattr(self.endpoint, "restart_streams", None)
+            if restart is not None:         # samples on the mission's log grid from here
+                restart()
 
     def _select(self, mode: Mode, why: str = "", tau_start: float | None = None) -> str | None:
         """Select a mode (and start it when armed); the reason when refused."""
