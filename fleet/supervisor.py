@@ -105,6 +105,7 @@ __all__ = [
     "run_fleet",
     "TelemetryLog",
     "STREAM_IDS",
+    "servo_forces",
 ]
 
 #: Streams the report needs (set to the mission's log rate) and the ones turned off.
@@ -877,7 +878,7 @@ class Supervisor:
             return none
         spec = self.specs[vid]
         th = self.mission.world.thrusters
-        if not getattr(th, "enabled", True):
+        if not th.enabled:
             return none
         try:
             table = (unicycle_table(spec.model) if isinstance(spec.model, UnicycleParams)
@@ -886,25 +887,7 @@ class Supervisor:
             t0, tm0 = self.log.series(vid).start[0]
         except Exception:  # noqa: BLE001 - forces are a nicety; never fail the report
             return none
-        ts = np.array([s_[0] for s_ in servo]) - t0 + tm0
-        idx = np.searchsorted(ts, grid + 1e-9, side="right") - 1
-        out = np.full((4, grid.size), np.nan)
-        for j, i in enumerate(idx):
-            if i < 0:
-                continue
-            pwm = servo[i][1][:table.n]
-            if len(pwm) < table.n or any(p == 0 for p in pwm):
-                continue            # no output on a channel: not a force
-            thrust = []
-            for p, thr in zip(pwm, table.thrusters):
-                cmd = pwm_to_thrust(p, -thr.max_reverse_n, thr.max_forward_n)
-                thrust.append(-cmd if thr.reversed else cmd)
-            uj = float(u[j]) if np.isfinite(u[j]) else 0.0
-            out[:3, j] = table.generalized_force(thrust, uj)
-            out[3, j] = 1.0 if any(p <= 1100 or p >= 1900 for p in pwm) else 0.0
-        if not np.isfinite(out[0]).any():
-            return none
-        return out[0], out[1], out[2], out[3]
+        return servo_forces(table, servo, tm0 - t0, u, grid)
 
     def _extra(self, telemetry) -> dict:
         g = self.gcs
@@ -1001,6 +984,36 @@ class Supervisor:
 
     def cleanup(self) -> None:
         shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def servo_forces(table, servo, t_shift: float, u: np.ndarray, grid: np.ndarray):
+    """The allocation's resultant force and saturation on ``grid`` (mission time, s) from
+    SERVO_OUTPUT_RAW rows ``(t_sim, (pwm1..pwm16))`` (``t_sim + t_shift`` is mission
+    time; each grid point takes the last row at or before it), for the thruster
+    ``table`` at surge ``u`` (m/s). Returns ``(tau_u, tau_v, tau_r, saturated)`` arrays,
+    or four Nones when no row carries a force. PWM 0 is "no output": that row gives NaN,
+    never the reverse limit; ``saturated`` is 1 where a thruster's PWM is at 1100 or
+    1900 us."""
+    none = (None, None, None, None)
+    ts = np.array([s_[0] for s_ in servo]) + t_shift
+    idx = np.searchsorted(ts, grid + 1e-9, side="right") - 1
+    out = np.full((4, grid.size), np.nan)
+    for j, i in enumerate(idx):
+        if i < 0:
+            continue
+        pwm = servo[i][1][:table.n]
+        if len(pwm) < table.n or any(p == 0 for p in pwm):
+            continue            # no output on a channel: not a force
+        thrust = []
+        for p, thr in zip(pwm, table.thrusters):
+            cmd = pwm_to_thrust(p, -thr.max_reverse_n, thr.max_forward_n)
+            thrust.append(-cmd if thr.reversed else cmd)
+        uj = float(u[j]) if np.isfinite(u[j]) else 0.0
+        out[:3, j] = table.generalized_force(thrust, uj)
+        out[3, j] = 1.0 if any(p <= 1100 or p >= 1900 for p in pwm) else 0.0
+    if not np.isfinite(out[0]).any():
+        return none
+    return out[0], out[1], out[2], out[3]
 
 
 def _last_finite(a) -> float | None:

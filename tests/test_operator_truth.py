@@ -8,6 +8,7 @@ subprocess itself is killed by the fixture if it outlives its deadline.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import subprocess
@@ -23,9 +24,11 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
+from autopilot.allocation import default_table  # noqa: E402
 from autopilot.loop import Mode  # noqa: E402
 from fleet import report  # noqa: E402
 from fleet.fleet_status import format_status, status_rows  # noqa: E402
+from fleet.supervisor import servo_forces  # noqa: E402
 from vehicle_sim.mission import load_mission  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,23 +85,23 @@ def test_1_run_forces_are_the_laws_forces_not_decoded_zero_pwm(pipeline):
     assert all(float(run[k]["tau_v"]) == 0.0 for k in keys)
     assert max(abs(float(r["tau_u"])) for r in run.values()) < 2000.0
     # no thrusters: nothing saturates (fleet sim's 0.0, not "-")
-    import json
     s = json.loads((pipeline.run / "summary.json").read_text())
     assert all(v["saturation_time_s"] == 0.0 for v in s["vehicles"].values())
     assert all(v["peak_tau_u_n"] < 2000.0 for v in s["vehicles"].values())
 
 
 def test_1_pwm_zero_is_no_output():
-    """The decoder never turns PWM 0 into a force."""
-    from fleet.supervisor import Supervisor
-    mission = load_mission(ROOT / "examples" / "auv_pf_case1.toml")
-    sup = Supervisor.__new__(Supervisor)      # only _forces' inputs are needed
-    sup.specs = {v.id: v for v in mission.vehicles}
-    sup.mission = mission
-    sup.log = types.SimpleNamespace(series=lambda vid: types.SimpleNamespace(start=[(0.0, 0.0)]))
-    servo = [(0.0, (0,) * 16), (1.0, (0,) * 16)]
-    got = sup._forces(1, servo, np.zeros(2), np.array([0.0, 1.0]))
-    assert got == (None, None, None, None)
+    """The decoder never turns PWM 0 into a force; 1500 is zero force, 1900 a limit."""
+    model = load_mission(ROOT / "examples" / "auv_pf_case1.toml").vehicles[0].model
+    table = default_table(model)
+    grid, u = np.array([0.0, 1.0]), np.zeros(2)
+    assert servo_forces(table, [(0.0, (0,) * 16)], 0.0, u, grid) == (None,) * 4
+    n = table.n
+    rows = [(0.0, (1500,) * n + (0,) * (16 - n)), (1.0, (1900,) + (1500,) * (n - 1)
+                                                   + (0,) * (16 - n))]
+    tu, tv, tr, sat = servo_forces(table, rows, 0.0, u, grid)
+    assert (tu[0], tv[0], tr[0]) == (0.0, 0.0, 0.0)
+    assert list(sat) == [0.0, 1.0]
 
 
 # ---------------------------------------------------------------- 2. coord err
