@@ -520,6 +520,14 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
     path_param_ref), ``thrusters.png`` when there are ``thrust_<i>`` columns, and
     ``coordination.png`` for a coordinated run (``coord_error`` column): the disagreement,
     each vehicle's ``tau_i - mean tau`` and its formation error against time.
+
+    Every time panel has robust limits (:func:`_robust_limits`: a start-up spike is
+    marked and named, not scaling the panel), dotted lines at formation changes (start
+    and end of each blend) and dash-dot lines where a vehicle's mode changes; a dashed
+    command is drawn, and named in the label, only where the run logged it;
+    ``errors.png`` adds every vehicle's cross-track error to the mission's path in one
+    frame (:func:`_path_cross_track`, missions without a formation); ``thrusters.png``
+    draws each thruster's limits.
     """
     plot_dir = Path(plot_dir)
     plot_dir.mkdir(parents=True, exist_ok=True)
@@ -621,7 +629,7 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
            "virtual target and schedule")
 
     if "coord_error" in cols:
-        _coordination_plot(plot_dir, cols, groups, title)
+        _coordination_plot(plot_dir, cols, groups, title, events)
         written.append("coordination.png")
 
     thrusts = sorted(k for k in cols if k.startswith("thrust_"))
@@ -638,8 +646,8 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
             if lim is not None:
                 for v in lim:
                     ax.axhline(v, color="red", ls="--", lw=0.9)
-                ax.text(0.01, 0.97, f"limits {lim[0]:.4g} / {lim[1]:.4g} N",
-                        transform=ax.transAxes, va="top", fontsize=7, color="red")
+                ax.text(0.01, 0.03, f"-- limits {lim[0]:.4g} / {lim[1]:.4g} N",
+                        transform=ax.transAxes, va="bottom", fontsize=7, color="red")
                 ax.set_ylim(min(lim[0], np.nanmin(np.concatenate(ys)) if ys else lim[0]) * 1.1,
                             max(lim[1], np.nanmax(np.concatenate(ys)) if ys else lim[1]) * 1.1)
             _mark_events(ax, events)
@@ -653,7 +661,8 @@ def write_plots(plot_dir: str | os.PathLike, mission, cols: Mapping[str, np.ndar
     return written
 
 
-def _coordination_plot(plot_dir: Path, cols, groups, title: str) -> None:
+def _coordination_plot(plot_dir: Path, cols, groups, title: str,
+                       events: list[tuple[float, str]] = ()) -> None:
     """``coordination.png``: the fleet's disagreement max |tau_i - tau_j| against time (log
     scale), each vehicle's ``tau_i - mean tau`` and its formation error (distance to its
     slot)."""
@@ -674,6 +683,7 @@ def _coordination_plot(plot_dir: Path, cols, groups, title: str) -> None:
     axes[2].set_ylabel("formation error [m]")
     for ax in axes:
         ax.grid(True, alpha=0.3, which="both")
+        _mark_events(ax, list(events))
     axes[1].legend(fontsize=8, loc="best")
     axes[0].set_title(f"{title}: coordination")
     axes[-1].set_xlabel("t [s]")
