@@ -116,6 +116,7 @@ def describe(mission: Mission) -> dict:
              "tau0": v.tau0}
             for v in mission.vehicles
         ],
+        "coordination": coordination_lines(mission) or None,
         "warnings": list(mission.warnings) + ineffective_keys(mission),
     }
 

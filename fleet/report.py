@@ -401,8 +401,8 @@ def _save(fig, path: Path) -> None:
 
 
 def _robust_limits(ax, ys: list[np.ndarray], ts: list[np.ndarray]) -> None:
-    """Axis limits from the 0.5-99.5 percentiles of the panel's data (plus a margin), so
-    a start-up spike (``r_cmd`` of 100 rad/s at t = 0 beside an ``r`` within 3 rad/s)
+    """Axis limits from the 0.5-99.5 percentiles of the panel's data (plus 15 % of their
+    span each side) when the full range is more than 2.5 times that, so a start-up spike (``r_cmd`` of 100 rad/s at t = 0 beside an ``r`` within 3 rad/s)
     does not flatten the panel; what falls outside is marked by a triangle at the edge
     and named (value and time) in the panel's corner."""
     y = np.concatenate([v[np.isfinite(v)] for v in ys]) if ys else np.array([])
@@ -412,8 +412,8 @@ def _robust_limits(ax, ys: list[np.ndarray], ts: list[np.ndarray]) -> None:
     full_lo, full_hi = float(y.min()), float(y.max())
     span = max(hi - lo, 1e-9)
     lo, hi = lo - 0.15 * span, hi + 0.15 * span
-    if full_lo >= lo and full_hi <= hi:
-        return
+    if full_hi - full_lo <= 2.5 * (hi - lo):
+        return          # no spike: the data's own range reads well
     ax.set_ylim(lo, hi)
     notes = []
     for v, t in zip(ys, ts):
@@ -455,7 +455,10 @@ def _event_times(mission, cols: Mapping[str, np.ndarray]) -> list[tuple[float, s
 
 
 def _mark_events(ax, events: list[tuple[float, str]]) -> None:
+    lo, hi = ax.get_xlim() if ax.has_data() else (-math.inf, math.inf)
     for t, kind in events:
+        if not lo <= t <= hi:
+            continue            # a change after the end of the run
         ax.axvline(t, color="tab:purple" if kind == "formation" else "tab:gray",
                    ls=":" if kind == "formation" else "-.", lw=0.8, alpha=0.7)
 
