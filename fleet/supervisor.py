@@ -51,9 +51,11 @@ water-relative speeds ``fleet sim`` logs when there is no current), ``beta``,
 (NAV_CONTROLLER_OUTPUT's cross-track error, the law's own), ``xe``/``psie`` from the
 geometry of the vehicle's path at its target (``xe`` along the path tangent, ``psie`` the
 course error ``psi + beta - psi_F``, the AUV laws' definition; the heading error for
-unicycles), ``mode``; ``tau_*`` are not on the wire (NaN) unless the vehicle has
-thrusters, when they are the resultant of the thrusters' commands decoded from
-SERVO_OUTPUT_RAW (PWM resolution 1/400 of each thruster's range). For a coordinated
+unicycles), ``mode``, ``u_cmd`` (``u`` + NAV_CONTROLLER_OUTPUT's ``aspd_error``);
+``tau_*`` the law's commanded force (NAMED_VALUE_FLOAT ``TAU_*``); with thrusters also
+``tau_*_alloc`` and ``saturated``, the resultant of the thrusters' commands decoded from
+SERVO_OUTPUT_RAW (PWM resolution 1/400 of each thruster's range; PWM 0 is no output, never
+a force: :func:`servo_forces`). For a coordinated
 fleet also ``formation_error`` (distance to the slot ``p_i(tau_mean, t)``, the in-process
 runner's definition) and ``coord_error`` (``tau_i - tau_mean``).
 """
