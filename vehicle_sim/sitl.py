@@ -241,8 +241,11 @@ class Sitl:
         self.mission_complete = False
         # On the launch rig until the first path mode starts: disarmed or IDLE, the plant
         # stays at the mission's start state (a fleet's t = 0 is its start, however long
-        # the configuration took; docs/fleet-run.md, "The t = 0 row").
-        self.launch_hold = True
+        # the configuration took; docs/fleet-run.md, "The t = 0 row"). Not a fleet member
+        # restarted mid-mission (``--mission-time`` > 0): the vehicle it stands for kept
+        # moving while its process restarted, and so does its plant.
+        self.launch_hold = not (self.link is not None
+                                and getattr(self.link, "t0", 0.0) > 0.0)
         self._launch_state = tuple(float(v) for v in self.rig.world.state[:6])
         self.failsafe = FailsafeMonitor()
         self.pacer = Pacer(settings.speedup, self.dt, settings.pace_quantum_s,
