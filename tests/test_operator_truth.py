@@ -90,6 +90,42 @@ def test_1_run_forces_are_the_laws_forces_not_decoded_zero_pwm(pipeline):
     assert all(v["peak_tau_u_n"] < 2000.0 for v in s["vehicles"].values())
 
 
+#: Every numeric column both runners write, and the bound (same units) on |run - sim| over
+#: the 12 s (angles wrapped). Measured on a loaded 2-core machine: x 0.19, y 0.26, ye 0.28,
+#: formation_error 0.28, path_param 0.037, coord_error 0.014 m over the whole run; from
+#: t = 5 s psi 0.014, psie 0.003, beta 0.017 rad, r 0.005 rad/s, u 0.019, v 0.002, u_cmd
+#: 0.012 m/s (the first seconds differ more: the vehicles start a few control periods
+#: apart across processes, and the AUVs turn at up to 1.5 rad/s then).
+_BOUNDS_ALL = {"x": 1.0, "y": 1.0, "xe": 0.3, "ye": 1.0, "path_param": 0.3,
+               "path_param_ref": 0.3, "formation_error": 1.0, "dist_target": 1.0,
+               "coord_error": 0.3, "tau_v": 0.0, "saturated": 0.0}
+_BOUNDS_AFTER_5S = {"psi": 0.1, "psie": 0.1, "beta": 0.1, "r": 0.05, "u": 0.1, "v": 0.05,
+                    "u_cmd": 0.1}
+
+
+def test_1_every_column_of_run_against_sim(pipeline):
+    run, sim = pipeline.run_rows, pipeline.sim_rows
+    common = set(next(iter(run.values()))) & set(next(iter(sim.values())))
+    checked = set(_BOUNDS_ALL) | set(_BOUNDS_AFTER_5S) | {"tau_u", "tau_r"}
+    assert common - {"t", "id", "mode"} <= checked, common - checked    # none unbounded
+    keys = [k for k in run if k in sim]
+    assert len(keys) >= 3 * 120
+    for col, bound, t_from in ([(c, b, 0.0) for c, b in _BOUNDS_ALL.items()]
+                               + [(c, b, 5.0) for c, b in _BOUNDS_AFTER_5S.items()]):
+        worst = 0.0
+        for k in keys:
+            if k[0] < t_from:
+                continue
+            d = float(run[k][col]) - float(sim[k][col])
+            if col in ("psi", "psie"):
+                d = (d + math.pi) % (2 * math.pi) - math.pi
+            assert math.isfinite(d), (col, k)
+            worst = max(worst, abs(d))
+        assert worst <= bound, (col, worst, bound)
+    for k in keys:
+        assert run[k]["mode"] == sim[k]["mode"] == "COORDINATED", k
+
+
 def test_1_pwm_zero_is_no_output():
     """The decoder never turns PWM 0 into a force; 1500 is zero force, 1900 a limit."""
     model = load_mission(ROOT / "examples" / "auv_pf_case1.toml").vehicles[0].model
