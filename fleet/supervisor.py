@@ -51,9 +51,11 @@ water-relative speeds ``fleet sim`` logs when there is no current), ``beta``,
 (NAV_CONTROLLER_OUTPUT's cross-track error, the law's own), ``xe``/``psie`` from the
 geometry of the vehicle's path at its target (``xe`` along the path tangent, ``psie`` the
 course error ``psi + beta - psi_F``, the AUV laws' definition; the heading error for
-unicycles), ``mode``; ``tau_*`` are not on the wire (NaN) unless the vehicle has
-thrusters, when they are the resultant of the thrusters' commands decoded from
-SERVO_OUTPUT_RAW (PWM resolution 1/400 of each thruster's range). For a coordinated
+unicycles), ``mode``, ``u_cmd`` (``u`` + NAV_CONTROLLER_OUTPUT's ``aspd_error``);
+``tau_*`` the law's commanded force (NAMED_VALUE_FLOAT ``TAU_*``); with thrusters also
+``tau_*_alloc`` and ``saturated``, the resultant of the thrusters' commands decoded from
+SERVO_OUTPUT_RAW (PWM resolution 1/400 of each thruster's range; PWM 0 is no output, never
+a force: :func:`servo_forces`). For a coordinated
 fleet also ``formation_error`` (distance to the slot ``p_i(tau_mean, t)``, the in-process
 runner's definition) and ``coord_error`` (``tau_i - tau_mean``).
 """
@@ -112,6 +114,7 @@ __all__ = [
     "TelemetryLog",
     "STREAM_IDS",
     "RUN_DIR_PREFIX",
+    "servo_forces",
 ]
 
 #: The prefix of ``fleet run``'s temporary run directory (in the temporary directory).
@@ -156,6 +159,8 @@ class RunOptions:
         Silence (heartbeat periods) after which a vehicle is LOST.
     live : bool or None
         Live table and progress bar (None: when ``stream`` is a terminal).
+    quiet : bool
+        Print no event lines either (``fleet run --quiet``).
     tlogs : bool
         Write ``vehicle_<id>.tlog``.
     grace_s : float
@@ -183,6 +188,7 @@ class RunOptions:
     heartbeat_timeout_s: float | None = None
     lost_periods: float = 1.8
     live: bool | None = None
+    quiet: bool = False
     tlogs: bool = True
     grace_s: float = 3.0
     wall_timeout_s: float | None = None
@@ -266,7 +272,8 @@ class Supervisor:
         if live is None:
             isatty = getattr(self.stream, "isatty", None)
             live = bool(isatty and isatty())
-        self.view = LiveView(self.stream, live, mission.duration_s, mission.name)
+        self.view = LiveView(self.stream, live, mission.duration_s, mission.name,
+                             quiet=options.quiet)
         self.t_wall_start: float | None = None
         self.web_url: str | None = None
 
@@ -867,7 +874,8 @@ class Supervisor:
             xe, ye_geo, psie, fe = geo.errors(vid, spec, grid[k], c["x"][k], c["y"][k],
                                               c["psi"][k], c["beta"][k], tau_pre,
                                               tau_mean[k] if tau_mean.size else None)
-            tau_u, tau_v, tau_r = self._forces(vid, c.get("_servo"), c["u"][k], grid[k])
+            alloc_u, alloc_v, alloc_r, sat = self._forces(vid, c.get("_servo"), c["u"][k],
+                                                          grid[k])
             modes = []
             for mv in c["mode"][k]:
                 try:
@@ -875,16 +883,24 @@ class Supervisor:
                 except ValueError:
                     modes.append(str(mv))
             ye = np.where(np.isfinite(c["ye"][k]), c["ye"][k], ye_geo)
+            in_path = np.array([m not in ("IDLE", "HOLD", "ABORT") for m in modes], bool)
+            u_cmd = np.where(in_path, c["u"][k] + c["aspd_err"][k], np.nan)
             block = {
                 "t": grid[k], "id": np.full(k.size, vid), "x": c["x"][k], "y": c["y"][k],
                 "psi": c["psi"][k], "u": c["u"][k], "v": c["v"][k], "r": c["r"][k],
                 "beta": c["beta"][k], "xe": xe, "ye": ye, "psie": psie,
                 "path_param": c["path_param"][k],
                 "path_param_ref": c["path_param"][k] + np.nan_to_num(c["coord_err"][k]),
-                "tau_u": tau_u, "tau_v": tau_v, "tau_r": tau_r,
+                "tau_u": c["tau_u"][k], "tau_v": c["tau_v"][k], "tau_r": c["tau_r"][k],
                 "mode": np.array(modes, dtype=object),
+                "u_cmd": u_cmd,
                 "ye_geometric": ye_geo,
             }
+            if sat is not None:
+                block.update({"tau_u_alloc": alloc_u, "tau_v_alloc": alloc_v,
+                              "tau_r_alloc": alloc_r, "saturated": sat})
+            else:       # no thrusters: nothing to saturate (fleet sim logs 0 too)
+                block["saturated"] = np.zeros(k.size)
             if fe is not None:
                 block["formation_error"] = fe
                 block["dist_target"] = fe
@@ -905,32 +921,29 @@ class Supervisor:
         return {k: v[order] for k, v in out.items()}
 
     def _forces(self, vid: int, servo, u: np.ndarray, grid: np.ndarray):
-        """Generalized force of the thrusters' commands (from SERVO_OUTPUT_RAW)."""
-        nan = np.full(grid.size, np.nan)
+        """The allocation's resultant force and its saturation, from SERVO_OUTPUT_RAW.
+
+        Returns ``(tau_u_alloc, tau_v_alloc, tau_r_alloc, saturated)``, or four Nones when
+        the vehicle has no thrusters. A PWM of 0 is MAVLink's "no output" (a vehicle
+        without thrusters sends every channel 0): that sample gives NaN, never the
+        reverse limit. ``saturated`` is 1 where a thruster's PWM is at its limit (1100 or
+        1900 us, the allocation's clipped command), as ``fleet sim``'s column. The law's
+        commanded force (``tau_u``...) comes from NAMED_VALUE_FLOAT ``TAU_*``."""
+        none = (None, None, None, None)
         if not servo:
-            return nan, nan.copy(), nan.copy()
+            return none
+        spec = self.specs[vid]
+        th = self.mission.world.thrusters
+        if not th.enabled:
+            return none
         try:
-            spec = self.specs[vid]
-            th = self.mission.world.thrusters
             table = (unicycle_table(spec.model) if isinstance(spec.model, UnicycleParams)
                      else default_table(spec.model, with_tunnel=th.tunnel,
                                         tunnel_u_half_m_s=th.tunnel_u_half_m_s))
             t0, tm0 = self.log.series(vid).start[0]
-            ts = np.array([s_[0] for s_ in servo]) - t0 + tm0
-            idx = np.searchsorted(ts, grid + 1e-9, side="right") - 1
-            out = np.full((3, grid.size), np.nan)
-            for j, i in enumerate(idx):
-                if i < 0:
-                    continue
-                thrust = []
-                for p, thr in zip(servo[i][1][:table.n], table.thrusters):
-                    cmd = pwm_to_thrust(p, -thr.max_reverse_n, thr.max_forward_n)
-                    thrust.append(-cmd if thr.reversed else cmd)
-                uj = float(u[j]) if np.isfinite(u[j]) else 0.0
-                out[:, j] = table.generalized_force(thrust, uj)
-            return out[0], out[1], out[2]
         except Exception:  # noqa: BLE001 - forces are a nicety; never fail the report
-            return nan, nan.copy(), nan.copy()
+            return none
+        return servo_forces(table, servo, tm0 - t0, u, grid)
 
     def _extra(self, telemetry) -> dict:
         g = self.gcs
@@ -1041,6 +1054,36 @@ class Supervisor:
 
     def cleanup(self) -> None:
         shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def servo_forces(table, servo, t_shift: float, u: np.ndarray, grid: np.ndarray):
+    """The allocation's resultant force and saturation on ``grid`` (mission time, s) from
+    SERVO_OUTPUT_RAW rows ``(t_sim, (pwm1..pwm16))`` (``t_sim + t_shift`` is mission
+    time; each grid point takes the last row at or before it), for the thruster
+    ``table`` at surge ``u`` (m/s). Returns ``(tau_u, tau_v, tau_r, saturated)`` arrays,
+    or four Nones when no row carries a force. PWM 0 is "no output": that row gives NaN,
+    never the reverse limit; ``saturated`` is 1 where a thruster's PWM is at 1100 or
+    1900 us."""
+    none = (None, None, None, None)
+    ts = np.array([s_[0] for s_ in servo]) + t_shift
+    idx = np.searchsorted(ts, grid + 1e-9, side="right") - 1
+    out = np.full((4, grid.size), np.nan)
+    for j, i in enumerate(idx):
+        if i < 0:
+            continue
+        pwm = servo[i][1][:table.n]
+        if len(pwm) < table.n or any(p == 0 for p in pwm):
+            continue            # no output on a channel: not a force
+        thrust = []
+        for p, thr in zip(pwm, table.thrusters):
+            cmd = pwm_to_thrust(p, -thr.max_reverse_n, thr.max_forward_n)
+            thrust.append(-cmd if thr.reversed else cmd)
+        uj = float(u[j]) if np.isfinite(u[j]) else 0.0
+        out[:3, j] = table.generalized_force(thrust, uj)
+        out[3, j] = 1.0 if any(p <= 1100 or p >= 1900 for p in pwm) else 0.0
+    if not np.isfinite(out[0]).any():
+        return none
+    return out[0], out[1], out[2], out[3]
 
 
 def _last_finite(a) -> float | None:

@@ -75,7 +75,7 @@ class _Series:
         self.pos = _Rows(5)             # t, x, y, vn, ve
         self.att = _Rows(3)             # t, psi, r
         self.named: dict[str, _Rows] = {}   # name -> (t, value)
-        self.nav = _Rows(2)             # t, xtrack
+        self.nav = _Rows(3)             # t, xtrack, aspd_error (u_cmd - u)
         self.servo = _Rows(17, servo=True)  # t, pwm tuple
         self.mode = _Rows(3)            # t, custom mode, armed
         self.start: list[tuple] = []    # (t_sim of start, mission time at start)
@@ -131,7 +131,7 @@ class TelemetryLog:
                 rows = s.named[name] = _Rows(2)
             rows.append((t, m.value))
         elif mt == "NAV_CONTROLLER_OUTPUT" and t is not None:
-            s.nav.append((t, m.xtrack_error))
+            s.nav.append((t, m.xtrack_error, m.aspd_error))
         elif mt == "SERVO_OUTPUT_RAW":
             s.servo.append((m.time_usec * 1e-6, tuple(getattr(m, f"servo{i}_raw")
                                                       for i in range(1, 17))))
@@ -208,6 +208,29 @@ class TelemetryLog:
         t0 = s.start[0][0]
         return float(np.interp(t0, ts, w0)) + t0 / (self.speedup or 1.0)
 
+    def _starts(self, s: _Series) -> list[tuple[float, float]]:
+        """``(t_sim, t_mission)`` of each segment's start: the SYSTEM_TIME read back after
+        MISSION_START, or the first period the law ran (the first finite PATH_TAU, up to
+        1 s of simulation earlier) when the vehicle answered the time request some
+        control periods after it handled MISSION_START (a loaded machine: the two
+        commands reach it in different service windows). The t = 0 row is then the
+        start state, not the state some periods into the law."""
+        out = list(s.start)
+        rows = s.named.get("PATH_TAU")
+        if not rows:
+            return out
+        pieces = self._split(list(rows))
+        for i, (t0, tm0) in enumerate(out):
+            if i >= len(pieces):
+                break
+            for t, v in pieces[i]:
+                if t > t0 + 1e-9:
+                    break
+                if t >= t0 - 1.0 and math.isfinite(v):
+                    out[i] = (float(t), tm0)
+                    break
+        return out
+
     def resample(self, vid: int, grid: np.ndarray,
                  wall_ref: float | None = None) -> dict[str, np.ndarray]:
         """Columns for vehicle ``vid`` on the mission-time ``grid`` (NaN where no data).
@@ -223,25 +246,43 @@ class TelemetryLog:
         n = grid.size
         nan = np.full(n, np.nan)
         out = {k: nan.copy() for k in ("x", "y", "psi", "u", "v", "r", "beta", "ye",
-                                        "path_param", "coord_err", "mode", "armed")}
+                                        "aspd_err", "path_param", "coord_err",
+                                        "neighbour_err", "tau_u", "tau_v", "tau_r",
+                                        "mode", "armed")}
         if s is None or not s.start:
             return out
         K = self.speedup if self.speedup > 0 else 1.0
         walls = self._wall0(vid) if wall_ref is not None else []
 
-        def segs(samples: list[tuple]) -> list[tuple[np.ndarray, list]]:
-            """Samples by process segment, on mission time."""
+        starts = self._starts(s)
+
+        def segs(samples: list[tuple], state: bool = False
+                 ) -> list[tuple[np.ndarray, list, float]]:
+            """Samples by process segment, on mission time, from the segment's start.
+
+            Samples before the start (the launch rig, a restarted process's
+            configuration) are not the mission's; with ``state`` (the plant's position
+            and attitude) the last of them is the state at the start (the SITL holds its
+            plant at the start state until its first path mode) and stands at the
+            start's mission time, so the t = 0 row is the start even when the vehicle's
+            streams were not re-phased on its start. A vehicle whose clock put its start
+            before the segment's start on the fleet's clock (it was behind its schedule
+            when MISSION_START reached it) has its samples before it dropped
+            (docs/fleet-run.md, "The t = 0 row")."""
             if not samples:
                 return []
             res = []
-            starts = s.start
             for i, piece in enumerate(self._split(samples)):
                 if not piece or i >= len(starts):
                     continue
                 t0, tm0 = starts[i]
                 t = np.array([p[0] for p in piece], dtype=float)
-                if i > 0:       # a restart: its samples before its start are not the mission's
-                    keep = t >= t0 - 1e-9
+                keep = t >= t0 - 1e-9
+                pre = np.flatnonzero(~keep)
+                pinned = state and pre.size > 0
+                if pinned:
+                    keep[pre[-1]] = True
+                if not keep.all():
                     t = t[keep]
                     piece = [p for p, k in zip(piece, keep) if k]
                 if i < len(walls) and walls[i][0].size:
@@ -249,18 +290,33 @@ class TelemetryLog:
                     tm = t + K * (np.interp(t, ts, w0) - wall_ref)
                 else:
                     tm = tm0 + (t - t0)
-                res.append((tm, piece))
+                if tm.size and (pinned or tm[0] < tm0 - 1e-9):
+                    keep = tm > tm0 + 1e-9
+                    keep[0] = True
+                    tm = tm[keep]
+                    tm[0] = tm0
+                    piece = [p for p, k in zip(piece, keep) if k]
+                res.append((tm, piece, tm0))
             return res
 
-        def interp(samples: list[tuple], col: int, angle: bool = False) -> np.ndarray:
+        def interp(samples: list[tuple], col: int, angle: bool = False,
+                   state: bool = False) -> np.ndarray:
             y = nan.copy()
-            for tm, piece in segs(samples):
+            for tm, piece, tm0 in segs(samples, state):
                 if tm.size == 0:
                     continue
                 vals = np.array([p[col] for p in piece], dtype=float)
+                fin = np.isfinite(vals)
+                if not state and fin.any() and not fin[0]:
+                    # a value not defined yet at the start (PATH_TAU before the law's
+                    # first sample): its first value stands from the start
+                    k0 = int(np.argmax(fin))
+                    tm, vals = tm[k0:], vals[k0:]
                 if angle:
                     vals = np.unwrap(vals)
-                inside = (grid >= tm[0] - 1e-9) & (grid <= tm[-1] + 1e-9)
+                # from the segment's start: its first sample (the start state) stands for
+                # the instants between the start and its arrival on the fleet's clock
+                inside = (grid >= min(tm[0], tm0) - 1e-9) & (grid <= tm[-1] + 1e-9)
                 if tm.size == 1:
                     y[inside] = vals[0]
                 else:
@@ -271,26 +327,29 @@ class TelemetryLog:
 
         def hold(samples: list[tuple], col: int) -> np.ndarray:
             y = nan.copy()
-            for tm, piece in segs(samples):
+            for tm, piece, tm0 in segs(samples):
                 if tm.size == 0:
                     continue
                 vals = np.array([p[col] for p in piece], dtype=float)
                 idx = np.searchsorted(tm, grid + 1e-9, side="right") - 1
+                idx[(idx < 0) & (grid >= tm0 - 1e-9)] = 0     # from the start (see interp)
                 ok = idx >= 0           # held to the end (a later segment overwrites)
                 y[ok] = vals[idx[ok]]
             return y
 
-        out["x"] = interp(s.pos, 1)
-        out["y"] = interp(s.pos, 2)
-        vn, ve = interp(s.pos, 3), interp(s.pos, 4)
-        out["psi"] = interp(s.att, 1, angle=True)
-        out["r"] = interp(s.att, 2)
+        out["x"] = interp(s.pos, 1, state=True)
+        out["y"] = interp(s.pos, 2, state=True)
+        vn, ve = interp(s.pos, 3, state=True), interp(s.pos, 4, state=True)
+        out["psi"] = interp(s.att, 1, angle=True, state=True)
+        out["r"] = interp(s.att, 2, state=True)
         c, sn = np.cos(out["psi"]), np.sin(out["psi"])
         out["u"] = c * vn + sn * ve
         out["v"] = -sn * vn + c * ve
         out["ye"] = interp(s.nav, 1)
+        out["aspd_err"] = interp(s.nav, 2)
         for name, key in (("PATH_TAU", "path_param"), ("BETA", "beta"),
-                          ("COORD_ERR", "coord_err")):
+                          ("COORD_ERR", "coord_err"), ("NBR_ERR", "neighbour_err"),
+                          ("TAU_U", "tau_u"), ("TAU_V", "tau_v"), ("TAU_R", "tau_r")):
             if name in s.named:
                 out[key] = interp(s.named[name], 1)
         out["mode"] = hold(s.mode, 1)

@@ -250,6 +250,14 @@ class Sitl:
         self.cur_wp = 0
         self.mission_started = False
         self.mission_complete = False
+        # On the launch rig until the first path mode starts: disarmed or IDLE, the plant
+        # stays at the mission's start state (a fleet's t = 0 is its start, however long
+        # the configuration took; docs/fleet-run.md, "The t = 0 row"). Not a fleet member
+        # restarted mid-mission (``--mission-time`` > 0): the vehicle it stands for kept
+        # moving while its process restarted, and so does its plant.
+        self.launch_hold = not (self.link is not None
+                                and getattr(self.link, "t0", 0.0) > 0.0)
+        self._launch_state = tuple(float(v) for v in self.rig.world.state[:6])
         self.failsafe = FailsafeMonitor()
         self.pacer = Pacer(settings.speedup, self.dt, settings.pace_quantum_s,
                            settings.max_lag_s, clock)
@@ -394,6 +402,10 @@ class Sitl:
         if mode in PATH_MODES:
             self.mission_started = True
             self.mission_complete = False
+            self.launch_hold = False
+            restart = getattr(self.endpoint, "restart_streams", None)
+            if restart is not None:         # samples on the mission's log grid from here
+                restart()
 
     def _select(self, mode: Mode, why: str = "", tau_start: float | None = None) -> str | None:
         """Select a mode (and start it when armed); the reason when refused."""
@@ -711,7 +723,11 @@ class Sitl:
             self._failsafe_event(ev)
         self.endpoint.send_due(t)
         try:
-            rig.advance(dt)
+            if self.launch_hold and (not self.armed or self.mode is Mode.IDLE):
+                rig.world.reset(self._launch_state, t0_s=t + dt)
+            else:
+                self.launch_hold = False
+                rig.advance(dt)
             x = rig.world.state
             if not all(math.isfinite(v) for v in x):
                 raise ValueError("non-finite plant state")
