@@ -291,8 +291,10 @@ def test_7_plot_helpers(tmp_path):
         assert report._path_cross_track(line, c)[0] == pytest.approx(-3.0, abs=0.05)
     # thrusters.png draws the table's limits
     thr = tmp_path / "thr.toml"
-    thr.write_text((ROOT / "examples" / "auv_pf_case1.toml").read_text()
-                   + "\n[world.thrusters]\nenabled = true\n")
+    case1 = (ROOT / "examples" / "auv_pf_case1.toml").read_text()
+    # the example has its thrusters on since issue 10 (thrusters = { enabled = true ... })
+    thr.write_text(case1 if "thrusters = { enabled = true" in case1
+                   else case1 + "\n[world.thrusters]\nenabled = true\n")
     lim = report._thruster_limits(load_mission(thr))
     assert lim and all(lo < 0 < hi for lo, hi in lim.values())
 

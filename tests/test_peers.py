@@ -204,7 +204,7 @@ def test_mavproxy_drives_the_vehicle(tmp_path):
             # an ArduSub mode this vehicle does not have: refused, with the reason
             n = mp.send("mode ACRO")
             mp.expect(r"DO_SET_MODE: DENIED", n)
-            mp.expect(r"unknown custom mode 1 \(one of 19 16 30 3 4 31 9\)", n)
+            mp.expect(r"unknown custom mode 1 \(one of 19 16 30 3 4 31 9 32\)", n)
             # the two laws ArduSub has no name for: by number, shown as Mode(N)
             n = mp.send("mode 30")
             mp.expect(r"Mode TRAJECTORY_TRACKING \(GCS\)", n)

@@ -98,7 +98,7 @@ def test_a_failing_law_trips_the_guard_into_hold_with_a_fault_and_a_mode_change_
     assert all(math.isfinite(v) for v in s.rig.world.state)
     snap = s.snapshot()
     assert snap.system_state == M.MAV_STATE_CRITICAL and snap.custom_mode == Mode.HOLD.value
-    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 16.0)
+    r = _cmd(s, M.MAV_CMD_DO_SET_MODE, float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 3.0)
     assert r.result == M.MAV_RESULT_ACCEPTED
     assert Failsafe.FAULT not in s.flags and s.mode is Mode.PATH_FOLLOWING
 
