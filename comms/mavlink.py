@@ -31,10 +31,19 @@ in :class:`LinkCounters`; the frame is otherwise ignored):
    own answer (COMMAND_ACK ``MAV_RESULT_DENIED``, the old PARAM_VALUE, MISSION_ACK
    ``MAV_MISSION_INVALID_PARAMn``) and a STATUSTEXT.
 
-Frames of message ids this dialect does not know are ignored without counting (another
-dialect's traffic is not an error). Nothing that arrives can raise out of
-:meth:`VehicleEndpoint.service`: a handler that fails is counted (``handler_error``) and
-answered ``MAV_RESULT_FAILED``.
+Frames of message ids this dialect does not know (whose CRC cannot be checked) act on
+nothing and make no peer; they are counted (``unknown_id``). Nothing that arrives can
+raise out of :meth:`VehicleEndpoint.service`: a handler that fails is counted
+(``handler_error``) and answered ``MAV_RESULT_FAILED``.
+
+Limits (:mod:`comms.mavlink_limits`, :class:`comms.mavlink_limits.LinkLimits`): the frames
+handled per datagram and per second of each sender, the frames of all senders but the
+ground stations together, the commands per second and the bytes of direct replies per
+second of each sender are bounded; what a limit refuses is counted (``rate_limited``,
+``reply_limited``). A PARAM_REQUEST_LIST is answered over several control periods, one
+list in progress per sender. The peer table holds at most :attr:`VehicleEndpoint.MAX_PEERS`
+addresses; a ground station (a valid HEARTBEAT of ``type = MAV_TYPE_GCS``) is never evicted
+to make room for another peer.
 
 Commands (COMMAND_LONG and COMMAND_INT). The endpoint answers SET_MESSAGE_INTERVAL,
 GET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES,
@@ -42,7 +51,8 @@ REQUEST_PROTOCOL_VERSION and DO_SET_MISSION_CURRENT itself and hands every other
 to the vehicle (which answers ``MAV_RESULT_UNSUPPORTED`` for what it does not know).
 Retransmissions: a COMMAND_LONG with ``confirmation > 0`` that repeats a command (same
 sender, command id and seven parameters) executed within ``dedupe_window_s`` (wall, 5 s)
-is answered with the first execution's result and not executed again. COMMAND_INT has no
+is answered with the first execution's result and not executed again (the last
+``LinkLimits.dedupe_entries`` commands are remembered, O(1) per command). COMMAND_INT has no
 confirmation field, so it is always executed. The legacy SET_MODE message is executed
 as MAV_CMD_DO_SET_MODE and acknowledged with ``command = 11`` (its message id), as
 ArduPilot does.
@@ -60,6 +70,7 @@ from __future__ import annotations
 import errno
 import inspect
 import math
+import os
 import select
 import socket
 import struct
@@ -69,6 +80,7 @@ from typing import Any, Callable, Protocol, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from .mavlink_limits import Bucket, LinkLimits, RecentCommands
 from .mavlink_codec import (STREAM_BY_ID, STREAMS, LocalGeo, MSG_ID_PROTOCOL_VERSION,
                             VehicleSnapshot, encode_autopilot_version, encode_home_position,
                             encode_protocol_version, pack_frame, statustext_messages)
@@ -84,6 +96,7 @@ __all__ = [
     "CommandReply",
     "VehicleHandler",
     "LinkCounters",
+    "LinkLimits",
     "VehicleEndpoint",
     "recv_datagrams",
 ]
@@ -236,9 +249,13 @@ class LinkCounters:
     tx_errors: int = 0
     ignored: int = 0
     duplicates: int = 0
+    #: Addresses that sent a valid frame while the peer table was full of ground stations
+    #: (answered, but sent no broadcast traffic).
+    peers_refused: int = 0
     rejected: dict = field(default_factory=lambda: {
         "bad_frame": 0, "mavlink1": 0, "signature": 0, "foreign_target": 0,
-        "non_finite": 0, "handler_error": 0})
+        "non_finite": 0, "handler_error": 0, "unknown_id": 0, "rate_limited": 0,
+        "reply_limited": 0})
 
     @property
     def errors_comm(self) -> int:
@@ -248,6 +265,22 @@ class LinkCounters:
         """SYS_STATUS errors_count1..4: signature, foreign target, MAVLink 1, non-finite."""
         r = self.rejected
         return (r["signature"], r["foreign_target"], r["mavlink1"], r["non_finite"])
+
+
+class _Peer:
+    """One peer's state: when last heard, whether it is a ground station, its budgets."""
+
+    __slots__ = ("last", "gcs", "frames", "commands", "replies")
+
+    def __init__(self, limits: LinkLimits, now: float, shared: bool = False) -> None:
+        self.last = now
+        self.gcs = False
+        if shared:      # the budget of every sender that is not a ground station
+            self.frames = Bucket(limits.shared_frames_per_s, limits.shared_frames_burst, now)
+        else:
+            self.frames = Bucket(limits.frames_per_s, limits.frames_burst, now)
+        self.commands = Bucket(limits.commands_per_s, limits.commands_burst, now)
+        self.replies = Bucket(limits.reply_bytes_per_s, limits.reply_bytes_burst, now)
 
 
 def _finite_int(v: float, lo: int, hi: int) -> int | None:
@@ -282,6 +315,8 @@ class VehicleEndpoint:
         Mission upload timing (:class:`comms.mavlink_mission.MissionServer`).
     stream_hz : mapping of message id to Hz, optional
         Default rates overriding :data:`comms.mavlink_codec.STREAMS` (0 = off).
+    limits : LinkLimits, optional
+        The budgets of :mod:`comms.mavlink_limits` (default :class:`LinkLimits()`).
     clock : callable
         Wall clock, s.
     """
@@ -302,6 +337,7 @@ class VehicleEndpoint:
                  peer_timeout_s: float = 5.0, dedupe_window_s: float = 5.0,
                  mission_timeout_s: float = 1.5, mission_retries: int = 5,
                  stream_hz: dict[int, float] | None = None,
+                 limits: LinkLimits | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if not (isinstance(sysid, int) and 1 <= sysid <= 250):
             raise ValueError(f"sysid: expected an integer in 1..250, got {sysid!r}")
@@ -316,6 +352,7 @@ class VehicleEndpoint:
         self.geo = geo or LocalGeo()
         self.peer_timeout_s = float(peer_timeout_s)
         self.dedupe_window_s = float(dedupe_window_s)
+        self.limits = limits or LinkLimits()
         self._clock = clock
         self.counters = LinkCounters()
         addr = parse_udp(listen, "udpin")
@@ -337,13 +374,19 @@ class VehicleEndpoint:
         self.port = self.sock.getsockname()[1]
         self._poller = select.poll()
         self._poller.register(self.sock, select.POLLIN)
-        self._peers: dict[tuple[str, int], float] = {}
+        self._peers: dict[tuple[str, int], _Peer] = {}
+        #: The budgets shared by every sender that is not a ground station (frames) and
+        #: of every sender that is not a peer (commands, replies).
+        self._shared = _Peer(self.limits, clock(), shared=True)
+        self._lists: dict[tuple[str, int], int] = {}     # PARAM_REQUEST_LIST in progress
+        self._wake_fd: int | None = None
+        self._cause: tuple[str, int] | None = None     # the sender of the frame in hand
         self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPONENT_ID)
         if signing is not None:
             signing.configure_outgoing(self._tx)
         self._rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPONENT_ID)
         self._rx.robust_parsing = True
-        self._recent: dict[bytes, tuple[float, int]] = {}
+        self._recent = RecentCommands(self.dedupe_window_s, self.limits.dedupe_entries)
         self._chunk_id = 0
         rates = {s.msg_id: s.default_hz for s in STREAMS}
         rates.update(stream_hz or {})
@@ -354,7 +397,7 @@ class VehicleEndpoint:
         self.mission = MissionServer(handler.mission_install, handler.mission_set_current,
                                      self.send_to, self.statustext,
                                      timeout_s=mission_timeout_s, retries=mission_retries,
-                                     clock=clock)
+                                     clock=clock, count=self._reject)
         self.statustexts_sent = 0
 
     # --- lifetime -----------------------------------------------------------------------
@@ -377,20 +420,43 @@ class VehicleEndpoint:
     # --- peers and sending ----------------------------------------------------------------
     def peers(self) -> list[tuple[str, int]]:
         """Addresses broadcast traffic goes to now."""
-        now = self._clock()
-        stale = [a for a, t in self._peers.items() if now - t > self.peer_timeout_s]
-        for a in stale:
-            del self._peers[a]
+        self._expire_peers(self._clock())
         out = list(self._static)
         out.extend(a for a in self._peers if a not in self._static)
         return out
 
-    def _touch_peer(self, addr: tuple[str, int]) -> None:
+    def ground_stations(self) -> list[tuple[str, int]]:
+        """Peers that sent a valid HEARTBEAT of ``type = MAV_TYPE_GCS``."""
+        return [a for a, p in self._peers.items() if p.gcs]
+
+    def _expire_peers(self, now: float) -> None:
+        stale = [a for a, p in self._peers.items() if now - p.last > self.peer_timeout_s]
+        for a in stale:
+            del self._peers[a]
+
+    def _touch_peer(self, addr: tuple[str, int], now: float) -> _Peer | None:
+        """``addr`` sent a valid frame: make it (or keep it) a peer. When the table is
+        full the least recently heard peer that is not a ground station makes room; when
+        all are ground stations, ``addr`` is not made a peer (None)."""
         peers = self._peers
-        if addr not in peers and len(peers) >= self.MAX_PEERS:
-            oldest = min(peers, key=peers.get)
-            del peers[oldest]
-        peers[addr] = self._clock()
+        p = peers.get(addr)
+        if p is None:
+            if len(peers) >= self.MAX_PEERS:
+                self._expire_peers(now)
+            if len(peers) >= self.MAX_PEERS:
+                others = [a for a, q in peers.items() if not q.gcs]
+                if not others:
+                    self.counters.peers_refused += 1
+                    return None
+                del peers[min(others, key=lambda a: peers[a].last)]
+            p = peers[addr] = _Peer(self.limits, now)
+        p.last = now
+        return p
+
+    def _budget(self, addr) -> _Peer:
+        """The budgets ``addr`` draws from: its own as a peer, else the shared ones."""
+        p = self._peers.get(addr)
+        return self._shared if p is None else p
 
     def _pack(self, msg) -> bytes:
         tx = self._tx
@@ -413,15 +479,34 @@ class VehicleEndpoint:
             self.counters.tx_errors += 1   # e.g. ECONNREFUSED from a closed peer port
 
     def send_to(self, msg, peer) -> None:
-        """Send one message to one peer (direct reply)."""
-        self._sendto(self._pack(msg), peer)
+        """Send one message to one peer (direct reply), within the peer's reply budget
+        (a reply over budget is not sent: ``reply_limited``)."""
+        if not self._reply(msg, peer):
+            self._reject("reply_limited")
+
+    def _reply(self, msg, peer) -> bool:
+        """Send a direct reply if the reply budget of ``peer`` allows; whether it was."""
+        buf = self._pack(msg)
+        if not self._budget(peer).replies.take(len(buf), self._clock()):
+            self._tx.seq = (self._tx.seq - 1) & 0xFF     # not sent: no gap in the sequence
+            return False
+        self._sendto(buf, peer)
+        return True
 
     def broadcast(self, msg, peers: list | None = None) -> None:
-        """Send one message to every current peer (packed once)."""
+        """Send one message to every current peer (packed once). Sent while handling a
+        frame (a STATUSTEXT of a refusal, the PARAM_VALUE of a set), its bytes times
+        the peers are charged to the reply budget of the frame's sender."""
         peers = self.peers() if peers is None else peers
         if not peers:
             return
         buf = self._pack(msg)
+        cause = self._cause
+        if cause is not None and not self._budget(cause).replies.take(
+                len(buf) * len(peers), self._clock()):
+            self._tx.seq = (self._tx.seq - 1) & 0xFF
+            self._reject("reply_limited")
+            return
         for p in peers:
             self._sendto(buf, p)
 
@@ -434,7 +519,10 @@ class VehicleEndpoint:
 
     # --- telemetry ----------------------------------------------------------------------
     def send_due(self, t_sim: float) -> int:
-        """Send the telemetry due at simulation time ``t_sim``; returns messages sent."""
+        """Send the telemetry due at simulation time ``t_sim`` (and the next values of
+        the parameter lists in progress); returns the telemetry messages sent."""
+        if self._lists:
+            self._pump_lists()
         if t_sim + 1e-9 < self._next_any:
             return 0
         due = []
@@ -502,6 +590,12 @@ class VehicleEndpoint:
     def fileno(self) -> int:
         return self.sock.fileno()
 
+    def set_wake_fd(self, fd: int | None) -> None:
+        """A file descriptor (the read end of a non-blocking pipe, e.g. the one given to
+        :func:`signal.set_wakeup_fd`) whose becoming readable ends :meth:`service` early;
+        what it holds is read and discarded."""
+        self._wake_fd = fd
+
     def service(self, deadline: float) -> float:
         """Receive and handle input until the wall-clock ``deadline`` (s). Returns the
         seconds spent waiting (idle).
@@ -517,6 +611,8 @@ class VehicleEndpoint:
             self.poll_input(self.MIN_DATAGRAMS_LATE)
             self.mission.poll()
             return 0.0
+        wake = self._wake_fd
+        fds = [self.sock] if wake is None else [self.sock, wake]
         while True:
             now = clock()
             timeout = deadline - now
@@ -524,10 +620,18 @@ class VehicleEndpoint:
                 self.mission.poll()
                 return idle
             try:
-                r, _, _ = select.select([self.sock], [], [], timeout)
+                r, _, _ = select.select(fds, [], [], timeout)
             except (InterruptedError, ValueError, OSError):
                 r = []
             idle += clock() - now
+            if wake is not None and wake in r:
+                try:
+                    while os.read(wake, 512):
+                        pass
+                except OSError:      # drained (EAGAIN) or closed
+                    pass
+                self.mission.poll()
+                return idle
             if r:
                 self.poll_input(deadline=deadline)
             else:
@@ -559,28 +663,61 @@ class VehicleEndpoint:
         p.have_prefix_error = False
 
     def handle_datagram(self, data: bytes, addr) -> None:
-        """Parse and handle one datagram (never raises)."""
+        """Parse and handle one datagram (never raises), within the frame budgets of its
+        sender (:mod:`comms.mavlink_limits`): at most ``frames_per_datagram`` frames, and
+        none when the sender's bucket (or, for a sender that is not a ground station,
+        the shared bucket) is empty; what is left unparsed is one ``rate_limited``."""
         c = self.counters
         c.rx_datagrams += 1
         c.rx_bytes += len(data)
         if len(data) > self.MAX_DATAGRAM_BYTES:
             self._reject("bad_frame")     # no ground station sends this much at once
             return
+        now = self._clock()
+        peer = self._peers.get(addr)
+        shared = self._shared.frames
+        allowed = float(self.limits.frames_per_datagram)
+        if peer is not None:
+            allowed = min(allowed, peer.frames.level(now))
+        if peer is None or not peer.gcs:
+            allowed = min(allowed, shared.level(now))
+        n_max = int(allowed)
+        if n_max < 1:
+            self._reject("rate_limited")  # dropped unparsed
+            return
         p = self._rx
+        msgs: list = []
         try:
-            msgs = p.parse_buffer(data) or []
+            m = p.parse_char(data)
+            while m is not None:
+                msgs.append(m)
+                if len(msgs) >= n_max:
+                    break
+                m = p.parse_char(b"")
         except Exception:
+            msgs = []
             self._reject("bad_frame")
             self._reset_parser()
             return
+        finally:
+            n = max(len(msgs), 1)
+            if peer is not None:
+                peer.frames.spend(min(n, peer.frames.tokens))
+            if peer is None or not peer.gcs:
+                shared.spend(min(n, shared.tokens))
         if p.buf_len() > 0:
-            self._reject("bad_frame")     # a frame cut off at the end of the datagram
+            # the frame cap reached with bytes left, or a frame cut off at the end
+            self._reject("rate_limited" if len(msgs) >= n_max else "bad_frame")
         self._reset_parser()
-        for m in msgs:
-            try:
-                self._handle_frame(m, addr)
-            except Exception:
-                self._reject("handler_error")
+        self._cause = addr
+        try:
+            for m in msgs:
+                try:
+                    self._handle_frame(m, addr)
+                except Exception:
+                    self._reject("handler_error")
+        finally:
+            self._cause = None
 
     def _handle_frame(self, m, addr) -> None:
         if isinstance(m, mavlink.MAVLink_bad_data):
@@ -594,15 +731,17 @@ class VehicleEndpoint:
             self._reject("signature")
             return
         if isinstance(m, mavlink.MAVLink_unknown):
-            self.counters.ignored += 1
-            self._touch_peer(addr)
+            self._reject("unknown_id")     # its CRC cannot be checked: no peer, no action
             return
         self.counters.rx_frames += 1
         src = m.get_srcSystem()
         if src == self.sysid:
             self.counters.ignored += 1     # our own id: an echo or a clash, never a command
             return
-        self._touch_peer(addr)
+        peer = self._touch_peer(addr, self._clock())
+        if peer is not None and not peer.gcs and m.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT \
+                and m.type == mavlink.MAV_TYPE_GCS:
+            peer.gcs = True
         ts = getattr(m, "target_system", None)
         if ts is not None and ts not in (0, self.sysid):
             self._reject("foreign_target")
@@ -625,31 +764,41 @@ class VehicleEndpoint:
         self.send_to(mavlink.MAVLink_command_ack_message(
             command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()), addr)
 
+    def _command_budget(self, addr) -> bool:
+        """Whether the sender may have one more command handled now (else counted)."""
+        if self._budget(addr).commands.take(1.0, self._clock()):
+            return True
+        self._reject("rate_limited")
+        return False
+
     def _on_command_long(self, m, addr) -> None:
+        if not self._command_budget(addr):
+            return
         params = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
         req = CommandRequest(m.command, params, (m.get_srcSystem(), m.get_srcComponent()))
         key = struct.pack("<BBH7d", m.get_srcSystem(), m.get_srcComponent(), m.command,
                           *params)
         now = self._clock()
-        if len(self._recent) > 64:
-            self._recent = {k: v for k, v in self._recent.items()
-                            if now - v[0] <= self.dedupe_window_s}
         if m.confirmation > 0:
-            hit = self._recent.get(key)
-            if hit is not None and now - hit[0] <= self.dedupe_window_s:
+            hit = self._recent.get(key, now)
+            if hit is not None:
                 self.counters.duplicates += 1
-                self._ack(m.command, hit[1], m, addr)
+                self._ack(m.command, hit, m, addr)
                 return
         result = self._execute(req, m, addr)
-        self._recent[key] = (now, result)
+        self._recent.put(key, now, result)
 
     def _on_command_int(self, m, addr) -> None:
+        if not self._command_budget(addr):
+            return
         params = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
         req = CommandRequest(m.command, params, (m.get_srcSystem(), m.get_srcComponent()),
                              is_int=True, frame=m.frame)
         self._execute(req, m, addr)
 
     def _on_set_mode(self, m, addr) -> None:
+        if not self._command_budget(addr):
+            return
         req = CommandRequest(mavlink.MAV_CMD_DO_SET_MODE,
                              (float(m.base_mode), float(m.custom_mode), 0.0, 0.0, 0.0, 0.0, 0.0),
                              (m.get_srcSystem(), m.get_srcComponent()), legacy_set_mode=True)
@@ -750,8 +899,33 @@ class VehicleEndpoint:
 
     # parameters
     def _on_param_request_list(self, m, addr) -> None:
-        for msg in self.params.list_messages():
-            self.send_to(msg, addr)
+        """Start sending the list to ``addr``: the first values now, the rest over the
+        next control periods (:meth:`send_due`); one list in progress per address."""
+        if addr in self._lists:
+            self.counters.duplicates += 1
+            return
+        if len(self._lists) >= self.MAX_PEERS:
+            self._reject("rate_limited")
+            return
+        if len(self.params):
+            self._lists[addr] = 0
+            self._pump_lists((addr,))
+
+    def _pump_lists(self, addrs=None) -> None:
+        """Send the next ``param_values_per_period`` values of the lists in progress
+        (of ``addrs``, default all), within each requester's reply budget (a list whose
+        budget is spent waits for the next period)."""
+        n_params = len(self.params)
+        per = self.limits.param_values_per_period
+        for addr in list(self._lists if addrs is None else addrs):
+            i = self._lists[addr]
+            end = min(i + per, n_params)
+            while i < end and self._reply(self.params.value_message(i), addr):
+                i += 1
+            if i >= n_params:
+                del self._lists[addr]
+            else:
+                self._lists[addr] = i
 
     def _on_param_request_read(self, m, addr) -> None:
         pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode("ascii", "replace")

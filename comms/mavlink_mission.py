@@ -163,6 +163,9 @@ class MissionServer:
         Upload timing and size (see the module docstring).
     clock : callable
         Wall clock, s (``time.monotonic``).
+    count : callable ``(kind)``, optional
+        Counts a refused input: ``"non_finite"`` for an item whose coordinate is not a
+        finite number (the endpoint's ``errors_count4``).
     """
 
     def __init__(self, install: Callable[[list[MissionItem]], tuple[int, str]],
@@ -171,7 +174,8 @@ class MissionServer:
                  statustext: Callable[[int, str], None], *,
                  timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
                  max_items: int = DEFAULT_MAX_ITEMS,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 count: Callable[[str], None] | None = None) -> None:
         if not (math.isfinite(timeout_s) and timeout_s > 0):
             raise ValueError(f"timeout_s: expected a duration > 0 s, got {timeout_s!r}")
         if not (isinstance(retries, int) and retries >= 0):
@@ -184,6 +188,7 @@ class MissionServer:
         self.retries = retries
         self.max_items = max_items
         self._clock = clock
+        self._count = count
         self.items: list[MissionItem] = []
         self.upload: _Upload | None = None
         self.results: list[int] = []   # MISSION_ACK results sent for uploads (diagnostics)
@@ -262,6 +267,9 @@ class MissionServer:
         except ValueError as exc:
             res = (mavlink.MAV_MISSION_INVALID_PARAM5_X if str(exc) == "x"
                    else mavlink.MAV_MISSION_INVALID_PARAM6_Y)
+            v = getattr(msg, str(exc), None)
+            if self._count is not None and isinstance(v, float) and not math.isfinite(v):
+                self._count("non_finite")
             self._fail(res, f"item {seq}: {exc} is not a finite coordinate")
             return
         up.items.append(item)

@@ -48,6 +48,7 @@ from .fleet_link import FLEET_MAX_LAG_S, FleetLink, fleet_key
 from .mission import LAWS, Mission, MissionError, load_mission, parse_mission
 from .mission_plan import PathPlan, PlanKind
 from .rig import build_rig
+from .signals import ignore_stop_signals
 from .sitl import Sitl, SitlSettings, VehicleSetup
 from autopilot.loop import Mode
 
@@ -294,7 +295,10 @@ def _run(setup: VehicleSetup, settings: SitlSettings, args: argparse.Namespace, 
                          daemon=True).start()
     print(f"auv-sitl: vehicle {args.id} ({setup.name}) on {listen}{where}, speed-up "
           f"{args.speedup:g}", file=sys.stderr, flush=True)
-    return sitl.run_loop()
+    try:
+        return sitl.run_loop()
+    finally:
+        ignore_stop_signals()      # a SIGTERM storm cannot kill it while it closes
 
 
 if __name__ == "__main__":

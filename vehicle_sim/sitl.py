@@ -62,8 +62,6 @@ bits) and reported by STATUSTEXT when it fires and clears.
 from __future__ import annotations
 
 import math
-import signal
-import threading
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Protocol, Sequence
@@ -84,6 +82,7 @@ from .gain_params import GainParam, gain_specs, set_gain
 from .mission_plan import MAX_SPEED_M_S, PathPlan, PlanKind, build_plan
 from .pacing import Pacer
 from .rig import Rig
+from .signals import StopFlag, install_stop_handlers
 
 __all__ = ["SitlSettings", "FleetLink", "VehicleSetup", "Sitl"]
 
@@ -242,7 +241,7 @@ class Sitl:
         self.failsafe = FailsafeMonitor()
         self.pacer = Pacer(settings.speedup, self.dt, settings.pace_quantum_s,
                            settings.max_lag_s, clock)
-        self._stop = threading.Event()
+        self._stop = StopFlag()
         self._last_meas: VehicleState | None = None
         self.geo = LocalGeo(*settings.home_deg)
         self.params = ParamTable(self._param_specs(), apply=self._apply_param)
@@ -670,10 +669,10 @@ class Sitl:
         self._stop.set()
 
     def install_signal_handlers(self) -> None:
-        def _handler(signum, frame):
-            self.request_stop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, _handler)
+        """SIGINT and SIGTERM end the loop after the current period: the handler only
+        sets a flag, and the wake-up fd ends the endpoint's wait at once
+        (:mod:`vehicle_sim.signals`). Main thread only."""
+        self.endpoint.set_wake_fd(install_stop_handlers(self._stop))
 
     def run_loop(self) -> int:
         """Run until stopped (signal, :meth:`request_stop`, ``duration_s``); returns 0.
