@@ -386,9 +386,19 @@ def time_boot_ms(time_s: float) -> int:
     return int(time_s * 1000.0) & 0xFFFFFFFF
 
 
+#: The largest float32: a finite value beyond it cannot be packed (struct raises).
+_FLT_MAX = 3.4028234663852886e38
+
+
 def _f(x: float) -> float:
-    """A float field: non-finite values are sent as 0 (a NaN on the wire helps no GCS)."""
-    return x if math.isfinite(x) else 0.0
+    """A float field: non-finite values are sent as 0 (a NaN on the wire helps no GCS),
+    finite ones clipped to the float32 range."""
+    return max(-_FLT_MAX, min(_FLT_MAX, x)) if math.isfinite(x) else 0.0
+
+
+def _f32(x: float) -> float:
+    """A float field that keeps NaN (NAMED_VALUE_FLOAT): clipped to the float32 range."""
+    return max(-_FLT_MAX, min(_FLT_MAX, x)) if math.isfinite(x) else math.nan
 
 
 def _clamp_int(x: float, lo: int, hi: int) -> int:
@@ -494,7 +504,7 @@ def _mission_current(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
 def _named_floats(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     t = time_boot_ms(s.time_s)
     vals = (s.path_param, s.side_slip_rad, s.coord_error)
-    return [mavlink.MAVLink_named_value_float_message(t, name.encode(), v if math.isfinite(v) else math.nan)
+    return [mavlink.MAVLink_named_value_float_message(t, name.encode(), _f32(v))
             for name, v in zip(NAMED_FLOAT_NAMES, vals)]
 
 
@@ -507,7 +517,7 @@ def _named_ints(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
 
 
 def _vfr_hud(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
-    gs = math.hypot(_f(s.vn_m_s), _f(s.ve_m_s))
+    gs = _f(math.hypot(_f(s.vn_m_s), _f(s.ve_m_s)))
     heading = _cdeg_0_36000(s.psi_rad) // 100
     return [mavlink.MAVLink_vfr_hud_message(_f(math.hypot(s.u_m_s, s.v_m_s)), gs, heading,
                                             0, 0.0, 0.0)]

@@ -23,7 +23,8 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 from comms.gcs import vehicle_session
-from comms.mavlink import LinkLimits, VehicleEndpoint
+from comms.mavlink import VehicleEndpoint
+from comms.mavlink_limits import LinkLimits
 from comms.mavlink_codec import mavlink, _sys_status
 from vehicle_sim.__main__ import build_setup, default_mission
 from vehicle_sim.mission import parse_mission
