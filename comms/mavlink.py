@@ -80,10 +80,10 @@ from typing import Any, Callable, Protocol, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .mavlink_limits import Bucket, LinkLimits, RecentCommands
 from .mavlink_codec import (STREAM_BY_ID, STREAMS, LocalGeo, MSG_ID_PROTOCOL_VERSION,
                             VehicleSnapshot, encode_autopilot_version, encode_home_position,
                             encode_protocol_version, pack_frame, statustext_messages)
+from .mavlink_limits import Bucket, LinkLimits, RecentCommands
 from .mavlink_mission import MissionItem, MissionServer
 from .mavlink_params import ParamTable
 from .mavlink_signing import SignatureCheck, SigningState

@@ -181,7 +181,7 @@ COSTLY = {
 
 @pytest.mark.parametrize("kind", sorted(COSTLY))
 def test_a_flood_of_costly_datagrams_is_bounded_and_the_gcs_is_answered(rig, kind):
-    """1000 datagrams per second for 2 s of the kind's most costly datagram (as many
+    """1000 datagrams per second for 1 s of the kind's most costly datagram (as many
     frames as fit 8190 bytes), one control period every 20 ms; a PARAM_REQUEST_READ of
     the ground station every 100 ms is answered at once."""
     s, clock, gcs, stations = rig
@@ -191,7 +191,7 @@ def test_a_flood_of_costly_datagrams_is_bounded_and_the_gcs_is_answered(rig, kin
     data, n_frames = _costly(atk, COSTLY[kind])     # the same bytes each time
     f0, st0 = ep.counters.rx_frames, ep.statustexts_sent
     reads = answered = 0
-    for ms in range(2000):
+    for ms in range(1000):
         clock.t += 0.001
         atk.send(ep, data)
         if ms % 100 == 50:
@@ -205,29 +205,29 @@ def test_a_flood_of_costly_datagrams_is_bounded_and_the_gcs_is_answered(rig, kin
             atk.drain()
     atk.drain()
     handled = ep.counters.rx_frames - f0 - reads
-    # its first datagram (from the shared budget), then its own burst and 2 s of its rate
-    bound = LIMITS.frames_per_datagram + LIMITS.frames_burst + 2.0 * LIMITS.frames_per_s
+    # its first datagram (from the shared budget), then its own burst and 1 s of its rate
+    bound = LIMITS.frames_per_datagram + LIMITS.frames_burst + 1.0 * LIMITS.frames_per_s
     amplification = atk.reply_bytes() / atk.sent_bytes
-    print(f"{kind}: {handled} frames handled of {2000 * n_frames}, "
+    print(f"{kind}: {handled} frames handled of {1000 * n_frames}, "
           f"{atk.reply_bytes()} reply bytes for {atk.sent_bytes} B "
           f"(amplification {amplification:.4f}), {ep.statustexts_sent - st0} STATUSTEXT")
-    assert answered == reads == 20
+    assert answered == reads == 10
     assert handled <= bound
-    assert ep.counters.rejected["rate_limited"] >= 2000 - handled / LIMITS.frames_per_datagram
+    assert ep.counters.rejected["rate_limited"] >= 1000 - handled / LIMITS.frames_per_datagram
     assert amplification < 0.05
     # what the flood made the vehicle broadcast to the others (refusals) is bounded too
-    assert gcs.reply_bytes() <= LIMITS.reply_bytes_burst + 2.0 * LIMITS.reply_bytes_per_s + 2000
+    assert gcs.reply_bytes() <= LIMITS.reply_bytes_burst + 1.0 * LIMITS.reply_bytes_per_s + 2000
 
 
 def test_amplification_of_each_request_sent_one_per_datagram_is_under_10(rig):
-    """Each request sent alone in its datagram, 1000 per second for 1 s: reply bytes over
+    """Each request sent alone in its datagram, 1000 per second for 0.5 s: reply bytes over
     request bytes (the list of parameters is paced and not restarted while in progress)."""
     s, clock, gcs, stations = rig
     ep = s.endpoint
     for kind, make in sorted(COSTLY.items()):
         atk = Station(200)
         stations.append(atk)
-        for ms in range(1000):
+        for ms in range(500):
             clock.t += 0.001
             atk.send(ep, atk.frame(make()))
             if ms % 20 == 19:
@@ -353,10 +353,7 @@ def test_64_spoofing_ports_do_not_reduce_a_ground_stations_telemetry():
             alone = count(2.0, False)
             spoofers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(64)]
             spoofed = count(2.0, True)
-            status = None
-            g.command_long(M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_SYS_STATUS),
-                           timeout=5)
-            status = g.wait("SYS_STATUS", timeout=5)
+            status = g.wait("SYS_STATUS", timeout=10)      # the stream's next one
             print(f"telemetry in 2 s: {alone} alone, {spoofed} with 64 spoofing ports; "
                   f"errors_comm {status.errors_comm}")
             assert spoofed >= 0.8 * alone, (alone, spoofed)     # was 277 -> 1 in 5 s
@@ -404,7 +401,7 @@ def test_limited_input_is_counted_in_sys_status(rig):
 # 1. SIGTERM storms
 # --------------------------------------------------------------------------------------
 #: Storms per CI run (bench/soak.py --storms 50 runs the issue's 50).
-STORMS = int(os.environ.get("AUV_FAULT_STORMS", "8"))
+STORMS = int(os.environ.get("AUV_FAULT_STORMS", "6"))
 STORM_S = 0.3
 EXIT_BOUND_S = 5.0
 

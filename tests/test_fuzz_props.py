@@ -232,9 +232,8 @@ def test_short_fuzz_over_real_udp():
                 if k % 100 == 99:
                     g.drain(0.05)
                     assert proc.alive(), proc.stderr_text
-            g.command_long(M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_SYS_STATUS),
-                           timeout=5)
-            st_ = g.wait("SYS_STATUS", timeout=5)
+            g.drain(0.5)
+            st_ = g.wait("SYS_STATUS", timeout=10)      # the stream's next one
             print(f"udp fuzz: errors_comm {st_.errors_comm}, counts {st_.errors_count1} "
                   f"{st_.errors_count2} {st_.errors_count3} {st_.errors_count4}")
             assert st_.errors_comm >= 200 and st_.errors_count3 > 0
@@ -274,7 +273,8 @@ def snapshots(draw):
         late_steps=draw(st.integers(0, 2**40)))
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(snapshots(), st.integers(0, 255), st.integers(1, 250))
 def test_every_telemetry_encoder_gives_frames_pymavlink_reads_back(snap, seq, sysid):
     """Whatever the vehicle's state (NaN, infinities, out-of-range integers), each stream's
@@ -299,7 +299,7 @@ def test_every_telemetry_encoder_gives_frames_pymavlink_reads_back(snap, seq, sy
                                               if abs(a) < 3.4e38 else a, nan_ok=True), name
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, database=None)
 @given(st.binary(min_size=0, max_size=300))
 def test_the_parser_reads_any_bytes_as_messages_or_bad_data(data):
     p = M.MAVLink(None)
@@ -312,7 +312,7 @@ def test_the_parser_reads_any_bytes_as_messages_or_bad_data(data):
 # --------------------------------------------------------------------------------------
 # property-based: the 16-byte coordination record
 # --------------------------------------------------------------------------------------
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, database=None)
 @given(st.integers(1, 250), st.integers(0, 65535), st.integers(0, 2**32 - 1),
        st.floats(-3.0e38, 3.0e38), st.floats(-65504, 65504))
 def test_record_round_trip(sender, seq, t_ms, value, aux):
@@ -324,7 +324,7 @@ def test_record_round_trip(sender, seq, t_ms, value, aux):
     assert coord.encode(back) == data
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, database=None)
 @given(st.binary(min_size=0, max_size=40))
 def test_record_decode_of_any_bytes_is_a_record_or_a_record_error(data):
     try:
@@ -337,7 +337,7 @@ def test_record_decode_of_any_bytes_is_a_record_or_a_record_error(data):
     assert coord.encode(rec) == data
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, database=None)
 @given(st.binary(min_size=16, max_size=16), st.integers(0, 15), st.integers(1, 255))
 def test_a_flipped_byte_is_always_detected(data, i, flip):
     try:
@@ -396,7 +396,7 @@ def _mutate(data: dict, path: list, value, delete: bool) -> dict:
     return out
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, database=None)
 @given(st.lists(st.sampled_from(_KEYS), min_size=1, max_size=3), values, st.booleans())
 def test_parse_mission_gives_a_mission_or_a_mission_error(path, value, delete):
     data = _mutate(_BASE, path, value, delete)
@@ -406,7 +406,7 @@ def test_parse_mission_gives_a_mission_or_a_mission_error(path, value, delete):
         assert str(exc)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, database=None)
 @given(st.lists(st.one_of(
     st.sampled_from(["[mission]", "[sim]", "[path]", "[defaults]", "[[vehicle]]",
                      "[formation]", 'name = "x"', "duration_s = 5", "id = 1",
