@@ -841,7 +841,7 @@ class VehicleEndpoint:
                 return CommandReply(mavlink.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: {why}")
             return CommandReply(mavlink.MAV_RESULT_ACCEPTED)
         if cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = _finite_int(p[0], 0, 2**24 - 1)
+            mid = _finite_int(p[0], 0, 65535)     # MESSAGE_INTERVAL.message_id is uint16
             if mid is None:
                 return CommandReply(mavlink.MAV_RESULT_DENIED,
                                     f"GET_MESSAGE_INTERVAL: bad message id {p[0]!r}",
@@ -849,8 +849,8 @@ class VehicleEndpoint:
             if mid not in self.interval_s:
                 us = 0
             else:
-                iv = self.interval_s[mid]
-                us = -1 if iv is None else int(round(iv * 1e6))
+                iv = self.interval_s[mid]      # interval_us is int32: longer ones saturate
+                us = -1 if iv is None else min(int(round(iv * 1e6)), 2**31 - 1)
             after.append((mavlink.MAVLink_message_interval_message(mid, us), False))
             return CommandReply(mavlink.MAV_RESULT_ACCEPTED)
         if cmd in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,

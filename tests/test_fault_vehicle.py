@@ -436,3 +436,28 @@ def test_sigterm_storms_never_hang_the_vehicle():
     assert [rc for rc, _, _ in results] == [0] * STORMS        # no hang, clean exit
     assert all(dt < EXIT_BOUND_S for _, dt, _ in results)
     assert all(k > 100 for _, _, k in results)                  # it was a storm
+
+
+# --------------------------------------------------------------------------------------
+# found by bench/soak.py: an answer that could not be packed
+# --------------------------------------------------------------------------------------
+def test_get_message_interval_of_any_id_and_interval_is_answered(rig):
+    """GET_MESSAGE_INTERVAL of message id 70000 (MESSAGE_INTERVAL's id field is uint16),
+    and of a stream set to an interval beyond int32 microseconds: DENIED, and a saturated
+    answer; neither raises (the 1,000,000-datagram soak counted 4 handler errors)."""
+    s, clock, gcs, stations = rig
+    ep = s.endpoint
+
+    def cmd(command, *p):
+        gcs.send(ep, gcs.frame(M.MAVLink_command_long_message(
+            VID, 1, command, 0, *(tuple(p) + (0.0,) * (7 - len(p))))))
+        gcs.drain()
+        return gcs.of_type("COMMAND_ACK")[-1].result
+
+    assert cmd(M.MAV_CMD_GET_MESSAGE_INTERVAL, 70000.0) == M.MAV_RESULT_DENIED
+    assert cmd(M.MAV_CMD_SET_MESSAGE_INTERVAL, float(M.MAVLINK_MSG_ID_SYS_STATUS),
+               5e12) == M.MAV_RESULT_ACCEPTED
+    assert cmd(M.MAV_CMD_GET_MESSAGE_INTERVAL,
+               float(M.MAVLINK_MSG_ID_SYS_STATUS)) == M.MAV_RESULT_ACCEPTED
+    assert gcs.of_type("MESSAGE_INTERVAL")[-1].interval_us == 2**31 - 1
+    assert ep.counters.rejected["handler_error"] == 0
