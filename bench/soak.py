@@ -117,10 +117,10 @@ def _costly() -> bytes:
         size += len(f)
 
 
-def _steps(g) -> tuple[int, int]:
+def _steps(g, timeout: float = 5.0) -> tuple[int, int]:
     got = {}
     while len(got) < 2:
-        m = g.wait("NAMED_VALUE_INT", timeout=5,
+        m = g.wait("NAMED_VALUE_INT", timeout=timeout,
                    cond=lambda m: m.name in ("STEPS", "LATE_STEPS"))
         got[m.name] = m.value
     return got["STEPS"], got["LATE_STEPS"]
@@ -171,12 +171,17 @@ def soak_flood(seconds: float) -> dict:
                 except TimeoutError:
                     unanswered += 1
                 time.sleep(max(0.0, t0 + 0.1 - time.monotonic()))
-            steps1, late1 = _steps(g)
+            try:        # the vehicle before issue 11 was still stalled here
+                steps1, late1 = _steps(g)
+            except TimeoutError:
+                steps1 = late1 = None
         finally:
             stop.set()
             th.join(2)
-        g.command_long(M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_SYS_STATUS), timeout=5)
-        st = g.wait("SYS_STATUS", timeout=5)
+        stalled = steps1 is None
+        if stalled:
+            steps1, late1 = _steps(g, 60.0)
+        st = g.wait("SYS_STATUS", timeout=60)
     lat.sort()
     steps, late = steps1 - steps0, late1 - late0
     return {"part": "flood", "seconds": seconds, "datagrams": sent[0],
@@ -186,7 +191,7 @@ def soak_flood(seconds: float) -> dict:
             "read_ms_median": round(1e3 * statistics.median(lat), 2) if lat else None,
             "read_ms_p99": round(1e3 * lat[int(0.99 * (len(lat) - 1))], 2) if lat else None,
             "read_ms_max": round(1e3 * lat[-1], 2) if lat else None,
-            "errors_comm": st.errors_comm}
+            "errors_comm": st.errors_comm, "stalled_after_flood": stalled}
 
 
 g_mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
