@@ -25,7 +25,7 @@ import pytest
 from comms.gcs import vehicle_session
 from comms.mavlink import VehicleEndpoint
 from comms.mavlink_limits import LinkLimits
-from comms.mavlink_codec import mavlink, _sys_status
+from comms.mavlink_codec import STREAM_BY_ID, mavlink
 from vehicle_sim.__main__ import build_setup, default_mission
 from vehicle_sim.mission import parse_mission
 from vehicle_sim.process import SitlProcess
@@ -33,6 +33,11 @@ from vehicle_sim.sitl import Sitl, SitlSettings
 
 M = mavlink
 VID = 7
+
+
+def _sys_status(snap):
+    """The SYS_STATUS the vehicle would send for ``snap``, as a one-item list."""
+    return STREAM_BY_ID[M.MAVLINK_MSG_ID_SYS_STATUS].encode(snap, None)
 LIMITS = LinkLimits()
 #: The 12 bytes of the issue: a MAVLink 2 frame of unknown message id 0xabcdef.
 UNKNOWN_ID_FRAME = bytes.fromhex("fd000000 00c8beef cdab0000".replace(" ", ""))
