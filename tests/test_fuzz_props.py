@@ -12,6 +12,7 @@ that the vehicle still answers. The seed is printed with the failing case.
 """
 from __future__ import annotations
 
+import copy
 import math
 import os
 import random
@@ -378,7 +379,6 @@ values = st.recursive(scalars, lambda kids: st.one_of(
 
 
 def _mutate(data: dict, path: list, value, delete: bool) -> dict:
-    import copy
     out = copy.deepcopy(data)
     node = out
     for k in path[:-1]:
