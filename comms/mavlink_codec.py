@@ -406,9 +406,19 @@ def time_boot_ms(time_s: float) -> int:
     return int(time_s * 1000.0) & 0xFFFFFFFF
 
 
+#: The largest float32: a finite value beyond it cannot be packed (struct raises).
+_FLT_MAX = 3.4028234663852886e38
+
+
 def _f(x: float) -> float:
-    """A float field: non-finite values are sent as 0 (a NaN on the wire helps no GCS)."""
-    return x if math.isfinite(x) else 0.0
+    """A float field: non-finite values are sent as 0 (a NaN on the wire helps no GCS),
+    finite ones clipped to the float32 range."""
+    return max(-_FLT_MAX, min(_FLT_MAX, x)) if math.isfinite(x) else 0.0
+
+
+def _f32(x: float) -> float:
+    """A float field that keeps NaN (NAMED_VALUE_FLOAT): clipped to the float32 range."""
+    return max(-_FLT_MAX, min(_FLT_MAX, x)) if math.isfinite(x) else math.nan
 
 
 def _clamp_int(x: float, lo: int, hi: int) -> int:
@@ -524,7 +534,7 @@ def _named_floats(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
         names, vals = names + NAMED_FORCE_NAMES, vals + tuple(s.tau_n)
     if s.neighbour_error is not None:
         names, vals = names + (NAMED_NEIGHBOUR_NAME,), vals + (s.neighbour_error,)
-    return [mavlink.MAVLink_named_value_float_message(t, name.encode(), v if math.isfinite(v) else math.nan)
+    return [mavlink.MAVLink_named_value_float_message(t, name.encode(), _f32(v))
             for name, v in zip(names, vals)]
 
 
@@ -537,7 +547,7 @@ def _named_ints(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
 
 
 def _vfr_hud(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
-    gs = math.hypot(_f(s.vn_m_s), _f(s.ve_m_s))
+    gs = _f(math.hypot(_f(s.vn_m_s), _f(s.ve_m_s)))
     heading = _cdeg_0_36000(s.psi_rad) // 100
     return [mavlink.MAVLink_vfr_hud_message(_f(math.hypot(s.u_m_s, s.v_m_s)), gs, heading,
                                             0, 0.0, 0.0)]

@@ -181,6 +181,9 @@ class MissionServer:
         Called when an upload of items begins and then at every :meth:`poll` until it
         answers True: whether the vehicle can take the upload now (False: it is getting
         ready beside its loop, e.g. loading a module; item 0 is requested once it is).
+    count : callable ``(kind)``, optional
+        Counts a refused input: ``"non_finite"`` for an item whose coordinate is not a
+        finite number (the endpoint's ``errors_count4``).
     """
 
     def __init__(self, install: Callable[[list[MissionItem]], tuple[int, str]],
@@ -191,7 +194,8 @@ class MissionServer:
                  max_items: int = DEFAULT_MAX_ITEMS,
                  clock: Callable[[], float] = time.monotonic,
                  check_item: Callable[[MissionItem], tuple[int, str] | None] | None = None,
-                 prepare: Callable[[], bool] | None = None) -> None:
+                 prepare: Callable[[], bool] | None = None,
+                 count: Callable[[str], None] | None = None) -> None:
         if not (math.isfinite(timeout_s) and timeout_s > 0):
             raise ValueError(f"timeout_s: expected a duration > 0 s, got {timeout_s!r}")
         if not (isinstance(retries, int) and retries >= 0):
@@ -206,6 +210,7 @@ class MissionServer:
         self.retries = retries
         self.max_items = max_items
         self._clock = clock
+        self._count = count
         self.items: list[MissionItem] = []
         self.upload: _Upload | None = None
         self.results: list[int] = []   # MISSION_ACK results sent for uploads (diagnostics)
@@ -286,6 +291,9 @@ class MissionServer:
         except ValueError as exc:
             res = (mavlink.MAV_MISSION_INVALID_PARAM5_X if str(exc) == "x"
                    else mavlink.MAV_MISSION_INVALID_PARAM6_Y)
+            v = getattr(msg, str(exc), None)
+            if self._count is not None and isinstance(v, float) and not math.isfinite(v):
+                self._count("non_finite")
             self._fail(res, f"item {seq}: {exc} is not a finite coordinate")
             return
         if self._check_item is not None:

@@ -70,7 +70,6 @@ from __future__ import annotations
 
 import importlib
 import math
-import signal
 import sys
 import threading
 import time
@@ -93,6 +92,7 @@ from .gain_params import GainParam, gain_specs, set_gain
 from .mission_plan import MAX_SPEED_M_S, PathPlan, PlanKind, build_plan, check_item
 from .pacing import Pacer
 from .rig import Rig
+from .signals import StopFlag, install_stop_handlers
 
 __all__ = ["SitlSettings", "FleetLink", "VehicleSetup", "Sitl"]
 
@@ -261,7 +261,7 @@ class Sitl:
         self.failsafe = FailsafeMonitor()
         self.pacer = Pacer(settings.speedup, self.dt, settings.pace_quantum_s,
                            settings.max_lag_s, clock)
-        self._stop = threading.Event()
+        self._stop = StopFlag()
         self._last_meas: VehicleState | None = None
         self.geo = LocalGeo(*settings.home_deg)
         self.params = ParamTable(self._param_specs(), apply=self._apply_param)
@@ -755,10 +755,10 @@ class Sitl:
         self._stop.set()
 
     def install_signal_handlers(self) -> None:
-        def _handler(signum, frame):
-            self.request_stop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, _handler)
+        """SIGINT and SIGTERM end the loop after the current period: the handler only
+        sets a flag, and the wake-up fd ends the endpoint's wait at once
+        (:mod:`vehicle_sim.signals`). Main thread only."""
+        self.endpoint.set_wake_fd(install_stop_handlers(self._stop))
 
     def run_loop(self) -> int:
         """Run until stopped (signal, :meth:`request_stop`, ``duration_s``); returns 0.
