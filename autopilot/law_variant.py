@@ -1,7 +1,7 @@
 """Which form of an AUV law runs: the thesis's literal law or the robust one, and the
 motion limits the robust form keeps (docs/robust-laws.md).
 
-``LawVariant.THESIS`` is the law exactly as X. Xiang's thesis writes it (5.1-5.64): the
+``LawVariant.THESIS`` is the law exactly as X. Xiang's thesis writes it (chapter 5): the
 side-slip rate is cancelled exactly and the virtual controls are differentiated
 analytically. ``LawVariant.ROBUST`` keeps the thesis's kinematic stage and virtual target,
 but bounds the virtual controls, passes them through command filters
@@ -38,7 +38,7 @@ _GRID = 41
 class LawVariant(Enum):
     """The literal thesis law or its robust form."""
 
-    THESIS = "thesis"  #: the thesis's law, literally (5.1-5.64)
+    THESIS = "thesis"  #: the thesis's law, literally (chapter 5)
     ROBUST = "robust"  #: bounded, command-filtered, course turned through the sway
 
 

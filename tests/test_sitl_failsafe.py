@@ -154,6 +154,9 @@ def test_thruster_saturation_is_reported_after_its_time_and_cleared(gcs):
     n = len(gcs.statustexts)
     # a yaw-rate gain so stiff that the wheels stay at their limits (40: its demand stays
     # within the guard's envelope, 10 x the wheels' 18 N m; 1000 asked 1028 N m and tripped it)
+    # the literal (4.x) law: the default bounded variant clips its forces to the wheels'
+    # limits (issue 10), so it would never sit at them
+    assert gcs.param_set("PF_VARIANT", 1.0).param_value == 1.0
     assert gcs.param_set("PF_K4", 40.0).param_value == 40.0
     txt = gcs.wait_statustext("Failsafe THRUST_SATURATION", timeout=10, since=n)
     held = float(re.search(r"at limit for ([0-9.]+) s", txt).group(1))
