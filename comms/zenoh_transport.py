@@ -101,6 +101,8 @@ __all__ = [
     "FleetCredentials",
     "fleet_acl",
     "write_fleet_credentials",
+    "agent_user",
+    "agent_keys",
     "make_config",
     "coord_key",
     "frp_key",
@@ -294,7 +296,22 @@ def vehicle_user(fleet: str, vid: int) -> str:
     return f"{_check_fleet(fleet)}-v{_check_id('vehicle_id', vid)}"
 
 
-def fleet_acl(fleet: str, ids: Iterable[int]) -> dict:
+def agent_user(name: str) -> str:
+    """The zenoh user name of the launch agent ``name`` (``fleet agent``, docs/multihost.md)."""
+    if not isinstance(name, str) or not _FLEET_RE.match(name):
+        raise ValueError(f"agent name {name!r}: expected 1..64 of A-Z a-z 0-9 _ -")
+    return f"agent-{name}"
+
+
+def agent_keys(fleet: str, name: str) -> tuple[str, str]:
+    """The launch agent ``name``'s request and reply keys: ``fleet/<fleet>/agent/<name>/req``
+    (the supervisor's launch, heartbeat and stop requests) and ``.../rep`` (its answers)."""
+    agent_user(name)
+    base = f"fleet/{_check_fleet(fleet)}/agent/{name}"
+    return base + "/req", base + "/rep"
+
+
+def fleet_acl(fleet: str, ids: Iterable[int], agents: Iterable[str] = ()) -> dict:
     """zenoh's ``access_control`` for a fleet whose router is the coordinator (the
     supervisor's session): default deny; each vehicle may publish only its own key
     ``fleet/<fleet>/<id>/coord`` and subscribe to the fleet's records and FRP. The FRP
@@ -320,6 +337,19 @@ def fleet_acl(fleet: str, ids: Iterable[int]) -> dict:
         subjects.append({"id": f"v{vid}", "usernames": [vehicle_user(f, vid)]})
         policies.append({"rules": ["subscribe", "deliver", f"own-{vid}"],
                          "subjects": [f"v{vid}"]})
+    for name in sorted(set(agents)):
+        # a launch agent: hears its own requests, answers on its own reply key, nothing else
+        req, rep = agent_keys(f, name)
+        rules += [
+            {"id": f"agent-sub-{name}", "messages": ["declare_subscriber"], "flows": both,
+             "permission": "allow", "key_exprs": [req, rep]},
+            {"id": f"agent-req-{name}", "messages": ["put"], "flows": ["egress"],
+             "permission": "allow", "key_exprs": [req]},
+            {"id": f"agent-rep-{name}", "messages": ["put"], "flows": ["ingress"],
+             "permission": "allow", "key_exprs": [rep]}]
+        subjects.append({"id": f"agent-{name}", "usernames": [agent_user(name)]})
+        policies.append({"rules": [f"agent-sub-{name}", f"agent-req-{name}",
+                                   f"agent-rep-{name}"], "subjects": [f"agent-{name}"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
@@ -335,10 +365,13 @@ class FleetCredentials:
     acl: dict
 
 
-def write_fleet_credentials(directory: str, fleet: str, ids: Iterable[int]) -> FleetCredentials:
+def write_fleet_credentials(directory: str, fleet: str, ids: Iterable[int],
+                            agents: Mapping[str, ZenohAuth] | None = None) -> FleetCredentials:
     """Fresh random credentials for every vehicle of ``fleet`` (``secrets``, 32 bytes
     each), written under ``directory`` (created 0700): ``zenoh-users.txt`` (the router's
-    ``user:password`` dictionary, 0600) and ``zenoh-v<ID>.cred`` per vehicle (0600)."""
+    ``user:password`` dictionary, 0600) and ``zenoh-v<ID>.cred`` per vehicle (0600).
+    ``agents``: the launch agents' own credentials (``{name: ZenohAuth}``, made by
+    ``fleet agent --make-credentials``), added to the dictionary and the ACL."""
     ids = sorted({_check_id("ids", v) for v in ids})
     os.makedirs(directory, mode=0o700, exist_ok=True)
     os.chmod(directory, 0o700)
@@ -350,11 +383,16 @@ def write_fleet_credentials(directory: str, fleet: str, ids: Iterable[int]) -> F
         auth.write(path)
         files[vid] = path
         lines.append(f"{auth.user}:{auth.password}")
+    for name, auth in sorted((agents or {}).items()):
+        if auth.user != agent_user(name):
+            raise ValueError(f"agent {name}: its credentials are for user {auth.user!r}, "
+                             f"expected {agent_user(name)!r}")
+        lines.append(f"{auth.user}:{auth.password}")
     dictionary = os.path.join(directory, "zenoh-users.txt")
     fd = os.open(dictionary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w", encoding="ascii") as fh:
         fh.write("\n".join(lines) + "\n")
-    return FleetCredentials(directory, dictionary, files, fleet_acl(fleet, ids))
+    return FleetCredentials(directory, dictionary, files, fleet_acl(fleet, ids, agents or ()))
 
 
 def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
@@ -529,6 +567,11 @@ class CoordTransport:
     @property
     def closed(self) -> bool:
         return self._closed
+
+    @property
+    def session(self) -> zenoh.Session:
+        """The zenoh session (for the supervisor's agent requests, :mod:`fleet.agent`)."""
+        return self._session
 
     # ------------------------------------------------------------------ sending
 

@@ -59,6 +59,7 @@ from comms.gcs import (GcsError, GroundStation, LinkState, ParamError, Unreachab
 from comms.mavlink_mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem
 from vehicle_sim.mission import MissionError, PathType, load_mission
 
+from .agent import add_agent_subcommand, read_hosts
 from .fleet_status import format_status, mode_name, status_rows
 from .launcher import (FleetLauncher, LaunchError, member_args, members_only,
                        open_rendezvous)
@@ -902,7 +903,9 @@ def _cmd_run(args) -> int:
                           live=(False if args.quiet else (True if args.live else None)),
                           quiet=args.quiet, tlogs=not args.no_tlogs,
                           faults=tuple(args.fault or ()), zenoh_open=args.zenoh_open,
-                          web_port=args.web_port if args.web else None)
+                          web_port=args.web_port if args.web else None,
+                          hosts=(read_hosts(args.hosts, [v.id for v in mission.vehicles])
+                                 if args.hosts else None))
     except (OutputDirError, ValueError) as exc:
         _err("run", str(exc))
         return EXIT_INVALID
@@ -1007,8 +1010,12 @@ def add_subcommands(sub) -> None:
     p.add_argument("--zenoh-open", action="store_true",
                    help="coordination mesh without credentials or access control (any "
                         "local process can hear and publish records; default: members only)")
+    p.add_argument("--hosts", metavar="FILE",
+                   help="a multi-host fleet: which agent runs which vehicles (TOML, "
+                        "docs/multihost.md)")
     add_web_options(p)
     p.set_defaults(gcs_handler=_cmd_run)
+    add_agent_subcommand(sub)
 
     p = sub.add_parser("launch", help="start a fleet of SITL processes and keep it running",
                        description="Start one SITL process per vehicle, print each "

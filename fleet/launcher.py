@@ -101,7 +101,7 @@ VEHICLE_ZENOH_LISTEN = "tcp/127.0.0.1:0"
 
 def open_rendezvous(fleet_name: str, ids: Iterable[int], *, on_record=None,
                     host: str = "127.0.0.1", attempts: int = 5,
-                    credentials: FleetCredentials | None = None):
+                    credentials: FleetCredentials | None = None, port: int | None = None):
     """The fleet's zenoh rendezvous: a :class:`comms.zenoh_transport.CoordTransport`
     listening on a free loopback TCP port, under an id none of ``ids`` uses. Returns
     ``(transport, endpoint)``; a port taken between the pick and the bind is retried
@@ -110,14 +110,17 @@ def open_rendezvous(fleet_name: str, ids: Iterable[int], *, on_record=None,
     With ``credentials`` (:func:`members_only`) the rendezvous is the fleet's zenoh
     router, letting in only sessions with the fleet's credentials and enforcing the
     fleet's access control (each vehicle publishes its own key only; the FRP is the
-    router's own); the vehicles then connect as its clients."""
+    router's own); the vehicles then connect as its clients. ``port``: listen on this
+    port of ``host`` (a multi-host fleet's agreed router endpoint; one attempt)."""
     own = max(set(range(1, 251)) - set(ids))
     secure = {}
     if credentials is not None:
         secure = {"mode": ZenohMode.ROUTER, "auth_dictionary": credentials.dictionary,
                   "acl": credentials.acl}
+    if port is not None:
+        attempts = 1
     for k in range(attempts):
-        endpoint = f"tcp/{host}:{free_tcp_port(host)}"
+        endpoint = f"tcp/{host}:{port if port is not None else free_tcp_port(host)}"
         try:
             return (CoordTransport(fleet_key(fleet_name), own, listen=[endpoint],
                                    on_record=on_record, hear_other_fleets=False, **secure),
@@ -128,12 +131,13 @@ def open_rendezvous(fleet_name: str, ids: Iterable[int], *, on_record=None,
     raise AssertionError("unreachable")
 
 
-def members_only(directory: str | os.PathLike, fleet_name: str, ids: Iterable[int]
-                 ) -> FleetCredentials:
+def members_only(directory: str | os.PathLike, fleet_name: str, ids: Iterable[int],
+                 agents=None) -> FleetCredentials:
     """Fresh zenoh credentials and access control for a fleet (the default of ``fleet
     run`` and ``fleet launch``; see :func:`comms.zenoh_transport.write_fleet_credentials`),
-    in ``directory`` (made 0700; the caller removes it)."""
-    return write_fleet_credentials(str(directory), fleet_key(fleet_name), ids)
+    in ``directory`` (made 0700; the caller removes it); ``agents``: the launch agents'
+    ``{name: ZenohAuth}`` of a multi-host fleet (:mod:`fleet.agent`)."""
+    return write_fleet_credentials(str(directory), fleet_key(fleet_name), ids, agents)
 
 
 def member_args(endpoint: str, credentials: FleetCredentials | None, vid: int) -> list[str]:

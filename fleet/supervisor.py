@@ -66,6 +66,7 @@ import dataclasses
 import enum
 import math
 import re
+import secrets
 import shutil
 import signal
 import sys
@@ -89,11 +90,13 @@ from autopilot.neighbours import Plausibility, RecordScreen
 from comms.coordination import CoordRecord
 from comms.gcs import GcsError, GroundStation, LinkState, Timing, UnreachableError
 from comms.mavlink_codec import pwm_to_thrust
+from comms.zenoh_transport import ZenohAuth
 from vehicle_sim.mission import PlantKind
-from vehicle_sim.fleet_link import FLEET_MAX_LAG_S
+from vehicle_sim.fleet_link import FLEET_MAX_LAG_S, fleet_key
 from vehicle_sim.gain_params import gain_param_name
 from vehicle_sim.mission_plan import MAX_SPEED_M_S
 
+from .agent import RemoteFleet, read_agent_credentials
 from .fleet_status import format_status, status_rows
 from .ground_errors import GroundErrors
 from .launcher import (FleetLauncher, LaunchError, member_args, members_only,
@@ -177,6 +180,9 @@ class RunOptions:
         The coordination mesh without credentials (any local process can join it, hear
         and publish records); by default only the fleet's members get in
         (:func:`fleet.launcher.members_only`).
+    hosts : fleet.agent.HostPlan or None
+        A multi-host fleet: the vehicles run on the agents of the hosts file
+        (:mod:`fleet.agent`, docs/multihost.md); None: every vehicle on this host.
     """
 
     speedup: float = 1.0
@@ -195,6 +201,7 @@ class RunOptions:
     faults: tuple = ()
     web_port: int | None = None
     zenoh_open: bool = False
+    hosts: object = None
 
     def __post_init__(self) -> None:
         check_speedup(self.speedup)
@@ -331,6 +338,8 @@ class Supervisor:
         return args
 
     def _launch(self, stack: contextlib.ExitStack) -> None:
+        if self.opt.hosts is not None:
+            return self._launch_remote(stack)
         mission = self.mission
         if self.coordination is not None:
             if not self.opt.zenoh_open:
@@ -358,7 +367,49 @@ class Supervisor:
             self.gcs.add_vehicle(vid, (host, port))
             self.pids.setdefault(vid, []).append(self.launcher.vehicles[vid].pid)
 
+    def _launch_remote(self, stack: contextlib.ExitStack) -> None:
+        """A multi-host fleet: the router on the plan's address (members only, agents
+        included), the ground station on that address too, the vehicles through the
+        agents (:class:`fleet.agent.RemoteFleet`), MAVLink 2 signing unless the plan
+        turns it off."""
+        plan, mission = self.opt.hosts, self.mission
+        if self.opt.zenoh_open:
+            raise LaunchError(None, "a multi-host fleet is members only (no --zenoh-open)")
+        try:
+            agents = read_agent_credentials(plan.credentials, plan.agents)
+        except ValueError as exc:
+            raise LaunchError(None, f"{exc} (make them with fleet agent --make-credentials)")
+        self.credentials = members_only(self._tmp / "zenoh", mission.name, self.ids, agents)
+        zt, self.zenoh_endpoint = open_rendezvous(
+            mission.name, self.ids, on_record=self._on_record, host=plan.address,
+            credentials=self.credentials, port=plan.router_port)
+        self.zenoh = stack.enter_context(zt)
+        key = secrets.token_bytes(32) if plan.signing else None
+        self.gcs = stack.enter_context(GroundStation(
+            {}, bind=(plan.address, 0), heartbeat_hz=max(1.0, self.opt.speedup),
+            heartbeat_period_s=None, lost_periods=self.opt.lost_periods,
+            min_heartbeat_period_s=heartbeat_floor_s(self.opt.speedup),
+            tlog_dir=self.tlog_dir if self.opt.tlogs else None, signing_key=key,
+            timing=Timing(command_timeout_s=max(0.3, min(1.0, 5.0 / self.opt.speedup)))))
+        self.gcs.add_listener(self.log)
+        self.gcs.on_link_change(self._on_link)
+        creds = {vid: ZenohAuth.read(f) for vid, f in self.credentials.vehicle_files.items()}
+        self.launcher = RemoteFleet(
+            self.zenoh.session, fleet_key(mission.name), plan, mission.file,
+            speedup=self.opt.speedup, gcs=f"udpout:{plan.address}:{self.gcs.address[1]}",
+            coordinated=self.coordination is not None, vehicle_credentials=creds,
+            signing_key=key, grace_s=self.opt.grace_s)
+        stack.callback(self._shutdown)
+        self.launcher.__enter__()
+        for vid, (host, port) in self.launcher.endpoints().items():
+            self.gcs.add_vehicle(vid, (host, port))
+            self.pids.setdefault(vid, []).append(self.launcher.vehicles[vid].pid)
+        self._event("agents", None, "vehicles placed: " + "; ".join(
+            f"{name}: {ids}" for name, ids in plan.agents.items()), agents=dict(plan.agents))
+
     def _check_exits(self, during: str) -> None:
+        for kind, vid, text in getattr(self.launcher, "drain_events", list)():
+            self._event(kind, vid, text)
         for vid, rc in self.launcher.exited():
             tail = self.launcher.vehicles[vid].stderr_tail()
             if during != "run" or not self.opt.restart:
@@ -713,7 +764,7 @@ class Supervisor:
                     self._serve_map(stack)
                 eps = self.launcher.endpoints()
                 self._event("ready", None, f"{len(self.ids)} vehicle(s) answering: "
-                            + ", ".join(f"{vid}@127.0.0.1:{eps[vid][1]} (pid "
+                            + ", ".join(f"{vid}@{eps[vid][0]}:{eps[vid][1]} (pid "
                                         f"{self.launcher.vehicles[vid].pid})"
                                         for vid in sorted(eps)),
                             endpoints={vid: eps[vid][1] for vid in eps},
