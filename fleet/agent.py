@@ -327,7 +327,10 @@ class _Agent:
                 signal.signal(s, h)
             if self.launcher is not None:
                 self.launcher.stop_all()
-            session.close()
+            try:
+                session.close()
+            except zenoh.ZError as exc:     # the router's link dead: close times out
+                print(f"fleet agent: zenoh close: {exc}", file=sys.stderr)
             shutil.rmtree(self.tmp, ignore_errors=True)
 
 

@@ -383,7 +383,8 @@ class Supervisor:
         zt, self.zenoh_endpoint = open_rendezvous(
             mission.name, self.ids, on_record=self._on_record, host=plan.address,
             credentials=self.credentials, port=plan.router_port)
-        self.zenoh = stack.enter_context(zt)
+        self.zenoh = zt
+        stack.callback(_close_router, zt)
         key = secrets.token_bytes(32) if plan.signing else None
         self.gcs = stack.enter_context(GroundStation(
             {}, bind=(plan.address, 0), heartbeat_hz=max(1.0, self.opt.speedup),
@@ -1141,6 +1142,15 @@ def _last_finite(a) -> float | None:
     a = np.asarray(a, dtype=float)
     a = a[np.isfinite(a)]
     return float(a[-1]) if a.size else None
+
+
+def _close_router(zt) -> None:
+    """Close a multi-host fleet's router: with a host gone (its links dead, not closed)
+    zenoh's close times out after sending its goodbyes; the session is closed anyway."""
+    try:
+        zt.close()
+    except Exception as exc:  # noqa: BLE001 - zenoh.ZError "close operation timed out"
+        print(f"fleet run: zenoh router close: {exc}", file=sys.stderr)
 
 
 def _fleet_key_ok(name: str) -> bool:

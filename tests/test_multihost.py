@@ -1,0 +1,385 @@
+"""A fleet across hosts (issue 14): network namespaces joined by veth pairs.
+
+Made by the test, removed on every exit path: four namespaces (the supervisor's with the
+zenoh router, hosts A and B with four survey vehicles each, an intruder's), a star of
+veth pairs from the supervisor's namespace, addresses in 10.77.0.0/16 inside those
+namespaces only (nothing is done to the host's own interfaces or routes). Each process
+runs with ``ip netns exec NS python -m ...``; every pid the test starts is killed by pid.
+
+The loopback tests at the end (no namespace) check the agents' access control.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from comms.zenoh_transport import (ZenohAuth, ZenohMode, agent_keys, make_config,
+                                   write_fleet_credentials)
+from fleet.agent import EXIT_SUPERVISOR_GONE, make_agent_credentials, read_agent_credentials, read_hosts
+from fleet.launcher import free_tcp_port
+
+ROOT = Path(__file__).resolve().parent.parent
+PY = sys.executable
+MISSION = ROOT / "examples" / "fleet_survey8.toml"
+FLEET = "fleet-survey8"
+SPEEDUP = 3.0
+DURATION = 100.0
+T_FAULT = 70.0          # host B's link goes down at this mission time
+T_COMPARE = 65.0        # formation error compared with fleet sim here (before the fault)
+SUP_ADDR = "10.77.1.1"
+ROUTER_PORT = 7447
+
+INTRUDER = r"""
+import json, sys, threading, time
+from comms.coordination import CoordRecord, encode
+from comms.zenoh_transport import CoordTransport
+heard = []
+tr = CoordTransport(sys.argv[1], 200, connect=[sys.argv[2]], hear_other_fleets=False,
+                    on_record=lambda it: heard.append(it.record.sender))
+print(json.dumps({"event": "ready"}), flush=True)
+done = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+k = 0
+while not done.wait(0.2):
+    s = tr.session
+    s.put(f"fleet/{sys.argv[1]}/frp", encode(CoordRecord(250, k % 65536, 2**32 - 20001, 0.0, 0.0)))
+    s.put(f"fleet/{sys.argv[1]}/1/coord", encode(CoordRecord.at(1, (1000 + k) % 65536, 1.0, -500.0, 0.0)))
+    s.put(f"fleet/{sys.argv[1]}/agent/a/req", json.dumps({"op": "stop", "seq": 1}))
+    k += 1
+print(json.dumps({"event": "final", "heard": len(heard), "sent": k,
+                  "peers": len(tr.peers())}), flush=True)
+tr.close()
+"""
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, check=check,
+                          timeout=20)
+
+
+def _netns_reason() -> str | None:
+    if os.geteuid() != 0:
+        return "not root: network namespaces need CAP_SYS_ADMIN"
+    if shutil.which("ip") is None:
+        return "no ip(8) on PATH"
+    probe = f"mhprobe{os.getpid()}"
+    try:
+        r = _ip("netns", "add", probe, check=False)
+        if r.returncode != 0:
+            return f"ip netns add fails here: {r.stderr.strip()}"
+    finally:
+        _ip("netns", "del", probe, check=False)
+    return None
+
+
+class _Net:
+    """The namespaces and veth pairs (a star from the supervisor's namespace)."""
+
+    def __init__(self) -> None:
+        tag = f"mh{os.getpid() % 100000}"
+        self.ns = {k: f"{tag}{k}" for k in ("s", "a", "b", "x")}
+        self.made: list[str] = []
+        self.addr = {"a": "10.77.1.2", "b": "10.77.2.2", "x": "10.77.3.2"}
+        self.veth = {k: (f"{tag}{k}0", f"{tag}{k}1") for k in ("a", "b", "x")}
+
+    def up(self) -> None:
+        for ns in self.ns.values():
+            _ip("netns", "add", ns)
+            self.made.append(ns)
+            _ip("-n", ns, "link", "set", "lo", "up")
+        s = self.ns["s"]
+        for k, net in (("a", 1), ("b", 2), ("x", 3)):
+            v0, v1 = self.veth[k]
+            # made inside the supervisor's namespace, its peer moved straight into the host's
+            _ip("-n", s, "link", "add", v0, "type", "veth", "peer", "name", v1,
+                "netns", self.ns[k])
+            _ip("-n", s, "addr", "add", f"10.77.{net}.1/24", "dev", v0)
+            _ip("-n", s, "link", "set", v0, "up")
+            _ip("-n", self.ns[k], "addr", "add", f"10.77.{net}.2/24", "dev", v1)
+            _ip("-n", self.ns[k], "link", "set", v1, "up")
+            _ip("-n", self.ns[k], "route", "add", "10.77.0.0/16", "via", f"10.77.{net}.1")
+
+    def down(self) -> None:
+        for ns in reversed(self.made):
+            _ip("netns", "del", ns, check=False)     # its veth ends go with it
+        self.made.clear()
+
+    def remaining(self) -> list[str]:
+        listed = _ip("netns", "list", check=False).stdout
+        return [ns for ns in self.ns.values() if ns in listed.split()]
+
+
+class _Proc:
+    """A process in a namespace; stdout (JSON lines) and stderr lines collected."""
+
+    def __init__(self, ns: str, argv: list[str], env: dict) -> None:
+        self.p = subprocess.Popen(["ip", "netns", "exec", ns, *argv], cwd=str(ROOT), env=env,
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        self.out: "queue.Queue[dict]" = queue.Queue()
+        self.lines: list[str] = []
+        self.err: list[str] = []
+        threading.Thread(target=self._read_out, daemon=True).start()
+        threading.Thread(target=self._read_err, daemon=True).start()
+
+    def _read_out(self) -> None:
+        for line in self.p.stdout:
+            self.lines.append(line)
+            try:
+                self.out.put(json.loads(line))
+            except ValueError:
+                pass
+
+    def _read_err(self) -> None:
+        for line in self.p.stderr:
+            self.err.append(line.rstrip("\n"))
+
+    def event(self, name: str, timeout: float) -> dict:
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f"no {name!r} event within {timeout} s; stderr:\n"
+                                     + "\n".join(self.err[-20:]))
+            try:
+                ev = self.out.get(timeout=left)
+            except queue.Empty:
+                continue
+            if ev.get("event") == name:
+                return ev
+
+    def wait(self, timeout: float) -> int | None:
+        try:
+            return self.p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def kill(self) -> None:
+        if self.p.poll() is None:
+            try:
+                os.kill(self.p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        self.p.wait()
+
+
+def _gone(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def _wait(cond, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    ev = threading.Event()
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        ev.wait(0.05)
+    return cond()
+
+
+def _fe_at(csv: Path, t: float, ids=None) -> float:
+    """The fleet's formation error (max over vehicles) at mission time ``t``."""
+    head = csv.read_text().splitlines()[0].split(",")
+    data = np.genfromtxt(csv, delimiter=",", skip_header=1, usecols=(
+        head.index("t"), head.index("id"), head.index("formation_error")))
+    sel = np.isclose(data[:, 0], t)
+    if ids is not None:
+        sel &= np.isin(data[:, 1], ids)
+    return float(np.nanmax(data[sel, 2]))
+
+
+@pytest.fixture
+def net():
+    why = _netns_reason()
+    if why is not None:
+        print(f"test_multihost: skipped: {why}")
+        pytest.skip(why)
+    n = _Net()
+    try:
+        n.up()
+        yield n
+    finally:
+        n.down()
+
+
+@pytest.mark.slow
+def test_a_fleet_on_two_hosts_converges_survives_a_lost_host_and_keeps_an_intruder_out(
+        net, tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    cred = tmp_path / "agents"
+    make_agent_credentials(cred, ["a", "b"])
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(f'supervisor = "{SUP_ADDR}"\nrouter_port = {ROUTER_PORT}\n'
+                     f'credentials = "agents"\n[agents]\na = [1, 2, 3, 4]\nb = [5, 6, 7, 8]\n')
+    router = f"tcp/{SUP_ADDR}:{ROUTER_PORT}"
+    procs: list[_Proc] = []
+    vehicle_pids: list[int] = []
+    try:
+        agents = {}
+        for k in ("a", "b"):
+            agents[k] = _Proc(net.ns[k], [PY, "-m", "fleet", "agent", "--name", k, "--fleet",
+                                          FLEET, "--connect", router, "--credentials",
+                                          str(cred / f"agent-{k}.cred"), "--bind",
+                                          net.addr[k]], env)
+            procs.append(agents[k])
+        out = tmp_path / "run"
+        sup = _Proc(net.ns["s"], [PY, "-m", "fleet", "run", str(MISSION), "--out", str(out),
+                                  "--speedup", str(SPEEDUP), "--duration", str(DURATION),
+                                  "--no-plots", "--no-tlogs", "--hosts", str(hosts)], env)
+        procs.append(sup)
+        for k in ("a", "b"):
+            ev = agents[k].event("launched", 60)
+            vehicle_pids += list(ev["pids"].values())
+        intruder = _Proc(net.ns["x"], [PY, "-c", INTRUDER, FLEET, router], env)
+        procs.append(intruder)
+        intruder.event("ready", 30)
+        assert _wait(lambda: any("mission started" in ln for ln in sup.err), 60), sup.err
+        t_start = time.monotonic()
+        # host B's link goes down at mission time T_FAULT (wall = T / K after the start)
+        assert not _wait(lambda: sup.p.poll() is not None,
+                         T_FAULT / SPEEDUP - (time.monotonic() - t_start)), sup.err
+        _ip("-n", net.ns["b"], "link", "set", net.veth["b"][1], "down")
+        rc = sup.wait(DURATION / SPEEDUP + 60)
+        assert rc == 0, "\n".join(sup.err[-30:])
+        intruder.p.stdin.close()
+        final = intruder.event("final", 20)
+        rc_a, rc_b = agents["a"].wait(20), agents["b"].wait(20)
+        stop_a, stop_b = agents["a"].event("stopped", 1), agents["b"].event("stopped", 1)
+    finally:
+        for p in procs:
+            p.kill()
+        for pid in vehicle_pids:        # the agents' children, should they outlive them
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+    summary = json.loads((out / "summary.json").read_text())
+    events = summary["run"]["events"]
+    kinds = [(e["kind"], e["vehicle"]) for e in events]
+    # host B is reported: its agent lost, each of its four vehicles LOST; A's never
+    assert ("agent-lost", None) in kinds, kinds
+    assert {v for k, v in kinds if k == "lost"} >= {5, 6, 7, 8}, kinds
+    lost_a = [e for e in events if e["kind"] == "lost" and e["vehicle"] in (1, 2, 3, 4)
+              and (e["t_mission_s"] or 0) > 5.0]
+    assert lost_a == [], lost_a
+    t_lost = min(e["t_mission_s"] for e in events if e["kind"] == "lost"
+                 and e["vehicle"] in (5, 6, 7, 8) and e["t_mission_s"] is not None)
+    assert T_FAULT - 1.0 < t_lost < T_FAULT + 10.0, t_lost
+    # the rest went on to the end, coordinated
+    for vid in ("1", "2", "3", "4"):
+        v = summary["vehicles"][vid]
+        assert v["t_end_s"] == pytest.approx(DURATION, abs=0.6), (vid, v["t_end_s"])
+        assert v["final_mode"] == "COORDINATED"
+        assert v["messages_heard_by_supervisor"] >= 0.85 * DURATION     # 1 record / s
+    # as on one host: the same formation as fleet sim of the same mission and duration
+    sim = tmp_path / "sim"
+    r = subprocess.run([PY, "-m", "fleet", "sim", str(MISSION), "--out", str(sim),
+                        "--duration", str(DURATION), "--no-plots", "--quiet"], cwd=str(ROOT),
+                       env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    fe_run = _fe_at(out / "telemetry.csv", T_COMPARE)
+    fe_sim = _fe_at(sim / "telemetry.csv", T_COMPARE)
+    print(f"formation error at t = {T_COMPARE:g} s: fleet run on two hosts {fe_run:.3f} m, "
+          f"fleet sim {fe_sim:.3f} m")
+    assert abs(fe_run - fe_sim) < 0.2, (fe_run, fe_sim)
+    fe_end = _fe_at(out / "telemetry.csv", DURATION, ids=[1, 2, 3, 4])
+    print(f"host A's vehicles at t = {DURATION:g} s: formation error {fe_end:.3f} m")
+    assert fe_end < 0.5, fe_end
+    # the intruder (no credentials) heard nothing, got nothing accepted, stopped nothing
+    assert final["heard"] == 0 and final["sent"] > 50 and final["peers"] == 0, final
+    heard = summary["fleet"]["coordination"]["messages_heard_by_supervisor"]
+    assert heard == sum(summary["vehicles"][str(v)]["messages_heard_by_supervisor"]
+                        for v in range(1, 9))           # no record of sender 250
+    assert all(summary["vehicles"][str(v)]["records_implausible"] == {} for v in range(1, 9))
+    # agent A stopped on the supervisor's request, agent B when it went silent; every
+    # vehicle process is gone
+    assert (rc_a, stop_a["why"]) == (0, "stop request"), (rc_a, stop_a)
+    assert rc_b == EXIT_SUPERVISOR_GONE and stop_b["why"].startswith("no request"), stop_b
+    assert len(vehicle_pids) == 8 and all(_gone(p) for p in vehicle_pids)
+
+
+def test_the_namespaces_are_removed_on_a_failure():
+    why = _netns_reason()
+    if why is not None:
+        print(f"test_multihost: skipped: {why}")
+        pytest.skip(why)
+    n = _Net()
+    with pytest.raises(subprocess.CalledProcessError):
+        try:
+            n.up()
+            _ip("-n", n.ns["a"], "link", "set", "no-such-link", "up")
+        finally:
+            n.down()
+    assert n.remaining() == []
+
+
+# --------------------------------------------------------------------------------------
+# The agents' access control, on loopback
+# --------------------------------------------------------------------------------------
+def test_an_agent_hears_only_its_own_requests_and_answers_only_on_its_own_key(tmp_path):
+    make_agent_credentials(tmp_path / "ag", ["a", "b"])
+    creds = read_agent_credentials(tmp_path / "ag", ["a", "b"])
+    fc = write_fleet_credentials(str(tmp_path / "z"), FLEET, [1, 2], creds)
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = zenoh.open(make_config(ZenohMode.ROUTER, listen=[ep],
+                                    auth_dictionary=fc.dictionary, acl=fc.acl))
+    sessions = []
+    try:
+        heard: dict[str, list] = {"router": [], "a": []}
+        req_a, rep_a = agent_keys(FLEET, "a")
+        req_b, rep_b = agent_keys(FLEET, "b")
+        subs = [router.declare_subscriber(k, lambda s: heard["router"].append(str(s.key_expr)))
+                for k in (rep_a, rep_b)]
+        a = zenoh.open(make_config(ZenohMode.CLIENT, connect=[ep], auth=creds["a"]))
+        sessions.append(a)
+        subs += [a.declare_subscriber(k, lambda s: heard["a"].append(str(s.key_expr)),
+                                      allowed_origin=zenoh.Locality.REMOTE)
+                 for k in (req_a, req_b, f"fleet/{FLEET}/1/coord")]
+        ev = threading.Event()
+        ev.wait(0.5)            # declarations propagate
+        for k in range(5):
+            router.put(req_a, "x")
+            router.put(req_b, "x")
+            router.put(f"fleet/{FLEET}/1/coord", b"0" * 16)
+            a.put(rep_a, "x")
+            a.put(rep_b, "x")                  # another agent's reply key: refused
+            a.put(f"fleet/{FLEET}/1/coord", b"0" * 16)
+        assert _wait(lambda: len(heard["a"]) >= 5 and len(heard["router"]) >= 5, 5)
+        ev.wait(0.5)
+        assert heard["a"] == [req_a] * 5
+        assert heard["router"] == [rep_a] * 5
+    finally:
+        for s in subs:
+            s.undeclare()
+        for s in sessions:
+            s.close()
+        router.close()
+
+
+def test_the_hosts_file_is_checked(tmp_path):
+    h = tmp_path / "hosts.toml"
+    h.write_text('supervisor = "10.77.1.1"\nrouter_port = 7447\ncredentials = "c"\n'
+                 '[agents]\na = [1, 2]\nb = [2, 3]\n')
+    with pytest.raises(ValueError, match="vehicle 2 is on a and b"):
+        read_hosts(h, [1, 2, 3])
+    h.write_text('supervisor = "10.77.1.1"\nrouter_port = 7447\ncredentials = "c"\n'
+                 '[agents]\na = [1]\n')
+    with pytest.raises(ValueError, match=r"vehicles \[2\] of the mission are on no agent"):
+        read_hosts(h, [1, 2])
+    plan = read_hosts(h, [1])
+    assert (plan.router, plan.agents, plan.credentials, plan.signing) == (
+        "tcp/10.77.1.1:7447", {"a": [1]}, tmp_path / "c", True)
