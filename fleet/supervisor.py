@@ -375,6 +375,9 @@ class Supervisor:
         plan, mission = self.opt.hosts, self.mission
         if self.opt.zenoh_open:
             raise LaunchError(None, "a multi-host fleet is members only (no --zenoh-open)")
+        if self.opt.restart:
+            raise LaunchError(None, "--restart: a multi-host fleet's vehicles are not "
+                                    "restarted (docs/multihost.md)")
         try:
             agents = read_agent_credentials(plan.credentials, plan.agents)
         except ValueError as exc:

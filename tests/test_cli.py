@@ -183,7 +183,7 @@ def test_only_sim_validate_and_ground_station_commands_are_offered():
     choices = cli.build_parser()._subparsers._group_actions[0].choices
     assert sorted(choices) == sorted(["sim", "validate", "run", "launch", "status", "arm",
                                       "disarm", "mode", "start", "stop", "upload", "param",
-                                      "watch", "view"])
+                                      "watch", "view", "agent"])
 
 
 # --- a full (stand-in) run: outputs and their contract -----------------------------

@@ -246,6 +246,12 @@ def test_a_fleet_on_two_hosts_converges_survives_a_lost_host_and_keeps_an_intrud
         for k in ("a", "b"):
             ev = agents[k].event("launched", 60)
             vehicle_pids += list(ev["pids"].values())
+        for pid in vehicle_pids:
+            # MAVLink signing on, the keys and the zenoh password in 0600 files, never on
+            # a command line; MAVLink bound to the host's own address
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            assert b"--signing-key" in argv and b"--zenoh-credentials" in argv, argv
+            assert argv[argv.index(b"--mavlink") + 1].startswith(b"udpin:10.77."), argv
         intruder = _Proc(net.ns["x"], [PY, "-c", INTRUDER, FLEET, router], env)
         procs.append(intruder)
         intruder.event("ready", 30)
