@@ -27,8 +27,11 @@ import zenoh
 
 from comms.zenoh_transport import (ZenohAuth, ZenohMode, agent_keys, make_config,
                                    write_fleet_credentials)
-from fleet.agent import EXIT_SUPERVISOR_GONE, make_agent_credentials, read_agent_credentials, read_hosts
+from fleet.agent import (EXIT_SUPERVISOR_GONE, make_agent_credentials, read_agent_credentials,
+                         read_hosts)
 from fleet.launcher import free_tcp_port
+
+from _support import kinematic_mission
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
@@ -389,3 +392,53 @@ def test_the_hosts_file_is_checked(tmp_path):
     plan = read_hosts(h, [1])
     assert (plan.router, plan.agents, plan.credentials, plan.signing) == (
         "tcp/10.77.1.1:7447", {"a": [1]}, tmp_path / "c", True)
+
+
+def test_agents_stop_their_vehicles_and_exit_when_the_supervisor_dies(tmp_path):
+    """On loopback: two agents, a two-vehicle mission placed one per agent; the
+    supervisor is killed (SIGKILL, by pid) after the start: each agent stops its vehicle
+    and exits 3 within its 2 s timeout and the grace period."""
+    mission = tmp_path / "two.toml"
+    mission.write_text(kinematic_mission("two-hosts", 60.0, [(1, 0.0, -2.0), (2, 0.0, 2.0)]))
+    make_agent_credentials(tmp_path / "agents", ["a", "b"])
+    port = free_tcp_port()
+    (tmp_path / "hosts.toml").write_text(
+        f'supervisor = "127.0.0.1"\nrouter_port = {port}\ncredentials = "agents"\n'
+        '[agents]\na = [1]\nb = [2]\n')
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    procs, pids = [], []
+
+    def start(argv):
+        p = subprocess.Popen(argv, cwd=str(ROOT), env=env, stdin=subprocess.DEVNULL,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(p)
+        return p
+    try:
+        agents = [start([PY, "-m", "fleet", "agent", "--name", k, "--fleet", "two-hosts",
+                         "--connect", f"tcp/127.0.0.1:{port}", "--credentials",
+                         str(tmp_path / "agents" / f"agent-{k}.cred"), "--bind", "127.0.0.1",
+                         "--supervisor-timeout", "2"]) for k in ("a", "b")]
+        sup = start([PY, "-m", "fleet", "run", str(mission), "--out", str(tmp_path / "out"),
+                     "--speedup", "2", "--no-plots", "--hosts", str(tmp_path / "hosts.toml")])
+        for line in sup.stderr:
+            if "mission started" in line:
+                break
+        assert sup.poll() is None
+        for a in agents:
+            for line in a.stdout:
+                ev = json.loads(line)
+                if ev["event"] == "launched":
+                    pids += list(ev["pids"].values())
+                    break
+        os.kill(sup.pid, signal.SIGKILL)
+        sup.wait()
+        rcs = [a.wait(20) for a in agents]
+        stopped = [json.loads(a.stdout.readline()) for a in agents]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGKILL)
+            p.wait()
+    assert rcs == [EXIT_SUPERVISOR_GONE] * 2
+    assert [s["why"][:15] for s in stopped] == ["no request for "] * 2, stopped
+    assert len(pids) == 2 and all(_gone(p) for p in pids)
