@@ -35,6 +35,7 @@ the agents. Which vehicle runs where is the hosts file (:func:`read_hosts`, ``fl
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import queue
@@ -470,9 +471,10 @@ class RemoteFleet:
         self._replies: dict[str, list] = {n: [] for n in plan.agents}
         self._heard: dict[str, float] = {}
         self._lost: set[str] = set()
+        self._launched: set[str] = set()
         self._events: list[tuple[str, int | None, str]] = []
         self._reported: set[int] = set()
-        self._seq = 0
+        self._seq = itertools.count(1)
         self._pubs = {}
         self._subs: list = []
         self._stop = threading.Event()
@@ -551,11 +553,15 @@ class RemoteFleet:
             req, rep = agent_keys(self.fleet, name)
             self._pubs[name] = s.declare_publisher(req)
             self._subs.append(s.declare_subscriber(rep, self._on_reply))
+        # heartbeats from now on: an agent that answered its launch must not time out
+        # while another one is still starting its vehicles
+        self._thread = threading.Thread(target=self._beat, name="fleet-agents", daemon=True)
+        self._thread.start()
         deadline = time.monotonic() + self.launch_timeout_s
         waiting = {}
         for name in self.plan.agents:
-            self._seq += 1
-            waiting[name] = (self._seq, dict(self._launch_request(name), seq=self._seq))
+            seq = next(self._seq)
+            waiting[name] = (seq, dict(self._launch_request(name), seq=seq))
         while waiting:
             if time.monotonic() > deadline:
                 raise LaunchError(None, f"agent(s) {', '.join(sorted(waiting))} did not "
@@ -575,18 +581,19 @@ class RemoteFleet:
                     v = self.vehicles[int(k)]
                     v.host, v.port = rep["host"], int(port)
                     v.pid = int(rep["pids"][k])
-        self._thread = threading.Thread(target=self._beat, name="fleet-agents", daemon=True)
-        self._thread.start()
+                with self._lock:
+                    self._heard[name] = time.monotonic()
+                    self._launched.add(name)
 
     def _beat(self) -> None:
         while not self._stop.wait(HEARTBEAT_S):
             now = time.monotonic()
             for name in self.plan.agents:
-                self._seq += 1
-                self._send(name, {"op": "heartbeat", "seq": self._seq})
+                self._send(name, {"op": "heartbeat", "seq": next(self._seq)})
                 with self._lock:
+                    if name not in self._launched:
+                        continue
                     heard = self._heard.get(name, now)
-                    self._heard.setdefault(name, now)
                     if name not in self._lost and now - heard > self.agent_timeout_s:
                         self._lost.add(name)
                         self._events.append((
@@ -638,9 +645,8 @@ class RemoteFleet:
         for name in self.plan.agents:
             if name in self._lost:
                 continue
-            self._seq += 1
-            seqs[name] = self._seq
-            self._send(name, {"op": "stop", "seq": self._seq})
+            seqs[name] = next(self._seq)
+            self._send(name, {"op": "stop", "seq": seqs[name]})
         for name, seq in seqs.items():
             rep = self._wait_reply(name, {"stopped"}, seq, self.grace_s + 3.0)
             for k, rc in ((rep or {}).get("returncodes") or {}).items():

@@ -25,8 +25,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from comms.zenoh_transport import (ZenohAuth, ZenohMode, agent_keys, make_config,
-                                   write_fleet_credentials)
+from comms.zenoh_transport import ZenohMode, agent_keys, make_config, write_fleet_credentials
 from fleet.agent import (EXIT_SUPERVISOR_GONE, make_agent_credentials, read_agent_credentials,
                          read_hosts)
 from fleet.launcher import free_tcp_port
