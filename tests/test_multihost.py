@@ -393,18 +393,59 @@ def test_the_hosts_file_is_checked(tmp_path):
         "tcp/10.77.1.1:7447", {"a": [1]}, tmp_path / "c", True)
 
 
+def _loopback_fleet(tmp_path, duration_s: float, timeout_s: str):
+    """Two agents on loopback and a two-vehicle mission placed one per agent; returns
+    (mission, hosts file, agents' argv, env)."""
+    mission = tmp_path / "two.toml"
+    mission.write_text(kinematic_mission("two-hosts", duration_s,
+                                         [(1, 0.0, -2.0), (2, 0.0, 2.0)]))
+    make_agent_credentials(tmp_path / "agents", ["a", "b"])
+    port = free_tcp_port()
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(f'supervisor = "127.0.0.1"\nrouter_port = {port}\n'
+                     'credentials = "agents"\n[agents]\na = [1]\nb = [2]\n')
+    argv = [[PY, "-m", "fleet", "agent", "--name", k, "--fleet", "two-hosts", "--connect",
+             f"tcp/127.0.0.1:{port}", "--credentials",
+             str(tmp_path / "agents" / f"agent-{k}.cred"), "--bind", "127.0.0.1",
+             "--supervisor-timeout", timeout_s] for k in ("a", "b")]
+    return mission, hosts, argv, dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+
+
+def test_a_remote_vehicle_killed_by_an_injected_fault_is_reported_and_the_other_goes_on(
+        tmp_path):
+    """On loopback: ``fleet run --hosts`` with ``--fault 8:2:kill``: the agent kills the
+    vehicle by pid, reports its exit, the supervisor reports it and finishes with the
+    other; both agents exit 0 on the stop request."""
+    mission, hosts, argv, env = _loopback_fleet(tmp_path, 16.0, "5")
+    procs = [subprocess.Popen(a, cwd=str(ROOT), env=env, stdin=subprocess.DEVNULL,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for a in argv]
+    try:
+        r = subprocess.run([PY, "-m", "fleet", "run", str(mission), "--out",
+                            str(tmp_path / "out"), "--speedup", "4", "--no-plots",
+                            "--no-tlogs", "--quiet", "--fault", "8:2:kill", "--hosts",
+                            str(hosts)], cwd=str(ROOT), env=env, capture_output=True,
+                           text=True, timeout=90)
+        rcs = [p.wait(20) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGKILL)
+            p.wait()
+    assert r.returncode == 0, r.stderr
+    assert rcs == [0, 0]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    ev = [(e["kind"], e["vehicle"], e.get("returncode")) for e in summary["run"]["events"]]
+    assert ("fault", 2, None) in ev and ("exited", 2, -9) in ev, ev
+    assert summary["vehicles"]["2"]["failed"] and not summary["vehicles"]["1"]["failed"]
+    assert summary["vehicles"]["1"]["t_end_s"] == pytest.approx(16.0, abs=0.3)
+
+
 def test_agents_stop_their_vehicles_and_exit_when_the_supervisor_dies(tmp_path):
     """On loopback: two agents, a two-vehicle mission placed one per agent; the
     supervisor is killed (SIGKILL, by pid) after the start: each agent stops its vehicle
     and exits 3 within its 2 s timeout and the grace period."""
-    mission = tmp_path / "two.toml"
-    mission.write_text(kinematic_mission("two-hosts", 60.0, [(1, 0.0, -2.0), (2, 0.0, 2.0)]))
-    make_agent_credentials(tmp_path / "agents", ["a", "b"])
-    port = free_tcp_port()
-    (tmp_path / "hosts.toml").write_text(
-        f'supervisor = "127.0.0.1"\nrouter_port = {port}\ncredentials = "agents"\n'
-        '[agents]\na = [1]\nb = [2]\n')
-    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    mission, hosts, argv, env = _loopback_fleet(tmp_path, 60.0, "2")
     procs, pids = [], []
 
     def start(argv):
@@ -413,12 +454,9 @@ def test_agents_stop_their_vehicles_and_exit_when_the_supervisor_dies(tmp_path):
         procs.append(p)
         return p
     try:
-        agents = [start([PY, "-m", "fleet", "agent", "--name", k, "--fleet", "two-hosts",
-                         "--connect", f"tcp/127.0.0.1:{port}", "--credentials",
-                         str(tmp_path / "agents" / f"agent-{k}.cred"), "--bind", "127.0.0.1",
-                         "--supervisor-timeout", "2"]) for k in ("a", "b")]
+        agents = [start(a) for a in argv]
         sup = start([PY, "-m", "fleet", "run", str(mission), "--out", str(tmp_path / "out"),
-                     "--speedup", "2", "--no-plots", "--hosts", str(tmp_path / "hosts.toml")])
+                     "--speedup", "2", "--no-plots", "--hosts", str(hosts)])
         for line in sup.stderr:
             if "mission started" in line:
                 break
