@@ -628,11 +628,21 @@ class AUVPathFollowing:
         beta_dot = f * bdot_u + (1.0 - f) * bdot_c
 
         # --- kinematic stage: target (5.16), LOS (5.3), (5.5), course rate (5.7) --------
-        s_dot, _xe_dot, ye_dot, _psie_dot = frenet_error_rates(k1, cc, xe, ye, vt_true, cpe,
-                                                               spe, r + beta_dot)
+        s_dot, xe_dot, ye_dot, psie_dot = frenet_error_rates(k1, cc, xe, ye, vt_true, cpe,
+                                                             spe, r + beta_dot)
+        c_n, c_e = state.current_n_m_s, state.current_e_m_s    # on-board estimate
+        if c_n or c_e:      # the current in the error kinematics (autopilot.current)
+            vc_t, vc_n = in_path_frame(c_n, c_e, cF, sF)
+            s_dot, xe_dot, ye_dot, psie_dot = add_current(s_dot, xe_dot, ye_dot, psie_dot,
+                                                          cc, xe, ye, vc_t, vc_n)
         tau_dot = s_dot / ubar
         Delta, Delta_dot = los_lookahead(cc, gc, s_dot, L, g.k0)
         psilos, psilos_dot = los_angle(ye, ye_dot, Delta, Delta_dot)
+        if c_n or c_e:      # crab angle: the course over ground on the LOS (autopilot.current)
+            vdot = vdot_u + tau_v / m_v
+            vt_dot = (u * udot + v * vdot) / vt
+            d_c, d_c_dot = crab_angle(vc_t, vc_n, psilos, psilos_dot, cc * s_dot, vt, vt_dot)
+            psilos, psilos_dot = psilos + d_c, psilos_dot + d_c_dot
         e = psie - psilos
         # the cascade form (5.21) whatever yaw_rate_law says: the cross term -ye vt S of
         # (5.12) grows with |ye| vt without bound and keeps the command saturated
