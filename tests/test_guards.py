@@ -31,12 +31,60 @@ from vehicle_sim.world import ForceCommand
 ROOT = __file__.rsplit("/tests/", 1)[0]
 
 
+#: The thesis's case 1 (SIRENE, S-path, Tables 5.1-5.3), written out here rather than read
+#: from examples/auv_pf_case1.toml (which now runs the robust law with thrusters): these
+#: tests need the literal law (``variant = "thesis"``, the (5.21) yaw-rate law) on ideal
+#: actuators, which trips at 50 Hz and converges at 200 Hz. physics_dt_s = 0.005 s divides
+#: every control period used here (50 and 200 Hz).
+CASE1_TOML = """
+[mission]
+name = "guard-case1"
+duration_s = {duration_s}
+seed = 0
+
+[sim]
+physics_dt_s = 0.005
+control_rate_hz = {rate_hz}
+log_rate_hz = 10
+plant = "dynamic"
+
+[path]
+type = "s-path"
+tau_range = [0.0, 150.0]
+
+[defaults]
+model = "sirene"
+controller = "auv-pf"
+actuation = "under"
+
+[defaults.gains]
+k0 = 0.1
+k1 = 0.5
+k2 = 0.1
+k3 = 0.1
+k4 = 0.1
+side_slip = "model"
+yaw_rate_law = "cascade"
+variant = "thesis"
+
+[defaults.reference]
+speed_m_s = 1.5
+
+[[vehicle]]
+id = 1
+name = "SIRENE"
+tau0 = 0.0
+start = {{ x = 60.0, y = -20.0, psi = 1.5707963267948966, u = 0.1, v = 0.0, r = 0.0 }}
+"""
+
+
+def _case1_text(rate_hz: float = 50.0, duration_s: float = 5.0) -> str:
+    return CASE1_TOML.format(rate_hz=rate_hz, duration_s=duration_s)
+
+
 def _case1(rate_hz: float = 50.0, duration_s: float = 5.0, **failsafe) -> dict:
-    """examples/auv_pf_case1.toml (thesis case 1, SIRENE) at ``rate_hz``."""
-    with open(f"{ROOT}/examples/auv_pf_case1.toml", "rb") as fh:
-        data = tomllib.load(fh)
-    data["sim"]["control_rate_hz"] = rate_hz
-    data["mission"]["duration_s"] = duration_s
+    """The thesis's case 1, literal law, ideal actuators, at ``rate_hz``."""
+    data = tomllib.loads(_case1_text(rate_hz, duration_s))
     if failsafe:
         data["failsafe"] = failsafe
     return data
@@ -101,9 +149,7 @@ def test_case1_at_50hz_holds_with_the_reason_and_fleet_sim_writes_its_outputs(tm
 
     # the same through the CLI: outputs written, the event in summary.json
     f = tmp_path / "case1_50hz.toml"
-    text = open(f"{ROOT}/examples/auv_pf_case1.toml").read()
-    f.write_text(text.replace("control_rate_hz = 200", "control_rate_hz = 50")
-                 .replace("duration_s = 130.0", "duration_s = 3.0"))
+    f.write_text(_case1_text(50, 3.0))
     out = tmp_path / "out"
     assert fleet_main(["sim", str(f), "--out", str(out), "--no-plots"]) == 0
     assert ("vehicle 1: Guard: command out of envelope: |tau_r| = 1.405e+07 N m > 1000 x "
@@ -275,8 +321,7 @@ def test_fleet_run_finishes_and_writes_the_trip_as_an_event(tmp_path):
     """``fleet run``: one SITL process (case 1 at 50 Hz), 3 s at speed-up 4."""
     pytest.importorskip("zenoh")
     f = tmp_path / "case1_50hz.toml"
-    text = open(f"{ROOT}/examples/auv_pf_case1.toml").read()
-    f.write_text(text.replace("control_rate_hz = 200", "control_rate_hz = 50"))
+    f.write_text(_case1_text(50, 130.0))
     out = tmp_path / "run"
     code = fleet_main(["run", str(f), "--out", str(out), "--duration", "3", "--speedup", "4",
                        "--base-port", "auto", "--no-plots", "--no-tlogs", "--quiet"])
