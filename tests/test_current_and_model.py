@@ -35,7 +35,7 @@ EX = Path(__file__).resolve().parent.parent / "examples"
 
 
 def single(path, start, *, current=(0.2, 0.1), observer=True, duration_s=200.0,
-           lag_s=None, onboard_lag_s=None, plant_model=None):
+           lag_s=None, onboard_lag_s=None, plant_model=None, variant=None):
     d = {"mission": {"name": "single", "duration_s": duration_s},
          "sim": {"physics_dt_s": 0.02, "control_rate_hz": 50, "log_rate_hz": 2},
          "world": {"current_m_s": list(current)},
@@ -46,6 +46,8 @@ def single(path, start, *, current=(0.2, 0.1), observer=True, duration_s=200.0,
          "vehicle": [{"id": 1, "start": start}]}
     if observer:
         d["defaults"]["current_observer"] = True
+    if variant:
+        d["defaults"]["gains"]["variant"] = variant
     if plant_model:
         d["defaults"]["plant_model"] = plant_model
     if lag_s is not None:
@@ -152,14 +154,25 @@ def test_crab_angle_points_the_ground_velocity_along_the_los():
 
 
 def test_path_error_vanishes_under_a_constant_current_single_vehicle():
-    """|ye|, |xe| after 150 s: line < 1e-3 m (0.96 and 0.40 m without the observer);
-    R = 20 m circle < 0.01 m (1.89 m without)."""
+    """The default (robust) law, |ye|, |xe| after 150 s: line < 1e-3 m (0.96 and 0.40 m
+    without the observer); R = 20 m circle |ye| < 0.2 m (measured 0.148 m; 3.50 m without
+    the observer): the robust yaw chain lags the course rate that the crab angle asks to
+    change all around the circle (docs/robust-laws-current.md, "The robust law")."""
     off = run_mission(single(LINE, LINE_START, observer=False))
     on = run_mission(single(LINE, LINE_START))
     assert late_max(off, "ye") > 0.5 and late_max(off, "xe") > 0.3
     assert late_max(on, "ye") < 1e-3 and late_max(on, "xe") < 1e-3
     off = run_mission(single(CIRCLE, CIRCLE_START, observer=False))
     on = run_mission(single(CIRCLE, CIRCLE_START))
+    assert late_max(off, "ye") > 3.0                       # measured 3.50
+    assert late_max(on, "ye") < 0.2 and late_max(on, "xe") < 0.03   # 0.148, 0.016
+
+
+def test_path_error_vanishes_under_a_constant_current_thesis_law_on_a_circle():
+    """The thesis's literal law (variant = "thesis") with the same hook: R = 20 m circle
+    |ye|, |xe| < 0.01 m after 150 s (measured 0.0062 m; 1.89 m without the observer)."""
+    off = run_mission(single(CIRCLE, CIRCLE_START, observer=False, variant="thesis"))
+    on = run_mission(single(CIRCLE, CIRCLE_START, variant="thesis"))
     assert late_max(off, "ye") > 1.0
     assert late_max(on, "ye") < 0.01 and late_max(on, "xe") < 0.01
 
@@ -186,9 +199,13 @@ def test_lag_compensation_reaches_the_allocation_within_one_period():
 
 
 def test_uncompensated_lag_destabilizes_the_yaw_loop_and_compensation_fixes_it():
+    """The thesis's literal law (variant = "thesis"): its yaw loop with Table 5.3's gains
+    has a damping ratio of 0.064, less than a 0.2 s lag leaves (docs/robust-laws-current.md
+    section 1). The robust default does not need the lead: see the next test."""
     off = run_mission(single(LINE, LINE_START, current=(0.0, 0.0), observer=False,
-                             lag_s=0.2, onboard_lag_s=0.0))
-    on = run_mission(single(LINE, LINE_START, current=(0.0, 0.0), observer=False, lag_s=0.2))
+                             lag_s=0.2, onboard_lag_s=0.0, variant="thesis"))
+    on = run_mission(single(LINE, LINE_START, current=(0.0, 0.0), observer=False, lag_s=0.2,
+                            variant="thesis"))
     # uncompensated, the yaw loop goes unstable: the yaw moment leaves the envelope
     # and the command guard (autopilot/guard.py) puts the vehicle in HOLD
     events = off.summary_extra["guard_events"]
@@ -196,6 +213,18 @@ def test_uncompensated_lag_destabilizes_the_yaw_loop_and_compensation_fixes_it()
     assert off.telemetry["mode"][-1] == "HOLD"
     assert late_max(on, "ye") < 1e-3 and late_max(on, "r") < 1e-3
     assert on.summary_extra["guard_events"] == []
+
+
+def test_the_robust_law_holds_a_0_2_s_lag_without_the_lead():
+    """The default (robust) law, thrusters lagging 0.2 s, lead off (onboard 0 s) or on:
+    no trip, |ye| < 1e-3 m and |r| < 1e-5 rad/s after 150 s (measured 1.1e-4 m both;
+    peak |r| 0.28 rad/s without the lead, 0.25 with it)."""
+    for onboard in (0.0, None):
+        res = run_mission(single(LINE, LINE_START, current=(0.0, 0.0), observer=False,
+                                 lag_s=0.2, onboard_lag_s=onboard))
+        assert res.summary_extra["guard_events"] == []
+        assert late_max(res, "ye") < 1e-3 and late_max(res, "r") < 1e-5
+        assert float(np.max(np.abs(res.telemetry["r"]))) < 0.3
 
 
 # --- the disturbance observer --------------------------------------------------------------
@@ -225,6 +254,11 @@ def coordination_series(res):
 @pytest.mark.slow
 def test_pipeline_with_thrusters_and_current_within_0_1_m_of_the_ideal_figure():
     data = tomllib.loads((EX / "ch6_pipeline_current_thrusters.toml").read_text())
+    # the literal law, as the lossy pipeline whose figure this is (measured with the
+    # robust default: 0.132 against 0.084 m, but |ye| 2.9e-3 m after 240 s)
+    lossy = tomllib.loads((EX / "ch6_pipeline_lossy_channel.toml").read_text())
+    assert data["defaults"]["gains"]["variant"] == "thesis" == \
+        lossy["defaults"]["gains"]["variant"]
     res = run_mission(parse_mission(data, "ch6_pipeline_current_thrusters.toml"))
     data["world"] = {}                                  # no current, no thrusters
     ideal = run_mission(parse_mission(data, "ideal.toml"))
