@@ -94,12 +94,16 @@ def starts(n: int, seed: int) -> list[tuple[float, float, float, float]]:
 
 
 def mission_dict(model: str, law: str, actuation: str | None, rate_hz: int,
-                 duration_s: float, xs: list[tuple[float, float, float, float]]) -> dict:
-    """A mission with one vehicle per start."""
+                 duration_s: float, xs: list[tuple[float, float, float, float]],
+                 variant: str | None = None) -> dict:
+    """A mission with one vehicle per start (``variant``: the AUV law's ``gains.variant``,
+    None for the default)."""
     dflt: dict = {"model": model, "controller": law,
                   "reference": {"speed_m_s": SPEED_M_S, "tau_dot": SPEED_M_S, "tau0": 0.0}}
     if actuation is not None:
         dflt["actuation"] = actuation
+    if variant is not None:
+        dflt["gains"] = {"variant": variant}
     return {
         "mission": {"name": f"sweep-{model}-{law}-{actuation}-{rate_hz}", "duration_s": duration_s},
         "sim": {"physics_dt_s": 0.01 if rate_hz <= 100 else 0.005, "control_rate_hz": rate_hz,
@@ -124,9 +128,11 @@ def _finite_command(cmd) -> bool:
 
 
 def run_combo(model: str, law: str, actuation: str | None, rate_hz: int, duration_s: float,
-              xs: list[tuple[float, float, float, float]]) -> list[RunResult]:
+              xs: list[tuple[float, float, float, float]],
+              variant: str | None = None) -> list[RunResult]:
     """Every start of one combination."""
-    mission = parse_mission(mission_dict(model, law, actuation, rate_hz, duration_s, xs))
+    mission = parse_mission(mission_dict(model, law, actuation, rate_hz, duration_s, xs,
+                                         variant))
     dt = mission.sim.control_dt_s
     n = int(round(duration_s / dt))
     window = int(round(CONVERGED_WINDOW_S / dt))

@@ -266,6 +266,9 @@ def test_case2_underactuated_converges_and_the_lambda_trend_holds(model, params)
     (SIRENE) and 0.27 m (INFANTE) for every lambda (the yaw channel's lag on the
     sinusoid's turns).
     """
+    # the lag is met by the law, not by the on-board lead (with the lead, SIRENE's spatial
+    # settle times are 19.6 / 19.6 / 38.7 s: lambda 0.1 and 0.5 tie)
+    assert _example("auv_pt_case2.toml")["world"]["thrusters"]["onboard_time_constant_s"] == 0.0
     runs = _case2(model)
     t_path = [runs[lam]["t_path"] for lam in (0.1, 0.5, 0.99)]
     t_target = [runs[lam]["t_target"] for lam in (0.1, 0.5, 0.99)]

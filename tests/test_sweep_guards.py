@@ -72,12 +72,15 @@ def test_every_run_converges_or_holds_with_a_reason_and_no_nan_reaches_the_plant
 
 
 def test_a_tripped_run_ends_in_hold_and_its_plant_got_only_finite_commands():
-    """One cell in detail: INFANTE auv-pf (underactuated) at 20 Hz, whose literal law
-    asks for a yaw rate beyond 10 x INFANTE's 0.2 rad/s from this start."""
+    """One cell in detail: INFANTE auv-pf (underactuated) at 20 Hz with the thesis's
+    literal law (``variant = "thesis"``; the robust default does not trip from here),
+    whose yaw moment leaves 10 x INFANTE's 1.508e4 N m from this start (on a dynamic plant
+    the guard checks the forces; u_cmd and r_cmd are virtual controls there)."""
     xs = [(19.5, -14.56, -1.858, 0.937)]
-    [r] = sweep_guards.run_combo("infante", "auv-pf", "under", 20, 5.0, xs)
+    [r] = sweep_guards.run_combo("infante", "auv-pf", "under", 20, 5.0, xs, "thesis")
     assert r.outcome == "safe" and r.nan_at_plant == 0
-    assert r.reason.startswith("command out of envelope: |r_cmd| = ")
-    assert r.reason.endswith(" rad/s > 10 x 0.2 rad/s")
-    assert float(r.reason.split("= ")[1].split(" ")[0]) > 2.0
-    assert r.mode == Mode.HOLD.name and math.isnan(r.final_error_m)
+    assert r.reason.startswith("command out of envelope: |tau_r| = ")
+    assert r.reason.endswith(" N m > 10 x 1.508e+04 N m")
+    assert float(r.reason.split("= ")[1].split(" ")[0]) > 1.5e5       # measured 1.521e5
+    # it trips within the last 2 s (the convergence window): the error then was 17.0 m
+    assert r.mode == Mode.HOLD.name and r.final_error_m > 10.0
