@@ -216,7 +216,7 @@ class AUVPTGains:
     blend : Blend
         Shape of the transition factor (default the C1 smoothstep; ``ARCSINE`` = 5.63).
     variant : LawVariant
-        ``THESIS`` (default for now, the literal 5.43-5.64) or ``ROBUST``
+        ``THESIS`` (default for now, the literal (5.43), (5.50), (5.54), (5.61)) or ``ROBUST``
         (docs/robust-laws.md: bounded, no NaN, within the limits, but it does not yet
         converge from the thesis's case-2 start; see the doc).
     speed_min_m_s, speed_max_m_s : float
