@@ -210,7 +210,8 @@ class AUVPFGains:
         arcsine (5.38) (:mod:`autopilot.transition`).
     variant : LawVariant
         ``ROBUST`` (default: bounded, command-filtered yaw-rate command, side-slip rate
-        low-passed; docs/robust-laws.md) or ``THESIS`` (the literal law, (5.12), (5.16), (5.21), (5.25), (5.27)).
+        low-passed; docs/robust-laws.md) or ``THESIS`` (the literal law, (5.12), (5.16),
+        (5.21), (5.25), (5.27)).
     yaw_rate_max_rad_s : float or None
         ROBUST: bound of the yaw-rate command, rad/s; ``None``: the largest steady turn
         at the current surge speed that the default thrusters hold with at most 1 rad of
