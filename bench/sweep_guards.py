@@ -27,8 +27,12 @@ the plant input checked the same way (per vehicle: in COORDINATED at the end, in
 mode with a reason, or a crash; no convergence claim at these horizons).
 
 Run ``PYTHONPATH=. python bench/sweep_guards.py [--starts N] [--duration S]`` (default
-6 starts per combination and rate, 504 runs, 40 s each); ``tests/test_sweep_guards.py``
-runs 200 runs in all (2 or 3 starts per combination and rate, :func:`plan`), 30 s each.
+6 starts per combination and rate, 504 runs, 90 s each; the coordinated examples
+``--fleet-duration``, 40 s); ``tests/test_sweep_guards.py`` runs 200 runs in all (2 or 3
+starts per combination and rate, :func:`plan`), 90 s each. 90 s: the robust AUV path
+following (the default) turns back slowly from a start facing away from the line; its
+slowest runs of the test's sweep enter the 1 m band at about 72 s (at 30 s, 54 of the 200
+were still outside it, none diverging).
 
 Measured with the laws as they were when the guard went in (default run, 22.5 s CPU):
 504 runs, 74 converged (all 72 unicycle runs, 2 SIRENE auv-pf transition runs, at 10 and 100 Hz),
@@ -288,7 +292,9 @@ def run_fleet_cell(example: str, rate_hz: int, duration_s: float, seed: int
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--starts", type=int, default=6, help="starts per combination")
-    ap.add_argument("--duration", type=float, default=40.0, help="sim seconds per run")
+    ap.add_argument("--duration", type=float, default=90.0, help="sim seconds per run")
+    ap.add_argument("--fleet-duration", type=float, default=40.0,
+                    help="sim seconds per coordinated example run (--coordinated)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reasons", action="store_true", help="print every safe-mode reason")
     ap.add_argument("--coordinated", action="store_true",
@@ -301,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         fleet = []
         for i, ex in enumerate(FLEET_EXAMPLES):
             for rate in RATES_HZ:
-                cell = run_fleet_cell(ex, rate, a.duration, a.seed * 7919 + i * 101 + rate)
+                cell = run_fleet_cell(ex, rate, a.fleet_duration, a.seed * 7919 + i * 101 + rate)
                 c = Counter(r.outcome for r in cell)
                 nan = sum(r.nan_at_plant for r in cell)
                 pf = sum(1 for r in cell if r.plant_faults)

@@ -8,9 +8,17 @@ runs in all, spread over the 84 cells of SIRENE and INFANTE x {auv-pf, auv-pt, a
 {under, full, transition} and the chapter-4 unicycle x {unicycle-pf, unicycle-pt,
 unicycle-tt}, each at 10, 20, 50 and 100 Hz (the first 32 cells get 3 seeded starts, the
 others 2); straight-line path, dynamic plant, thrusters on (default tables, 0.1 s lag),
-default gains, 30 s of simulation each, the in-process loop (no I/O). A run has converged
-when ``hypot(xe, ye) <= 1 m`` over its last 2 s. The plant input (the command the world
-integrates) is checked before every world step.
+default gains, 90 s of simulation each, the in-process loop (no I/O). A run has converged
+when ``hypot(xe, ye) <= 1 m`` over the last 2 s of the 90 s. The plant input (the command
+the world integrates) is checked before every world step.
+
+Why 90 s: the robust AUV path following (the default since issue 10) bounds the yaw rate
+and the yaw acceleration, so from a start facing away from the line it turns back slowly.
+At 30 s, 54 of the 200 runs were still > 1 m off (e.g. SIRENE auv-pf under at 100 Hz,
+5.4 m), none diverging; every one of them is within 1 m by 90 s. The slowest (SIRENE
+auv-pf fully actuated at 10 Hz and 50 Hz) enter the 1 m band at about 72 s (at 75 s:
+0.57-0.68 m; at 90 s: 0.07-0.18 m). Measured at 90 s: 84 converged, 116 in HOLD with a
+reason, 0 unconverged, 0 crash, 0 non-finite commands at the plant; ~55 s of CPU.
 """
 from __future__ import annotations
 
@@ -30,7 +38,7 @@ sys.modules.setdefault("sweep_guards", sweep_guards)
 _spec.loader.exec_module(sweep_guards)
 
 TOTAL_RUNS = 200
-DURATION_S = 30.0
+DURATION_S = 90.0
 
 
 @pytest.fixture(scope="module")
