@@ -183,9 +183,12 @@ def plan(total_runs: int) -> list[int]:
 
 
 def sweep(n_starts: int | None, duration_s: float, seed: int = 0,
-          total_runs: int | None = None) -> list[RunResult]:
+          total_runs: int | None = None,
+          model_duration_s: dict[str, float] | None = None) -> list[RunResult]:
     """The whole matrix: ``n_starts`` starts for each (combination, rate), or
-    ``total_runs`` runs spread over them (:func:`plan`); starts seeded per cell."""
+    ``total_runs`` runs spread over them (:func:`plan`); starts seeded per cell.
+    ``model_duration_s`` overrides the horizon per model (e.g. a shorter one for the
+    unicycle, which converges faster)."""
     cells = len(COMBOS) * len(RATES_HZ)
     per = plan(total_runs) if total_runs is not None else [int(n_starts)] * cells
     out = []
@@ -196,7 +199,8 @@ def sweep(n_starts: int | None, duration_s: float, seed: int = 0,
             i += 1
             if n:
                 xs = starts(n, seed * 100003 + ci * 1009 + rate)
-                out.extend(run_combo(model, law, act, rate, duration_s, xs))
+                horizon = (model_duration_s or {}).get(model, duration_s)
+                out.extend(run_combo(model, law, act, rate, horizon, xs))
     return out
 
 

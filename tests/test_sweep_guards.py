@@ -8,17 +8,21 @@ runs in all, spread over the 84 cells of SIRENE and INFANTE x {auv-pf, auv-pt, a
 {under, full, transition} and the chapter-4 unicycle x {unicycle-pf, unicycle-pt,
 unicycle-tt}, each at 10, 20, 50 and 100 Hz (the first 32 cells get 3 seeded starts, the
 others 2); straight-line path, dynamic plant, thrusters on (default tables, 0.1 s lag),
-default gains, 90 s of simulation each, the in-process loop (no I/O). A run has converged
-when ``hypot(xe, ye) <= 1 m`` over the last 2 s of the 90 s. The plant input (the command
-the world integrates) is checked before every world step.
+default gains, 90 s of simulation each for the AUVs and 60 s for the unicycle, the
+in-process loop (no I/O). A run has converged when ``hypot(xe, ye) <= 1 m`` over the last
+2 s of its horizon. The plant input (the command the world integrates) is checked before
+every world step.
 
-Why 90 s: the robust AUV path following (the default since issue 10) bounds the yaw rate
-and the yaw acceleration, so from a start facing away from the line it turns back slowly.
-At 30 s, 54 of the 200 runs were still > 1 m off (e.g. SIRENE auv-pf under at 100 Hz,
-5.4 m), none diverging; every one of them is within 1 m by 90 s. The slowest (SIRENE
-auv-pf fully actuated at 10 Hz and 50 Hz) enter the 1 m band at about 72 s (at 75 s:
-0.57-0.68 m; at 90 s: 0.07-0.18 m). Measured at 90 s: 84 converged, 116 in HOLD with a
-reason, 0 unconverged, 0 crash, 0 non-finite commands at the plant; ~55 s of CPU.
+Why these horizons: the robust AUV path following (the default since issue 10) bounds the
+yaw rate and the yaw acceleration, so from a start facing away from the line it turns back
+slowly (first drifting away: INFANTE fully actuated at 10 Hz from (3.0, 13.6, 2.89 rad,
+0.42 m/s) goes out to 26.5 m at 25 s, then in monotonically: 2.3 m at 75 s, 0.92 m at 80 s,
+0.26 m at 90 s, 0.01 m at 140 s). At 30 s, 54 of the 200 runs were still > 1 m off (e.g.
+SIRENE auv-pf under at 100 Hz, 5.4 m), none diverging: the 52 AUV runs among them are within
+1 m by 90 s (with 80 s, the run above is not), the 2 unicycle-tt runs by 60 s (4e-5 m).
+Measured: 84 converged, 116 in HOLD with a reason, 0 unconverged, 0 crash, 0 non-finite
+commands at the plant; about 56 s of CPU for the whole file on this loaded machine
+(60 s user time, the 90 s horizon for every run: 65 s).
 """
 from __future__ import annotations
 
@@ -38,12 +42,14 @@ sys.modules.setdefault("sweep_guards", sweep_guards)
 _spec.loader.exec_module(sweep_guards)
 
 TOTAL_RUNS = 200
-DURATION_S = 90.0
+DURATION_S = 90.0               # the AUVs
+UNICYCLE_DURATION_S = 60.0      # the unicycle converges faster
 
 
 @pytest.fixture(scope="module")
 def results():
-    return sweep_guards.sweep(None, DURATION_S, seed=0, total_runs=TOTAL_RUNS)
+    return sweep_guards.sweep(None, DURATION_S, seed=0, total_runs=TOTAL_RUNS,
+                             model_duration_s={"unicycle-ch4": UNICYCLE_DURATION_S})
 
 
 @pytest.mark.slow
