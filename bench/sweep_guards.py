@@ -27,17 +27,22 @@ the plant input checked the same way (per vehicle: in COORDINATED at the end, in
 mode with a reason, or a crash; no convergence claim at these horizons).
 
 Run ``PYTHONPATH=. python bench/sweep_guards.py [--starts N] [--duration S]`` (default
-6 starts per combination and rate, 504 runs, 90 s each; the coordinated examples
+6 starts per combination and rate, 504 runs, 120 s each; the coordinated examples
 ``--fleet-duration``, 40 s); ``tests/test_sweep_guards.py`` runs 200 runs in all (2 or 3
-starts per combination and rate, :func:`plan`), 90 s each. 90 s: the robust AUV path
-following (the default) turns back slowly from a start facing away from the line; its
-slowest runs of the test's sweep enter the 1 m band at about 72 s (at 30 s, 54 of the 200
-were still outside it, none diverging).
+starts per combination and rate, :func:`plan`), 90 s each for the AUVs and 60 s for the
+unicycle. Why so long: the robust AUV path following (the default) bounds the yaw rate and
+acceleration, so from a start facing away from the line it first drifts out (to ~26 m)
+and comes back slowly; the slowest of the test's runs is within 1 m only at ~80 s, and
+one of this default run's (SIRENE auv-pf full, 20 Hz, start (6.79, -14.85, -2.97 rad,
+0.23 m/s)) overshoots to 1.06 m at 90 s before converging (0.01 m at 150 s).
 
-Measured with the laws as they were when the guard went in (default run, 22.5 s CPU):
-504 runs, 74 converged (all 72 unicycle runs, 2 SIRENE auv-pf transition runs, at 10 and 100 Hz),
-430 in HOLD with a reason (all out of the envelope), 0 unconverged, 0 crash, 0
-non-finite commands at the plant.
+Measured with the laws as they were when the guard went in (default run, 40 s, 22.5 s
+CPU): 504 runs, 74 converged (all 72 unicycle runs, 2 SIRENE auv-pf transition runs, at
+10 and 100 Hz), 430 in HOLD with a reason (all out of the envelope), 0 unconverged, 0
+crash, 0 non-finite commands at the plant. After issue 10's robust PF became the default
+(and u_cmd/r_cmd left the envelope of a dynamic vehicle), 90 s: 215 converged, 288 in
+HOLD with a reason (|tau_r| 166, |tau_u| 88, |tau_v| 34: the literal PT and TT laws),
+1 unconverged (the run above), 0 crash, 0 non-finite commands at the plant; 158.7 s CPU.
 """
 from __future__ import annotations
 
@@ -296,7 +301,7 @@ def run_fleet_cell(example: str, rate_hz: int, duration_s: float, seed: int
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--starts", type=int, default=6, help="starts per combination")
-    ap.add_argument("--duration", type=float, default=90.0, help="sim seconds per run")
+    ap.add_argument("--duration", type=float, default=120.0, help="sim seconds per run")
     ap.add_argument("--fleet-duration", type=float, default=40.0,
                     help="sim seconds per coordinated example run (--coordinated)")
     ap.add_argument("--seed", type=int, default=0)
