@@ -4,7 +4,9 @@ option, ocean current rejected on board, thruster lag compensated.
 Measured on this machine (recorded for the report, docs/robust-laws-current.md):
 - one INFANTE on a line, 50 Hz, current (0.2, 0.1) m/s: without the observer |ye| = 0.96 m
   and |xe| = 0.40 m after 150 s; with it both < 1e-5 m; on a R = 20 m circle 1.89 m
-  without, 0.0062 m with (the crab angle's second derivative is left out of r_d_dot);
+  without, 0.0062 m with (the crab angle's second derivative is left out of r_d_dot); these
+  are the thesis variant's; the robust default: line < 1e-4 m, circle 0.148 m (3.50 m
+  without the observer), the yaw chain's lag on the crab angle's rate;
 - the same on a line with thrusters lagging 0.2 s: not compensated, the yaw loop
   oscillates (|r| up to 4.6 rad/s, |ye| 13.9 m); compensated, |ye| < 1e-5 m;
 - the lossy pipeline (examples/ch6_pipeline_current_thrusters.toml): formation error after
