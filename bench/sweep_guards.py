@@ -43,6 +43,8 @@ crash, 0 non-finite commands at the plant. After issue 10's robust PF became the
 (and u_cmd/r_cmd left the envelope of a dynamic vehicle), 90 s: 215 converged, 288 in
 HOLD with a reason (|tau_r| 166, |tau_u| 88, |tau_v| 34: the literal PT and TT laws),
 1 unconverged (the run above), 0 crash, 0 non-finite commands at the plant; 158.7 s CPU.
+The default run (120 s): 216 converged, 288 in HOLD with a reason, 0 unconverged, 0 crash,
+0 non-finite commands at the plant; 196.9 s CPU.
 """
 from __future__ import annotations
 
