@@ -27,13 +27,24 @@ the plant input checked the same way (per vehicle: in COORDINATED at the end, in
 mode with a reason, or a crash; no convergence claim at these horizons).
 
 Run ``PYTHONPATH=. python bench/sweep_guards.py [--starts N] [--duration S]`` (default
-6 starts per combination and rate, 504 runs, 40 s each); ``tests/test_sweep_guards.py``
-runs 200 runs in all (2 or 3 starts per combination and rate, :func:`plan`), 30 s each.
+6 starts per combination and rate, 504 runs, 120 s each; the coordinated examples
+``--fleet-duration``, 40 s); ``tests/test_sweep_guards.py`` runs 200 runs in all (2 or 3
+starts per combination and rate, :func:`plan`), 90 s each for the AUVs and 60 s for the
+unicycle. Why so long: the robust AUV path following (the default) bounds the yaw rate and
+acceleration, so from a start facing away from the line it first drifts out (to ~26 m)
+and comes back slowly; the slowest of the test's runs is within 1 m only at ~80 s, and
+one of this default run's (SIRENE auv-pf full, 20 Hz, start (6.79, -14.85, -2.97 rad,
+0.23 m/s)) overshoots to 1.06 m at 90 s before converging (0.01 m at 150 s).
 
-Measured with the laws as they were when the guard went in (default run, 22.5 s CPU):
-504 runs, 74 converged (all 72 unicycle runs, 2 SIRENE auv-pf transition runs, at 10 and 100 Hz),
-430 in HOLD with a reason (all out of the envelope), 0 unconverged, 0 crash, 0
-non-finite commands at the plant.
+Measured with the laws as they were when the guard went in (default run, 40 s, 22.5 s
+CPU): 504 runs, 74 converged (all 72 unicycle runs, 2 SIRENE auv-pf transition runs, at
+10 and 100 Hz), 430 in HOLD with a reason (all out of the envelope), 0 unconverged, 0
+crash, 0 non-finite commands at the plant. After issue 10's robust PF became the default
+(and u_cmd/r_cmd left the envelope of a dynamic vehicle), 90 s: 215 converged, 288 in
+HOLD with a reason (|tau_r| 166, |tau_u| 88, |tau_v| 34: the literal PT and TT laws),
+1 unconverged (the run above), 0 crash, 0 non-finite commands at the plant; 158.7 s CPU.
+The default run (120 s): 216 converged, 288 in HOLD with a reason, 0 unconverged, 0 crash,
+0 non-finite commands at the plant; 196.9 s CPU.
 """
 from __future__ import annotations
 
@@ -94,12 +105,16 @@ def starts(n: int, seed: int) -> list[tuple[float, float, float, float]]:
 
 
 def mission_dict(model: str, law: str, actuation: str | None, rate_hz: int,
-                 duration_s: float, xs: list[tuple[float, float, float, float]]) -> dict:
-    """A mission with one vehicle per start."""
+                 duration_s: float, xs: list[tuple[float, float, float, float]],
+                 variant: str | None = None) -> dict:
+    """A mission with one vehicle per start (``variant``: the AUV law's ``gains.variant``,
+    None for the default)."""
     dflt: dict = {"model": model, "controller": law,
                   "reference": {"speed_m_s": SPEED_M_S, "tau_dot": SPEED_M_S, "tau0": 0.0}}
     if actuation is not None:
         dflt["actuation"] = actuation
+    if variant is not None:
+        dflt["gains"] = {"variant": variant}
     return {
         "mission": {"name": f"sweep-{model}-{law}-{actuation}-{rate_hz}", "duration_s": duration_s},
         "sim": {"physics_dt_s": 0.01 if rate_hz <= 100 else 0.005, "control_rate_hz": rate_hz,
@@ -124,9 +139,11 @@ def _finite_command(cmd) -> bool:
 
 
 def run_combo(model: str, law: str, actuation: str | None, rate_hz: int, duration_s: float,
-              xs: list[tuple[float, float, float, float]]) -> list[RunResult]:
+              xs: list[tuple[float, float, float, float]],
+              variant: str | None = None) -> list[RunResult]:
     """Every start of one combination."""
-    mission = parse_mission(mission_dict(model, law, actuation, rate_hz, duration_s, xs))
+    mission = parse_mission(mission_dict(model, law, actuation, rate_hz, duration_s, xs,
+                                         variant))
     dt = mission.sim.control_dt_s
     n = int(round(duration_s / dt))
     window = int(round(CONVERGED_WINDOW_S / dt))
@@ -173,9 +190,12 @@ def plan(total_runs: int) -> list[int]:
 
 
 def sweep(n_starts: int | None, duration_s: float, seed: int = 0,
-          total_runs: int | None = None) -> list[RunResult]:
+          total_runs: int | None = None,
+          model_duration_s: dict[str, float] | None = None) -> list[RunResult]:
     """The whole matrix: ``n_starts`` starts for each (combination, rate), or
-    ``total_runs`` runs spread over them (:func:`plan`); starts seeded per cell."""
+    ``total_runs`` runs spread over them (:func:`plan`); starts seeded per cell.
+    ``model_duration_s`` overrides the horizon per model (e.g. a shorter one for the
+    unicycle, which converges faster)."""
     cells = len(COMBOS) * len(RATES_HZ)
     per = plan(total_runs) if total_runs is not None else [int(n_starts)] * cells
     out = []
@@ -186,7 +206,8 @@ def sweep(n_starts: int | None, duration_s: float, seed: int = 0,
             i += 1
             if n:
                 xs = starts(n, seed * 100003 + ci * 1009 + rate)
-                out.extend(run_combo(model, law, act, rate, duration_s, xs))
+                horizon = (model_duration_s or {}).get(model, duration_s)
+                out.extend(run_combo(model, law, act, rate, horizon, xs))
     return out
 
 
@@ -282,7 +303,9 @@ def run_fleet_cell(example: str, rate_hz: int, duration_s: float, seed: int
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--starts", type=int, default=6, help="starts per combination")
-    ap.add_argument("--duration", type=float, default=40.0, help="sim seconds per run")
+    ap.add_argument("--duration", type=float, default=120.0, help="sim seconds per run")
+    ap.add_argument("--fleet-duration", type=float, default=40.0,
+                    help="sim seconds per coordinated example run (--coordinated)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reasons", action="store_true", help="print every safe-mode reason")
     ap.add_argument("--coordinated", action="store_true",
@@ -295,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         fleet = []
         for i, ex in enumerate(FLEET_EXAMPLES):
             for rate in RATES_HZ:
-                cell = run_fleet_cell(ex, rate, a.duration, a.seed * 7919 + i * 101 + rate)
+                cell = run_fleet_cell(ex, rate, a.fleet_duration, a.seed * 7919 + i * 101 + rate)
                 c = Counter(r.outcome for r in cell)
                 nan = sum(r.nan_at_plant for r in cell)
                 pf = sum(1 for r in cell if r.plant_faults)

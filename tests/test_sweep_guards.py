@@ -8,9 +8,21 @@ runs in all, spread over the 84 cells of SIRENE and INFANTE x {auv-pf, auv-pt, a
 {under, full, transition} and the chapter-4 unicycle x {unicycle-pf, unicycle-pt,
 unicycle-tt}, each at 10, 20, 50 and 100 Hz (the first 32 cells get 3 seeded starts, the
 others 2); straight-line path, dynamic plant, thrusters on (default tables, 0.1 s lag),
-default gains, 30 s of simulation each, the in-process loop (no I/O). A run has converged
-when ``hypot(xe, ye) <= 1 m`` over its last 2 s. The plant input (the command the world
-integrates) is checked before every world step.
+default gains, 90 s of simulation each for the AUVs and 60 s for the unicycle, the
+in-process loop (no I/O). A run has converged when ``hypot(xe, ye) <= 1 m`` over the last
+2 s of its horizon. The plant input (the command the world integrates) is checked before
+every world step.
+
+Why these horizons: the robust AUV path following (the default since issue 10) bounds the
+yaw rate and the yaw acceleration, so from a start facing away from the line it turns back
+slowly (first drifting away: INFANTE fully actuated at 10 Hz from (3.0, 13.6, 2.89 rad,
+0.42 m/s) goes out to 26.5 m at 25 s, then in monotonically: 2.3 m at 75 s, 0.92 m at 80 s,
+0.26 m at 90 s, 0.01 m at 140 s). At 30 s, 54 of the 200 runs were still > 1 m off (e.g.
+SIRENE auv-pf under at 100 Hz, 5.4 m), none diverging: the 52 AUV runs among them are within
+1 m by 90 s (with 80 s, the run above is not), the 2 unicycle-tt runs by 60 s (4e-5 m).
+Measured: 84 converged, 116 in HOLD with a reason, 0 unconverged, 0 crash, 0 non-finite
+commands at the plant; about 56 s of CPU for the whole file on this loaded machine
+(60 s user time, the 90 s horizon for every run: 65 s).
 """
 from __future__ import annotations
 
@@ -30,12 +42,14 @@ sys.modules.setdefault("sweep_guards", sweep_guards)
 _spec.loader.exec_module(sweep_guards)
 
 TOTAL_RUNS = 200
-DURATION_S = 30.0
+DURATION_S = 90.0               # the AUVs
+UNICYCLE_DURATION_S = 60.0      # the unicycle converges faster
 
 
 @pytest.fixture(scope="module")
 def results():
-    return sweep_guards.sweep(None, DURATION_S, seed=0, total_runs=TOTAL_RUNS)
+    return sweep_guards.sweep(None, DURATION_S, seed=0, total_runs=TOTAL_RUNS,
+                             model_duration_s={"unicycle-ch4": UNICYCLE_DURATION_S})
 
 
 @pytest.mark.slow
@@ -72,12 +86,15 @@ def test_every_run_converges_or_holds_with_a_reason_and_no_nan_reaches_the_plant
 
 
 def test_a_tripped_run_ends_in_hold_and_its_plant_got_only_finite_commands():
-    """One cell in detail: INFANTE auv-pf (underactuated) at 20 Hz, whose literal law
-    asks for a yaw rate beyond 10 x INFANTE's 0.2 rad/s from this start."""
+    """One cell in detail: INFANTE auv-pf (underactuated) at 20 Hz with the thesis's
+    literal law (``variant = "thesis"``; the robust default does not trip from here),
+    whose yaw moment leaves 10 x INFANTE's 1.508e4 N m from this start (on a dynamic plant
+    the guard checks the forces; u_cmd and r_cmd are virtual controls there)."""
     xs = [(19.5, -14.56, -1.858, 0.937)]
-    [r] = sweep_guards.run_combo("infante", "auv-pf", "under", 20, 5.0, xs)
+    [r] = sweep_guards.run_combo("infante", "auv-pf", "under", 20, 5.0, xs, "thesis")
     assert r.outcome == "safe" and r.nan_at_plant == 0
-    assert r.reason.startswith("command out of envelope: |r_cmd| = ")
-    assert r.reason.endswith(" rad/s > 10 x 0.2 rad/s")
-    assert float(r.reason.split("= ")[1].split(" ")[0]) > 2.0
-    assert r.mode == Mode.HOLD.name and math.isnan(r.final_error_m)
+    assert r.reason.startswith("command out of envelope: |tau_r| = ")
+    assert r.reason.endswith(" N m > 10 x 1.508e+04 N m")
+    assert float(r.reason.split("= ")[1].split(" ")[0]) > 1.5e5       # measured 1.521e5
+    # it trips within the last 2 s (the convergence window): the error then was 17.0 m
+    assert r.mode == Mode.HOLD.name and r.final_error_m > 10.0
