@@ -309,7 +309,7 @@ def test_sitl_reports_the_trip_and_shows_the_surface_mode_in_its_heartbeat():
         assert text.endswith(" N m > 1000 x 6433 N m in PATH_FOLLOWING at t=0.040 s; "
                              "safe mode SURFACE")
         snap = s.snapshot()
-        assert snap.custom_mode == 7 and Failsafe.FAULT in s.flags
+        assert snap.custom_mode == Mode.SURFACE.value == 32 and Failsafe.FAULT in s.flags
         assert s.vehicle.tau == (0.0, 0.0, 0.0)
         assert all(math.isfinite(v) for v in s.rig.world.state)
     finally:
