@@ -402,8 +402,10 @@ class LocalGeo:
 # Helpers
 # --------------------------------------------------------------------------------------
 def time_boot_ms(time_s: float) -> int:
-    """Simulation time as MAVLink's ``time_boot_ms`` (uint32, wraps after 49.7 days)."""
-    return int(time_s * 1000.0) & 0xFFFFFFFF
+    """Simulation time as MAVLink's ``time_boot_ms`` (uint32, wraps after 49.7 days), to the
+    nearest millisecond: truncation turned float noise (0.58 s stored as 0.57999...) into
+    a 1 ms step, so a 20 ms stream showed intervals of 19 and 21 ms."""
+    return int(time_s * 1000.0 + 0.5) & 0xFFFFFFFF
 
 
 #: The largest float32: a finite value beyond it cannot be packed (struct raises).

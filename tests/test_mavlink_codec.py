@@ -173,3 +173,13 @@ def test_pack_frame_is_bitwise_pymavlinks_pack():
         assert pack_frame(msg, seq, sysid, comp) == msg.pack(mav), msg.get_type()
         kinds.add(msg.get_type())
     assert len(kinds) == 19      # 13 streams, STATUSTEXT, 5 replies
+
+
+def test_time_boot_ms_is_the_nearest_millisecond():
+    # k * 0.02 s accumulated in floats lands just below whole milliseconds at some k
+    t = 0.0
+    stamps = []
+    for _ in range(2000):
+        t += 0.02
+        stamps.append(time_boot_ms(t))
+    assert set(b - a for a, b in zip(stamps, stamps[1:])) == {20}
