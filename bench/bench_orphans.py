@@ -30,20 +30,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from _fault_support import PHASES, run_dirs, sigkill_trial  # noqa: E402
-from _support import kinematic_mission  # noqa: E402
+from _support import LINE_FORMATION, kinematic_mission  # noqa: E402
 
-FORMATION = """
-    [formation]
-    law = "decentralized-pf"
-    pattern = "in-line"
-    spacing_m = 4.0
-    [formation.gains]
-    speed_m_s = 1.0
-    u_min_m_s = 0.5
-    u_max_m_s = 1.5
-    [graph]
-    topology = "line"
-"""
+FORMATION = LINE_FORMATION
 
 
 def main(argv=None) -> int:

@@ -57,7 +57,7 @@ from comms.zenoh_transport import (ZenohAuth, ZenohMode, agent_keys, agent_user,
                                    make_config)
 from vehicle_sim.fleet_link import fleet_key
 
-from .launcher import FleetLauncher, LaunchError
+from .launcher import FleetLauncher, Freezable, LaunchError
 
 __all__ = ["HostPlan", "read_hosts", "make_agent_credentials", "read_agent_credentials",
            "RemoteFleet", "RemoteVehicle", "run_agent", "add_agent_subcommand",
@@ -400,7 +400,7 @@ def add_agent_subcommand(sub) -> None:
 # The supervisor's side
 # --------------------------------------------------------------------------------------
 @dataclass
-class RemoteVehicle:
+class RemoteVehicle(Freezable):
     """A vehicle started by an agent (what the supervisor reads of a VehicleProcess)."""
 
     vehicle_id: int
@@ -422,17 +422,6 @@ class RemoteVehicle:
             return False
         self.fleet._send(self.agent, {"op": "signal", "id": self.vehicle_id, "sig": int(sig)})
         return True
-
-    def freeze(self) -> bool:
-        ok = self.signal(signal.SIGSTOP)
-        self.frozen = self.frozen or ok
-        return ok
-
-    def thaw(self) -> bool:
-        ok = self.signal(signal.SIGCONT)
-        if ok:
-            self.frozen = False
-        return ok
 
     def stderr_tail(self, lines: int = 8) -> str:
         return self.last_words

@@ -148,8 +148,31 @@ def member_args(endpoint: str, credentials: FleetCredentials | None, vid: int) -
     return ["--zenoh-connect", endpoint, "--zenoh-credentials", credentials.vehicle_files[vid]]
 
 
+class Freezable:
+    """``freeze``/``thaw`` over a ``signal(sig) -> bool`` and a ``frozen`` flag (a local
+    :class:`VehicleProcess` or an agent's :class:`fleet.agent.RemoteVehicle`)."""
+
+    frozen: bool
+
+    def signal(self, sig: int) -> bool:  # pragma: no cover - each class has its own
+        raise NotImplementedError
+
+    def freeze(self) -> bool:
+        """SIGSTOP: the process stops answering (a hung vehicle)."""
+        ok = self.signal(signal.SIGSTOP)
+        self.frozen = self.frozen or ok
+        return ok
+
+    def thaw(self) -> bool:
+        """SIGCONT to a frozen process."""
+        ok = self.signal(signal.SIGCONT)
+        if ok:
+            self.frozen = False
+        return ok
+
+
 @dataclass
-class VehicleProcess:
+class VehicleProcess(Freezable):
     """One SITL child.
 
     Attributes
@@ -214,18 +237,6 @@ class VehicleProcess:
             return True
         except ProcessLookupError:
             return False
-
-    def freeze(self) -> bool:
-        """SIGSTOP: the process stops answering (a hung vehicle)."""
-        ok = self.signal(signal.SIGSTOP)
-        self.frozen = self.frozen or ok
-        return ok
-
-    def thaw(self) -> bool:
-        ok = self.signal(signal.SIGCONT)
-        if ok:
-            self.frozen = False
-        return ok
 
     def stop(self, grace_s: float = 3.0) -> int | None:
         """SIGCONT + SIGTERM, SIGKILL after ``grace_s``; waits; returns the exit status."""

@@ -45,6 +45,21 @@ def _block(text: str) -> list[str]:
     return text.splitlines() if text else []
 
 
+#: A decentralized PF formation in line on a line graph (append to a kinematic_mission).
+LINE_FORMATION = """
+    [formation]
+    law = "decentralized-pf"
+    pattern = "in-line"
+    spacing_m = 4.0
+    [formation.gains]
+    speed_m_s = 1.0
+    u_min_m_s = 0.5
+    u_max_m_s = 1.5
+    [graph]
+    topology = "line"
+"""
+
+
 def kinematic_mission(name: str, duration_s: float,
                       vehicles: Iterable[Sequence[object]], *, path: str = "",
                       speed_m_s: float | None = 1.0, extra: str = "") -> str:

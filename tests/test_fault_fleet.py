@@ -49,7 +49,7 @@ from vehicle_sim.parent_watch import PARENT_ENV, POLL_S  # noqa: E402
 from vehicle_sim.process import SitlProcess  # noqa: E402
 
 from _fault_support import run_dirs, sigkill_trial  # noqa: E402
-from _support import (ROOT, free_udp_port, gone, kinematic_mission, run_cli,  # noqa: E402
+from _support import (LINE_FORMATION, ROOT, free_udp_port, gone, kinematic_mission, run_cli,  # noqa: E402
                       write_mission)
 
 #: SIGKILLs of ``fleet run`` in CI (bench/bench_orphans.py runs 20): (phase, SIGSTOP one).
@@ -57,18 +57,7 @@ SIGKILL_TRIALS = (("startup", False), ("ready", True), ("supervising", True),
                   ("supervising", False))
 
 LONE = kinematic_mission("fault-lone", 30.0, [(1, 0.0, -3.0), (2, 0.0, 3.0)])
-COORD = kinematic_mission("fault-coord", 600.0, [(1, 0.0, -4.0), (2, -5.0, 0.0)], extra="""
-    [formation]
-    law = "decentralized-pf"
-    pattern = "in-line"
-    spacing_m = 4.0
-    [formation.gains]
-    speed_m_s = 1.0
-    u_min_m_s = 0.5
-    u_max_m_s = 1.5
-    [graph]
-    topology = "line"
-""")
+COORD = kinematic_mission("fault-coord", 600.0, [(1, 0.0, -4.0), (2, -5.0, 0.0)], extra=LINE_FORMATION)
 
 
 def _wait_until(cond, timeout: float) -> bool:

@@ -28,22 +28,11 @@ pytest.importorskip("zenoh")
 
 from fleet.launcher import port_free  # noqa: E402
 
-from _support import (EXAMPLES, ROOT, free_udp_port, gone, kinematic_mission,  # noqa: E402
+from _support import (EXAMPLES, LINE_FORMATION, ROOT, free_udp_port, gone, kinematic_mission,  # noqa: E402
                       run_cli, taken_udp_port, write_mission)
 
 UNICYCLES = kinematic_mission(
-    "uni-coord", 50.0, [(1, 0.0, -4.0), (2, -5.0, 0.0), (3, 5.0, 4.0)], extra="""
-    [formation]
-    law = "decentralized-pf"
-    pattern = "in-line"
-    spacing_m = 4.0
-    [formation.gains]
-    speed_m_s = 1.0
-    u_min_m_s = 0.5
-    u_max_m_s = 1.5
-    [graph]
-    topology = "line"
-""")
+    "uni-coord", 50.0, [(1, 0.0, -4.0), (2, -5.0, 0.0), (3, 5.0, 4.0)], extra=LINE_FORMATION)
 
 
 def _summary(d: Path) -> dict:
