@@ -39,7 +39,9 @@ Protocols (https://mavlink.io/en/services/), with their timeouts and retries in
   the wait. Default 0.5 s and 3 retries (MAVSDK's figures).
 * parameters (:meth:`param_list`, :meth:`param_get`, :meth:`param_set`): list with
   PARAM_REQUEST_LIST, then PARAM_REQUEST_READ by index for every index still missing
-  when the flow stops; read by name; set with PARAM_SET and wait for the PARAM_VALUE of
+  when the flow stops (no value for ``PARAM_STALL_S`` = 0.25 s: an unsigned vehicle sends
+  its list only as fast as the station's own frames earn it reply credit, see
+  :mod:`comms.mavlink_limits`; the reads earn theirs); read by name; set with PARAM_SET and wait for the PARAM_VALUE of
   that name: a value equal to the one asked for is an acceptance, any other value a
   refusal (the protocol echoes the old value), with the vehicle's STATUSTEXT as the
   reason. 1 s and 3 retries each.
@@ -129,6 +131,8 @@ GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 VEHICLE_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 #: Vehicle N listens on 127.0.0.1:(DEFAULT_BASE_PORT + N).
 DEFAULT_BASE_PORT = 14560
+#: Seconds without a PARAM_VALUE after which a list in progress is completed by reads.
+PARAM_STALL_S = 0.25
 
 
 def default_port(vehicle_id: int, base_port: int = DEFAULT_BASE_PORT) -> int:
@@ -1194,6 +1198,7 @@ class GroundStation:
             else:
                 raise ParamError(sysid, f"PARAM_REQUEST_LIST: no PARAM_VALUE after "
                                         f"{tm.param_retries + 1} attempt(s)")
+            stall = min(tm.param_timeout_s, PARAM_STALL_S)
             while m is not None:
                 pv = self._pv(m)
                 count = pv.count
@@ -1201,7 +1206,7 @@ class GroundStation:
                     got[pv.index] = pv
                 if count is not None and len(got) >= count:
                     break
-                m = w.get(tm.param_timeout_s)
+                m = w.get(stall)
             for attempt in range(tm.param_retries):
                 missing = [i for i in range(count or 0) if i not in got]
                 if not missing:

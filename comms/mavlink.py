@@ -40,8 +40,10 @@ Limits (:mod:`comms.mavlink_limits`, :class:`comms.mavlink_limits.LinkLimits`): 
 handled per datagram and per second of each sender, the frames of all senders but the
 ground stations together, the commands per second and the bytes of direct replies per
 second of each sender are bounded; what a limit refuses is counted (``rate_limited``,
-``reply_limited``). A PARAM_REQUEST_LIST is answered over several control periods, one
-list in progress per sender. The peer table holds at most :attr:`VehicleEndpoint.MAX_PEERS`
+``reply_limited``). On an unsigned link the direct replies to a sender never exceed 8
+times the bytes of the valid frames it sent (the reply credit: a forged source address
+cannot be made a reflector). A PARAM_REQUEST_LIST is answered over several control
+periods, one list in progress per sender, as the requester's frames earn the credit. The peer table holds at most :attr:`VehicleEndpoint.MAX_PEERS`
 addresses; a ground station (a valid HEARTBEAT of ``type = MAV_TYPE_GCS``) is never evicted
 to make room for another peer.
 
@@ -271,11 +273,12 @@ class LinkCounters:
 class _Peer:
     """One peer's state: when last heard, whether it is a ground station, its budgets."""
 
-    __slots__ = ("last", "gcs", "frames", "commands", "replies")
+    __slots__ = ("last", "gcs", "frames", "commands", "replies", "credit")
 
     def __init__(self, limits: LinkLimits, now: float, shared: bool = False) -> None:
         self.last = now
         self.gcs = False
+        self.credit = 0.0       # reply bytes its valid frames have earned (unsigned links)
         if shared:      # the budget of every sender that is not a ground station
             self.frames = Bucket(limits.shared_frames_per_s, limits.shared_frames_burst, now)
         else:
@@ -488,11 +491,16 @@ class VehicleEndpoint:
             self._reject("reply_limited")
 
     def _reply(self, msg, peer) -> bool:
-        """Send a direct reply if the reply budget of ``peer`` allows; whether it was."""
+        """Send a direct reply if the reply budget and (unsigned) the reply credit of
+        ``peer`` allow; whether it was."""
         buf = self._pack(msg)
-        if not self._budget(peer).replies.take(len(buf), self._clock()):
+        n = len(buf)
+        b = self._budget(peer)
+        if (self.signing is None and b.credit < n) or not b.replies.take(n, self._clock()):
             self._tx.seq = (self._tx.seq - 1) & 0xFF     # not sent: no gap in the sequence
             return False
+        if self.signing is None:
+            b.credit -= n
         self._sendto(buf, peer)
         return True
 
@@ -749,6 +757,9 @@ class VehicleEndpoint:
             self.counters.ignored += 1     # our own id: an echo or a clash, never a command
             return
         peer = self._touch_peer(addr, self._clock())
+        b = self._shared if peer is None else peer
+        credit = b.credit + len(raw) * self.limits.reply_credit_per_byte
+        b.credit = credit if credit < self.limits.reply_credit_max else self.limits.reply_credit_max
         if peer is not None and not peer.gcs and m.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT \
                 and m.type == mavlink.MAV_TYPE_GCS:
             peer.gcs = True
@@ -927,11 +938,16 @@ class VehicleEndpoint:
 
     def _pump_lists(self, addrs=None) -> None:
         """Send the next ``param_values_per_period`` values of the lists in progress
-        (of ``addrs``, default all), within each requester's reply budget (a list whose
-        budget is spent waits for the next period)."""
+        (of ``addrs``, default all), within each requester's reply budget and credit (a
+        list whose budget or credit is spent waits for the requester's next frames; the
+        list of a requester that is no longer a peer is dropped)."""
         n_params = len(self.params)
         per = self.limits.param_values_per_period
+        peers = self._peers
         for addr in list(self._lists if addrs is None else addrs):
+            if addr not in peers:
+                del self._lists[addr]       # no longer heard: the list is dropped
+                continue
             i = self._lists[addr]
             end = min(i + per, n_params)
             while i < end and self._reply(self.params.value_message(i), addr):

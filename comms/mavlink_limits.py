@@ -21,6 +21,16 @@ shared by every sender that is not a ground station; the de-duplication of comma
 - **Reply bytes per second**: direct replies to a sender (acknowledgements, requested
   messages, parameter values, mission protocol) draw from its reply bucket of
   ``reply_bytes_per_s``; a reply over budget is not sent.
+- **Reply credit** (anti-amplification, as QUIC's limit on an unvalidated address, RFC
+  9000 section 8.1): the direct replies to a sender never exceed ``reply_credit_per_byte``
+  times the bytes of the valid frames received from it. Each valid frame earns its bytes
+  times that factor (banked up to ``reply_credit_max``); each reply spends its bytes. So
+  a request from a forged source address cannot make the vehicle send the forged address
+  more than 8 times what the attacker sent, whatever the request: the parameter list of a
+  lone PARAM_REQUEST_LIST goes out as the requester's frames (its HEARTBEATs, its
+  PARAM_REQUEST_READ of the missing indices) earn the credit. On a signed link (every
+  accepted frame validly signed, replays refused) a source address cannot be forged and
+  the credit is not applied.
 - **Parameter lists**: one PARAM_REQUEST_LIST in progress per sender, paced at
   ``param_values_per_period`` values per control period; a repeated request while its
   list is in progress is a duplicate (ignored).
@@ -55,6 +65,9 @@ class LinkLimits:
         One sender's commands (COMMAND_LONG, COMMAND_INT, SET_MODE).
     reply_bytes_per_s, reply_bytes_burst : float
         Bytes of direct replies to one sender.
+    reply_credit_per_byte, reply_credit_max : float
+        Reply bytes earned per byte of a valid frame received from a sender, and the most
+        a sender may bank (unsigned links).
     param_values_per_period : int
         PARAM_VALUE messages of a PARAM_REQUEST_LIST sent per control period per sender.
     dedupe_entries : int
@@ -70,6 +83,8 @@ class LinkLimits:
     commands_burst: float = 64.0
     reply_bytes_per_s: float = 32768.0
     reply_bytes_burst: float = 16384.0
+    reply_credit_per_byte: float = 8.0
+    reply_credit_max: float = 16384.0
     param_values_per_period: int = 8
     dedupe_entries: int = 256
 
@@ -80,7 +95,8 @@ class LinkLimits:
                 raise ValueError(f"LinkLimits.{name}: expected an integer >= 1, got {v!r}")
         for name in ("frames_per_s", "frames_burst", "shared_frames_per_s",
                      "shared_frames_burst", "commands_per_s", "commands_burst",
-                     "reply_bytes_per_s", "reply_bytes_burst"):
+                     "reply_bytes_per_s", "reply_bytes_burst", "reply_credit_per_byte",
+                     "reply_credit_max"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0 and not math.isnan(v)):
                 raise ValueError(f"LinkLimits.{name}: expected a number > 0, got {v!r}")

@@ -158,11 +158,22 @@ def test_one_datagram_of_585_param_list_requests_is_one_paced_list(rig):
     assert ep.counters.rejected["rate_limited"] == 1                    # the rest, once
     assert ep.counters.duplicates == LIMITS.frames_per_datagram - 1     # one list
     first = [m for m in atk.drain() if m.get_type() == "PARAM_VALUE"]
-    assert len(first) == LIMITS.param_values_per_period                # 8 now
+    # at once: what the first request's own 14 bytes earned (8 x 14 = 112 B: 3 values)
+    assert len(first) == int(14 * LIMITS.reply_credit_per_byte // len(first[0].get_msgbuf()))
     _periods(s, clock, 10)
     atk.drain()
     values = atk.of_type("PARAM_VALUE")
     n_params = len(s.params)
+    size = len(values[0].get_msgbuf())
+    # as far as the 16 handled frames earned (16 x 14 B x 8), each value once ...
+    earned = int(LIMITS.frames_per_datagram * 14 * LIMITS.reply_credit_per_byte // size)
+    assert earned < n_params
+    assert sorted(v.param_index for v in values) == list(range(earned))
+    # ... and the rest once the sender is heard again (one HEARTBEAT)
+    atk.send(ep, atk.frame(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 4, 3)))
+    _periods(s, clock, 2)
+    atk.drain()
+    values = atk.of_type("PARAM_VALUE")
     assert sorted(v.param_index for v in values) == list(range(n_params))   # each once
     amplification = atk.reply_bytes() / atk.sent_bytes
     print(f"{n_params} values, {atk.reply_bytes()} B for {atk.sent_bytes} B: "
@@ -243,6 +254,101 @@ def test_amplification_of_each_request_sent_one_per_datagram_is_under_10(rig):
         amplification = atk.reply_bytes() / atk.sent_bytes
         print(f"{kind}: {atk.reply_bytes()} B for {atk.sent_bytes} B: {amplification:.2f}")
         assert amplification < 10, kind
+
+
+LONE = dict(COSTLY, **{
+    "MISSION_COUNT 1 (requests retransmitted)": lambda: M.MAVLink_mission_count_message(
+        VID, 1, 1, 0),
+    "MISSION_REQUEST_INT 0": lambda: M.MAVLink_mission_request_int_message(VID, 1, 0, 0),
+    "SET_MESSAGE_INTERVAL": lambda: M.MAVLink_command_long_message(
+        VID, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_ATTITUDE, 1e5,
+        0, 0, 0, 0, 0),
+})
+
+
+@pytest.mark.parametrize("kind", sorted(LONE))
+def test_a_lone_request_from_a_new_address_is_answered_with_under_10_times_its_bytes(rig, kind):
+    """The issue's Deliver 3: the amplification of ANY request under 10. One frame, in one
+    datagram, from an address never heard before (as a forged source address would be),
+    then 10 s with nothing more from it: everything sent back to that address but
+    telemetry, over the bytes it sent. A lone PARAM_REQUEST_LIST was answered with the
+    whole list (14 B -> 1.7 kB of PARAM_VALUE, 120 times); the reply credit bounds it."""
+    s, clock, gcs, stations = rig
+    deadline = time.monotonic() + 60
+    while not s.mission_prepare():              # MISSION_COUNT is answered at once
+        assert time.monotonic() < deadline, "the warm import did not finish in 60 s"
+        time.sleep(0.01)
+    atk = Station(200)
+    stations.append(atk)
+    atk.send(s.endpoint, atk.frame(LONE[kind]()))
+    for _ in range(10):
+        _periods(s, clock, int(1.0 / s.dt))
+        atk.drain()
+    amplification = atk.reply_bytes() / atk.sent_bytes
+    print(f"{kind}: {atk.reply_bytes()} B for {atk.sent_bytes} B: {amplification:.2f}")
+    assert atk.reply_bytes() > 0, "the request must still be answered"
+    assert amplification < 10, kind
+
+
+def test_a_ground_station_heartbeating_at_1_hz_gets_the_whole_list_and_stays_under_10(rig):
+    """The credit paces a list; it does not refuse it: a station that sends only its 1 Hz
+    HEARTBEAT after the request gets every value once, within seconds, and the whole
+    conversation's reply bytes stay under 10 times what it sent."""
+    s, clock, gcs, stations = rig
+    ep = s.endpoint
+    st = Station(201)
+    stations.append(st)
+    hb = lambda: st.frame(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 4, 3))
+    st.send(ep, hb())
+    st.send(ep, st.frame(M.MAVLink_param_request_list_message(VID, 1)))
+    n_params = len(s.params)
+    seconds = 0
+    while len(st.of_type("PARAM_VALUE")) < n_params:
+        assert seconds < 20, f"{len(st.of_type('PARAM_VALUE'))} of {n_params} after 20 s"
+        _periods(s, clock, int(1.0 / s.dt))
+        st.drain()
+        st.send(ep, hb())
+        seconds += 1
+    assert sorted(v.param_index for v in st.of_type("PARAM_VALUE")) == list(range(n_params))
+    # 21-byte heartbeats earn 168 B (4 values) a second: the list of 50 in about 12 s
+    assert seconds <= 15
+    assert st.reply_bytes() / st.sent_bytes < 10
+    # the station's PARAM_REQUEST_READ of what is missing earns its own answer at once
+    st2 = Station(202)
+    stations.append(st2)
+    st2.send(ep, st2.frame(M.MAVLink_param_request_list_message(VID, 1)))
+    for i in range(n_params):
+        st2.send(ep, st2.frame(M.MAVLink_param_request_read_message(VID, 1, b"", i)))
+    _periods(s, clock, 2)
+    st2.drain()
+    assert {v.param_index for v in st2.of_type("PARAM_VALUE")} == set(range(n_params))
+
+
+def test_on_a_signed_link_the_list_goes_out_at_its_pace_without_credit():
+    """Signed (every accepted frame validly signed, replays refused), a source address
+    cannot be forged: the list is not held to the credit, 8 values per control period."""
+    clock = FakeClock()
+    key = bytes(range(32))
+    mission = parse_mission(default_mission(VID))
+    setup = build_setup(mission, mission.vehicle(VID), has_path=False)
+    s = Sitl(setup, SitlSettings(sysid=VID, listen="udpin:127.0.0.1:0", signing_key=key),
+             clock=clock)
+    st = Station()
+    try:
+        st.mav.signing.secret_key = key
+        st.mav.signing.link_id = 0
+        st.mav.signing.sign_outgoing = True
+        st.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        st.send(s.endpoint, st.frame(M.MAVLink_param_request_list_message(VID, 1)))
+        n_params = len(s.params)
+        per = LIMITS.param_values_per_period
+        _periods(s, clock, -(-n_params // per))
+        st.drain()
+        assert s.endpoint.counters.rejected["signature"] == 0
+        assert sorted(v.param_index for v in st.of_type("PARAM_VALUE")) == list(range(n_params))
+    finally:
+        s.endpoint.close()
+        st.close()
 
 
 # --------------------------------------------------------------------------------------
@@ -375,6 +481,12 @@ def test_a_mission_item_with_a_nan_coordinate_is_refused_and_counted(rig):
     s, clock, gcs, stations = rig
     ep = s.endpoint
     assert ep.counters.errors_count() == (0, 0, 0, 0)
+    # an upload waits for the path library's import (done beside the loop): without this
+    # the test passed only after another test had imported it
+    deadline = time.monotonic() + 60
+    while not s.mission_prepare():
+        assert time.monotonic() < deadline, "the warm import did not finish in 60 s"
+        time.sleep(0.01)
     for x, y, res in ((math.nan, 0.0, M.MAV_MISSION_INVALID_PARAM5_X),
                       (0.0, math.inf, M.MAV_MISSION_INVALID_PARAM6_Y),
                       (3e30, 0.0, M.MAV_MISSION_INVALID_PARAM5_X)):    # finite, too big
