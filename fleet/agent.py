@@ -8,14 +8,25 @@ as a client with its own credentials and listens on ``fleet/<fleet>/agent/<name>
 key and publish on ``.../rep`` only. Requests and answers are JSON objects:
 
 ``{"op": "launch", "seq", "mission" (the TOML text), "mission_name", "ids", "speedup",
-"gcs" ("udpout:HOST:PORT", where the vehicles push MAVLink), "router" (zenoh endpoint),
+"gcs" ("udpout:HOST:PORT", where the vehicles push MAVLink, or null: the ground stations
+reach each vehicle at its own address, ``fleet launch``), "router" (zenoh endpoint),
 "credentials" ({id: "USER:PASSWORD"} or null), "signing_key" (64 hex digits or null)}``
     Start those vehicles here (:class:`fleet.launcher.FleetLauncher`, MAVLink ``udpin``
     on ``--bind``, free ports); answer ``{"op": "launched", "seq", "host", "endpoints":
     {id: port}, "pids": {id: pid}}`` or ``{"op": "error", "seq", "message"}``. A repeated
     launch (the supervisor resends until answered) gets the same answer.
 ``{"op": "heartbeat", "seq"}``
-    Answer ``{"op": "status", "seq", "alive": [ids], "exited": {id: [status, last line]}}``.
+    Answer ``{"op": "status", "seq", "alive": [ids], "exited": {id: [status, last line,
+    starts]}}`` (``starts``: which start of the vehicle's process exited, 1 = the first).
+``{"op": "restart", "seq", "id", "mission" (TOML text or null), "mission_time" (s or
+null)}``
+    Kill the vehicle's process if it is still there and start it again on the same
+    port (:meth:`fleet.launcher.FleetLauncher.restart`), from that mission (written to a
+    file of its own) and at that mission time when given, else with its last command
+    line; answer ``{"op": "restarted", "seq", "id", "pid", "starts"}`` (a repeated
+    request of the same ``seq`` gets the same answer, nothing restarted twice) or
+    ``{"op": "error", "seq", "message"}``. Whether and when to restart is the
+    supervisor's: its restart policy and limits are those of a local fleet.
 ``{"op": "signal", "id", "sig"}``
     Send a signal to one vehicle's process, by pid (the supervisor's injected faults).
 ``{"op": "stop", "seq"}``
@@ -57,7 +68,7 @@ from comms.zenoh_transport import (ZenohAuth, ZenohMode, agent_keys, agent_user,
                                    make_config)
 from vehicle_sim.fleet_link import fleet_key
 
-from .launcher import FleetLauncher, Freezable, LaunchError
+from .launcher import FleetLauncher, Freezable, LaunchError, replace_arg
 
 __all__ = ["HostPlan", "read_hosts", "make_agent_credentials", "read_agent_credentials",
            "RemoteFleet", "RemoteVehicle", "run_agent", "add_agent_subcommand",
@@ -210,6 +221,7 @@ class _Agent:
         self.launched: dict | None = None
         self.last_request: float | None = None
         self.reported: dict[int, list] = {}
+        self.restarted: dict[object, dict] = {}     # seq -> answer (a resent request)
         self.tmp = Path(tempfile.mkdtemp(prefix=f"fleet-agent-{args.name}-"))
         os.chmod(self.tmp, 0o700)
 
@@ -232,7 +244,7 @@ class _Agent:
         router = req.get("router")
 
         def extra(vid: int) -> list[str]:
-            a = ["--gcs", req["gcs"]]
+            a = ["--gcs", req["gcs"]] if req.get("gcs") else []
             if router is not None and req.get("coordinated"):
                 a += ["--zenoh-connect", router]
                 if vid in creds:
@@ -255,11 +267,33 @@ class _Agent:
         fl = self.launcher
         if fl is not None:
             for vid, rc in fl.exited():
-                tail = fl.vehicles[vid].stderr_tail(1)
-                self.reported[vid] = [rc, tail]
+                v = fl.vehicles[vid]
+                self.reported[vid] = [rc, v.stderr_tail(1), v.starts]
         return {"op": "status", "seq": req.get("seq"),
                 "alive": fl.alive_ids() if fl is not None else [],
                 "exited": {str(k): v for k, v in self.reported.items()}}
+
+    def _restart(self, req: dict) -> dict:
+        seq = req.get("seq")
+        if seq in self.restarted:
+            return self.restarted[seq]
+        fl = self.launcher
+        vid = int(req["id"])
+        if fl is None or vid not in fl.vehicles:
+            raise ValueError(f"vehicle {vid} is not one of this agent's")
+        v = fl.vehicles[vid]
+        if req.get("mission"):
+            mfile = self.tmp / f"restart_{vid}_{v.starts + 1}.toml"
+            mfile.write_text(req["mission"])
+            v.argv = replace_arg(v.argv, "--mission", str(mfile))
+        if req.get("mission_time") is not None:
+            v.argv = replace_arg(v.argv, "--mission-time", repr(float(req["mission_time"])))
+        fl.restart(vid)
+        self.reported.pop(vid, None)
+        rep = {"op": "restarted", "seq": seq, "id": vid, "pid": v.pid, "starts": v.starts}
+        self.restarted[seq] = rep
+        self.out(event="restarted", id=vid, pid=v.pid, starts=v.starts)
+        return rep
 
     def _stop(self) -> dict:
         rcs = self.launcher.stop_all() if self.launcher is not None else {}
@@ -302,6 +336,8 @@ class _Agent:
                         rep = self._launch(req)
                     elif op == "heartbeat":
                         rep = self._status(req)
+                    elif op == "restart":
+                        rep = self._restart(req)
                     elif op == "signal":
                         v = self.launcher.vehicles.get(int(req["id"])) if self.launcher else None
                         if v is not None:
@@ -401,7 +437,13 @@ def add_agent_subcommand(sub) -> None:
 # --------------------------------------------------------------------------------------
 @dataclass
 class RemoteVehicle(Freezable):
-    """A vehicle started by an agent (what the supervisor reads of a VehicleProcess)."""
+    """A vehicle started by an agent (what the supervisor reads of a VehicleProcess).
+
+    ``argv`` holds the command-line changes for its next start that the supervisor sets
+    for a restart (``--mission FILE`` on the supervisor's host, ``--mission-time T``, as
+    on a local :class:`fleet.launcher.VehicleProcess`'s full command line):
+    :meth:`RemoteFleet.restart` carries them to the agent (the mission as its text).
+    ``starts`` counts the starts of its process (restarts + 1)."""
 
     vehicle_id: int
     agent: str
@@ -412,6 +454,8 @@ class RemoteVehicle(Freezable):
     last_words: str = ""
     gone: bool = False
     frozen: bool = False
+    starts: int = 0
+    argv: list = field(default_factory=list)
     fleet: "RemoteFleet | None" = field(default=None, repr=False)
 
     def alive(self) -> bool:
@@ -494,9 +538,11 @@ class RemoteFleet:
             if rep.get("op") != "status":
                 self._replies[name].append(rep)
             else:
-                for k, (rc, tail) in (rep.get("exited") or {}).items():
+                for k, (rc, tail, *starts) in (rep.get("exited") or {}).items():
                     v = self.vehicles.get(int(k))
-                    if v is not None and v.returncode is None:
+                    # an exit of an earlier start (an answer sent before a restart) is old
+                    if v is not None and v.returncode is None and \
+                            (starts[0] if starts else 1) >= v.starts:
                         v.returncode, v.last_words = rc, tail or ""
 
     def _wait_reply(self, name: str, op: set, seq: int, timeout: float) -> dict | None:
@@ -570,6 +616,7 @@ class RemoteFleet:
                     v = self.vehicles[int(k)]
                     v.host, v.port = rep["host"], int(port)
                     v.pid = int(rep["pids"][k])
+                    v.starts = 1
                 with self._lock:
                     self._heard[name] = time.monotonic()
                     self._launched.add(name)
@@ -602,11 +649,13 @@ class RemoteFleet:
             return sorted(self._lost)
 
     def exited(self) -> list[tuple[int, int]]:
+        """Vehicles whose process has ended since last asked: ``[(id, returncode)]``."""
         out = []
-        for vid, v in self.vehicles.items():
-            if v.returncode is not None and vid not in self._reported:
-                self._reported.add(vid)
-                out.append((vid, v.returncode))
+        with self._lock:
+            for vid, v in self.vehicles.items():
+                if v.returncode is not None and (vid, v.starts) not in self._reported:
+                    self._reported.add((vid, v.starts))
+                    out.append((vid, v.returncode))
         return out
 
     def alive_ids(self) -> list[int]:
@@ -618,8 +667,45 @@ class RemoteFleet:
     def endpoints(self) -> dict[int, tuple[str, int]]:
         return {vid: (v.host, v.port) for vid, v in self.vehicles.items() if v.pid is not None}
 
-    def restart(self, vid: int):
-        raise LaunchError(vid, "restarting a vehicle of a multi-host fleet is not supported")
+    def restart(self, vid: int, timeout_s: float = 20.0) -> RemoteVehicle:
+        """Ask the vehicle's agent to restart it (kill its process if still there, start
+        it again on the same port; the request resent every second until answered, for
+        ``timeout_s``), with the changes of its ``argv`` (:class:`RemoteVehicle`).
+        LaunchError when its agent is lost, refuses or does not answer."""
+        v = self.vehicles[vid]
+        name = v.agent
+        with self._lock:
+            lost = name in self._lost
+        if lost or self._stopped:
+            raise LaunchError(vid, f"not restarted: its agent {name} is "
+                                   + ("lost" if lost else "stopped"))
+        req = {"op": "restart", "id": vid, "mission": None, "mission_time": None}
+        if "--mission" in v.argv:
+            req["mission"] = Path(v.argv[v.argv.index("--mission") + 1]).read_text()
+        if "--mission-time" in v.argv:
+            req["mission_time"] = float(v.argv[v.argv.index("--mission-time") + 1])
+        seq = next(self._seq)
+        req["seq"] = seq
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._send(name, req)
+            rep = self._wait_reply(name, {"restarted", "error"}, seq, 1.0)
+            if rep is not None:
+                break
+            with self._lock:
+                lost = name in self._lost
+            if lost:
+                raise LaunchError(vid, f"not restarted: its agent {name} was lost")
+            if time.monotonic() > deadline:
+                raise LaunchError(vid, f"agent {name} did not answer the restart request "
+                                       f"within {timeout_s:.0f} s")
+        if rep["op"] == "error":
+            raise LaunchError(vid, f"agent {name}: {rep.get('message')}")
+        with self._lock:
+            v.pid, v.starts = int(rep["pid"]), int(rep["starts"])
+            v.returncode, v.last_words = None, ""
+            v.gone = v.frozen = False
+        return v
 
     def stop_all(self) -> dict[int, int | None]:
         """Stop every agent's vehicles (idempotent); ``{id: exit status}`` as reported."""

@@ -64,6 +64,7 @@ __all__ = [
     "members_only",
     "member_args",
     "VEHICLE_ZENOH_LISTEN",
+    "replace_arg",
 ]
 
 _ROOT = Path(__file__).resolve().parent.parent
@@ -146,6 +147,17 @@ def member_args(endpoint: str, credentials: FleetCredentials | None, vid: int) -
     if credentials is None:
         return ["--zenoh-connect", endpoint, "--zenoh-listen", VEHICLE_ZENOH_LISTEN]
     return ["--zenoh-connect", endpoint, "--zenoh-credentials", credentials.vehicle_files[vid]]
+
+
+def replace_arg(argv: list[str], flag: str, value: str) -> list[str]:
+    """``argv`` with ``flag``'s value set to ``value`` (appended when absent): a
+    restarted vehicle's command line (its restart mission, its mission time)."""
+    out = list(argv)
+    if flag in out:
+        out[out.index(flag) + 1] = value
+    else:
+        out += [flag, value]
+    return out
 
 
 class Freezable:

@@ -100,7 +100,7 @@ from .agent import RemoteFleet, read_agent_credentials
 from .fleet_status import format_status, status_rows
 from .ground_errors import GroundErrors
 from .launcher import (FleetLauncher, LaunchError, member_args, members_only,
-                       open_rendezvous)
+                       open_rendezvous, replace_arg)
 from .live_view import LiveView
 from .owner import owned_tempdir, reclaim_tempdirs
 from .report import TELEMETRY_COLUMNS, guard_event
@@ -375,9 +375,6 @@ class Supervisor:
         plan, mission = self.opt.hosts, self.mission
         if self.opt.zenoh_open:
             raise LaunchError(None, "a multi-host fleet is members only (no --zenoh-open)")
-        if self.opt.restart:
-            raise LaunchError(None, "--restart: a multi-host fleet's vehicles are not "
-                                    "restarted (docs/multihost.md)")
         try:
             agents = read_agent_credentials(plan.credentials, plan.agents)
         except ValueError as exc:
@@ -603,10 +600,15 @@ class Supervisor:
                     f"mission time {t_mission:.2f} s")
         mfile = self._restart_mission(vid, state, t_mission)
         v = self.launcher.vehicles[vid]
-        v.argv = _replace_arg(v.argv, "--mission", str(mfile))
+        v.argv = replace_arg(v.argv, "--mission", str(mfile))
         if self.coordination is not None:
-            v.argv = _replace_arg(v.argv, "--mission-time", repr(t_mission))
-        self.launcher.restart(vid)
+            v.argv = replace_arg(v.argv, "--mission-time", repr(t_mission))
+        try:
+            self.launcher.restart(vid)      # a multi-host fleet's: through its agent
+        except LaunchError as exc:
+            self.dead.add(vid)
+            self._event("restart-failed", vid, f"vehicle {vid} restart failed: {exc}")
+            return
         self.pids.setdefault(vid, []).append(v.pid)
         self.restarts[vid] += 1
         self.lost_wall.pop(vid, None)
@@ -1158,15 +1160,6 @@ def _close_router(zt) -> None:
 
 def _fleet_key_ok(name: str) -> bool:
     return bool(re.match(r"^[A-Za-z0-9_\-]{1,64}$", name))
-
-
-def _replace_arg(argv: list[str], flag: str, value: str) -> list[str]:
-    out = list(argv)
-    if flag in out:
-        out[out.index(flag) + 1] = value
-    else:
-        out += [flag, value]
-    return out
 
 
 def run_fleet(mission, options: RunOptions, *, stream: TextIO | None = None) -> RunResult:
