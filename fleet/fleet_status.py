@@ -92,11 +92,14 @@ def _c(v, fmt: str, width: int) -> str:
 def format_status(rows: list[dict]) -> str:
     """The table ``fleet status``, ``fleet watch`` and ``fleet run``'s live view print:
     ``coord err`` is ``coord_error`` (``tau_i - mean tau`` of the coordinated vehicles),
-    ``nbr err`` the vehicle's own ``neighbour_error``; ``-`` when not defined."""
+    ``nbr err`` the vehicle's own ``neighbour_error``; ``-`` when not defined. Rows of a
+    multi-host fleet (``host`` and ``agent`` keys, ``fleet status``) get those columns
+    last."""
+    hosts = any("host" in r for r in rows)
     head = (f"{'id':>3} {'link':>7} {'mode':>19} {'armed':>5} {'x m':>9} {'y m':>9} "
             f"{'xtrack m':>9} {'tau':>9} {'coord err':>9} {'nbr err':>9} {'quality':>7} "
             f"{'heard':>7} "
-            f"{'late':>6}")
+            f"{'late':>6}" + (f" {'host':>15} agent" if hosts else ""))
     lines = [head]
     for r in rows:
         q = r["link_quality"]
@@ -109,5 +112,6 @@ def format_status(rows: list[dict]) -> str:
             f"{_c(r.get('neighbour_error'), '.3f', 9)} "
             f"{_c(None if q is None else 100 * q, '.0f', 6)}{'%' if q is not None else ' '} "
             f"{_c(None if ago is None else ago, '.1f', 6)}{'s' if ago is not None else ' '} "
-            f"{_c(None if ls is None else 100 * ls, '.1f', 5)}{'%' if ls is not None else ' '}")
+            f"{_c(None if ls is None else 100 * ls, '.1f', 5)}{'%' if ls is not None else ' '}"
+            + (f" {_c(r.get('host'), '', 15)} {r.get('agent') or '-'}" if hosts else ""))
     return "\n".join(lines)

@@ -42,6 +42,7 @@ import contextlib
 import json
 import math
 import os
+import secrets
 import shutil
 import signal
 import sys
@@ -57,9 +58,12 @@ from autopilot.loop import Mode
 from comms.gcs import (GcsError, GroundStation, LinkState, ParamError, UnreachableError,
                        _astuple, waypoint_items)
 from comms.mavlink_mission import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem
+from comms.mavlink_signing import load_key
+from comms.zenoh_transport import ZenohAuth
+from vehicle_sim.fleet_link import fleet_key
 from vehicle_sim.mission import MissionError, PathType, load_mission
 
-from .agent import add_agent_subcommand, read_hosts
+from .agent import RemoteFleet, add_agent_subcommand, read_agent_credentials, read_hosts
 from .fleet_status import format_status, mode_name, status_rows
 from .launcher import (FleetLauncher, LaunchError, member_args, members_only,
                        open_rendezvous)
@@ -239,6 +243,63 @@ def _add_targets(p: argparse.ArgumentParser) -> None:
                    help="only vehicle N (repeatable; default: every vehicle)")
     g.add_argument("--timeout", type=float, default=5.0, metavar="S",
                    help="seconds to wait for each vehicle's heartbeat (default 5)")
+    g.add_argument("--signing-key", metavar="FILE",
+                   help="sign with this MAVLink 2 key (default: the key of a 'fleet "
+                        "launch --hosts' fleet, from its registry)")
+
+
+def _pick_registry(args) -> dict:
+    """The registry of the fleet the target options name (``--fleet``, or the one
+    running); raises _UsageError."""
+    regs = _registries()
+    if args.fleet:
+        regs = [r for r in regs if r.get("name") == args.fleet]
+        if not regs:
+            names = ", ".join(r.get("name", "?") for r in _registries()) or "none"
+            raise _UsageError(f"--fleet {args.fleet!r}: no such running fleet "
+                              f"(running: {names})")
+    if not regs:
+        raise _UsageError("no running fleet found: start one with 'fleet launch "
+                          "MISSION.toml', or name the vehicles with --mission or "
+                          "--vehicles")
+    if len(regs) > 1:
+        raise _UsageError("several fleets are running (" + ", ".join(
+            r.get("name", "?") for r in regs) + "): choose one with --fleet NAME")
+    return regs[0]
+
+
+def _signing(args) -> bytes | None:
+    """The MAVLink 2 signing key of the targets: ``--signing-key FILE``, else the one
+    the registry of a ``fleet launch --hosts`` fleet names (its 0600 file)."""
+    path = getattr(args, "signing_key", None)
+    if path is None and not (args.mission or args.vehicles):
+        path = _pick_registry(args).get("signing_key_file")
+    if path is None:
+        return None
+    try:
+        return load_key(path)
+    except (OSError, ValueError) as exc:
+        raise _UsageError(f"the fleet's signing key {path}: {exc}") from None
+
+
+def _hosts_of(args) -> dict[int, str] | None:
+    """``{id: agent}`` of a multi-host fleet's registry (None for one host)."""
+    if args.mission or args.vehicles:
+        return None
+    reg = _pick_registry(args)
+    if not reg.get("agents"):
+        return None
+    return {int(k): v.get("agent") for k, v in (reg.get("vehicles") or {}).items()}
+
+
+def _with_hosts(rows: list[dict], targets, agents) -> list[dict]:
+    """A multi-host fleet's status rows with each vehicle's ``host`` and ``agent``."""
+    if agents is None:
+        return rows
+    for r in rows:
+        r["host"] = targets[r["id"]][0]
+        r["agent"] = agents.get(r["id"])
+    return rows
 
 
 def _targets(args) -> dict[int, tuple[str, int]]:
@@ -271,24 +332,11 @@ def _targets(args) -> dict[int, tuple[str, int]]:
             raise _UsageError(str(exc)) from None
         chosen = {v.id: ("127.0.0.1", args.base_port + v.id) for v in mission.vehicles}
     else:
-        regs = _registries()
-        if args.fleet:
-            regs = [r for r in regs if r.get("name") == args.fleet]
-            if not regs:
-                names = ", ".join(r.get("name", "?") for r in _registries()) or "none"
-                raise _UsageError(f"--fleet {args.fleet!r}: no such running fleet "
-                                  f"(running: {names})")
-        if not regs:
-            raise _UsageError("no running fleet found: start one with 'fleet launch "
-                              "MISSION.toml', or name the vehicles with --mission or "
-                              "--vehicles")
-        if len(regs) > 1:
-            raise _UsageError("several fleets are running (" + ", ".join(
-                r.get("name", "?") for r in regs) + "): choose one with --fleet NAME")
-        if not regs[0].get("vehicles"):
-            raise _UsageError(f"fleet {regs[0].get('name')!r} is still starting (pid "
-                              f"{regs[0].get('pid')}): no vehicle answers yet")
-        for vid, v in regs[0]["vehicles"].items():
+        reg = _pick_registry(args)
+        if not reg.get("vehicles"):
+            raise _UsageError(f"fleet {reg.get('name')!r} is still starting (pid "
+                              f"{reg.get('pid')}): no vehicle answers yet")
+        for vid, v in reg["vehicles"].items():
             chosen[int(vid)] = (v["host"], int(v["port"]))
     if args.ids:
         unknown = [i for i in args.ids if i not in chosen]
@@ -305,7 +353,13 @@ def _open(args, cmd: str, extra_wait: bool = False):
     """A started GroundStation on the targets and the ids that answered; prints the
     unreachable ones."""
     targets = _targets(args)
-    gcs = GroundStation(targets, heartbeat_hz=5.0)
+    key = _signing(args)
+    # a vehicle on another host is reached from any of this host's addresses; our own
+    # link id, so that our signed stream is not taken for a replay of the launcher's
+    loop = all(h.startswith("127.") or h == "localhost" for h, _ in targets.values())
+    gcs = GroundStation(targets, heartbeat_hz=5.0,
+                        bind=("127.0.0.1" if loop else "0.0.0.0", 0), signing_key=key,
+                        link_id=2 + secrets.randbelow(254))
     gcs.start()
     try:
         gcs.wait_heartbeats(timeout=args.timeout)
@@ -397,17 +451,67 @@ def _cmd_start(args) -> int:
 
 
 def _cmd_stop(args) -> int:
+    reg = None
+    if args.shutdown:
+        try:
+            if args.mission or args.vehicles:
+                raise _UsageError("--shutdown ends a fleet started by 'fleet launch': "
+                                  "select it with --fleet NAME (or no target option)")
+            if args.ids:
+                raise _UsageError("--shutdown ends the whole fleet: no --id")
+            reg = _pick_registry(args)
+        except _UsageError as exc:
+            _err("stop", str(exc))
+            return EXIT_INVALID
+    disarm = args.disarm or args.shutdown
+
     def fn(g, vid):
         r = g.set_mode(vid, Mode.HOLD)
-        if args.disarm:
+        if disarm:
             r = g.disarm(vid)
         return r
 
-    return _simple(args, "stop", fn, "holding" + (" and disarmed" if args.disarm else ""))
+    status = _simple(args, "stop", fn, "holding" + (" and disarmed" if disarm else ""))
+    if reg is None or status == EXIT_INVALID:
+        return status
+    return max(status, _shutdown(reg, args.shutdown_timeout))
+
+
+def _shutdown(reg: dict, timeout_s: float) -> int:
+    """End a launched fleet: SIGTERM to its ``fleet launch`` (the process the registry
+    names, checked by its start time), which stops its vehicles: its own processes, or
+    through the agents for a multi-host fleet, each agent stopping its vehicles and
+    answering with their exit statuses. Waits for the launcher to end."""
+    owner = {"pid": reg.get("pid"), "start": reg.get("pid_start")}
+    name = reg.get("name")
+    if not owner_alive(owner):
+        print(f"fleet '{name}': its 'fleet launch' (pid {owner['pid']}) has already ended")
+        return EXIT_OK
+    try:
+        os.kill(int(owner["pid"]), signal.SIGTERM)
+    except OSError as exc:
+        print(f"fleet '{name}': FAILED: cannot signal its 'fleet launch' (pid "
+              f"{owner['pid']}): {exc}")
+        return EXIT_FAILED
+    deadline = time.monotonic() + timeout_s
+    ev = threading.Event()
+    while owner_alive(owner) and time.monotonic() < deadline:
+        ev.wait(0.05)
+    if owner_alive(owner):
+        print(f"fleet '{name}': FAILED: its 'fleet launch' (pid {owner['pid']}) did not end "
+              f"within {timeout_s:g} s of SIGTERM")
+        return EXIT_FAILED
+    agents = sorted(reg.get("agents") or {})
+    print(f"fleet '{name}': stopped: its 'fleet launch' (pid {owner['pid']}) ended"
+          + (f" after asking agents {', '.join(agents)} to stop their vehicles"
+             if agents else ", every vehicle process stopped"))
+    return EXIT_OK
 
 
 def _cmd_status(args) -> int:
     try:
+        agents = _hosts_of(args)
+        targets = _targets(args)
         gcs, ok, missing = _open(args, "status")
     except _UsageError as exc:
         _err("status", str(exc))
@@ -421,7 +525,7 @@ def _cmd_status(args) -> int:
             if "LATE_STEPS" not in gcs.vehicle(vid).named:     # 1 Hz
                 gcs.wait_message(vid, "NAMED_VALUE_INT", max(0.0, deadline - time.monotonic()),
                                  lambda m: m.name == "LATE_STEPS")
-        rows = status_rows(gcs, sorted(ok) + sorted(missing))
+        rows = _with_hosts(status_rows(gcs, sorted(ok) + sorted(missing)), targets, agents)
     finally:
         gcs.close()
     if args.json:
@@ -433,6 +537,8 @@ def _cmd_status(args) -> int:
 
 def _cmd_watch(args) -> int:
     try:
+        agents = _hosts_of(args)
+        targets = _targets(args)
         gcs, ok, missing = _open(args, "watch")
     except _UsageError as exc:
         _err("watch", str(exc))
@@ -452,7 +558,7 @@ def _cmd_watch(args) -> int:
                 return EXIT_INVALID
             print_url(web, "live")
         while not stop.is_set():
-            table = format_status(status_rows(gcs, ids))
+            table = format_status(_with_hosts(status_rows(gcs, ids), targets, agents))
             if tty and lines:
                 sys.stdout.write(f"\x1b[{lines}F")
             sys.stdout.write(("\x1b[2K" if tty else "") + table.replace(
@@ -715,6 +821,52 @@ class _Stop(Exception):
 ZENOH_DIR_PREFIX = "auv-fleet-zenoh-"
 
 
+def _write_key(path: Path, key: bytes) -> Path:
+    """A signing key file, 0600 from its creation (64 hexadecimal digits)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w", encoding="ascii") as fh:
+        fh.write(key.hex() + "\n")
+    return path
+
+
+def _close_router(zt) -> None:
+    try:
+        zt.close()
+    except Exception as exc:  # noqa: BLE001 - zenoh's close times out on a dead link
+        print(f"fleet launch: zenoh router close: {exc}", file=sys.stderr)
+
+
+def _start_remote(stack: contextlib.ExitStack, args, mission, plan, agents, reg: dict):
+    """``fleet launch --hosts``: the fleet's router on the plan's address (members only,
+    agents included), a signing key, the vehicles through the agents. The credentials
+    and the key go into an owned 0700 directory (the key file 0600), whose paths the
+    registry holds; returns ``(RemoteFleet, the ground station's options)``."""
+    ids = [v.id for v in mission.vehicles]
+    reclaim_tempdirs(ZENOH_DIR_PREFIX)
+    cdir = owned_tempdir(ZENOH_DIR_PREFIX)
+    os.chmod(cdir, 0o700)
+    stack.callback(shutil.rmtree, cdir, True)
+    creds = members_only(cdir, mission.name, ids, agents)
+    zt, _ = open_rendezvous(mission.name, ids, host=plan.address, credentials=creds,
+                            port=plan.router_port)
+    stack.callback(_close_router, zt)
+    key = secrets.token_bytes(32) if plan.signing else None
+    reg.update({"supervisor": plan.address, "router": plan.router,
+                "hosts_file": str(Path(args.hosts).resolve()),
+                "agents": {n: list(v) for n, v in plan.agents.items()},
+                "zenoh_credentials": str(cdir),
+                "signing_key_file": (str(_write_key(cdir / "signing.key", key))
+                                     if key is not None else None)})
+    fl = RemoteFleet(zt.session, fleet_key(mission.name), plan, mission.file,
+                     speedup=args.speedup, gcs=None,
+                     coordinated=getattr(mission, "coordination", None) is not None,
+                     vehicle_credentials={vid: ZenohAuth.read(f)
+                                          for vid, f in creds.vehicle_files.items()},
+                     signing_key=key)
+    return stack.enter_context(fl), {"bind": (plan.address, 0), "signing_key": key,
+                                     "link_id": 1}
+
+
 def _cmd_launch(args) -> int:
     try:
         mission = load_mission(args.mission)
@@ -722,6 +874,17 @@ def _cmd_launch(args) -> int:
         _err("launch", str(exc))
         return EXIT_INVALID
     ids = [v.id for v in mission.vehicles]
+    plan = agents = None
+    if args.hosts:
+        try:
+            if args.zenoh_open:
+                raise ValueError("a multi-host fleet is members only (no --zenoh-open)")
+            plan = read_hosts(args.hosts, ids)
+            agents = read_agent_credentials(plan.credentials, plan.agents)
+        except ValueError as exc:
+            _err("launch", str(exc) + (" (make them with fleet agent --make-credentials)"
+                                       if plan is not None else ""))
+            return EXIT_INVALID
     coordinated = getattr(mission, "coordination", None) is not None
     zenoh_ep = None
     creds = None
@@ -753,7 +916,10 @@ def _cmd_launch(args) -> int:
     status = EXIT_OK
     try:
         with contextlib.ExitStack() as stack:
-            if coordinated:         # the fleet's zenoh router (members only by default)
+            gcs_kw = {}
+            if plan is not None:    # the vehicles on the agents' hosts
+                fl, gcs_kw = _start_remote(stack, args, mission, plan, agents, reg)
+            elif coordinated:       # the fleet's zenoh router (members only by default)
                 if not args.zenoh_open:
                     reclaim_tempdirs(ZENOH_DIR_PREFIX)
                     cdir = owned_tempdir(ZENOH_DIR_PREFIX)
@@ -761,12 +927,13 @@ def _cmd_launch(args) -> int:
                     creds = members_only(cdir, mission.name, ids)
                 zt, zenoh_ep = open_rendezvous(mission.name, ids, credentials=creds)
                 stack.enter_context(zt)
-            fl = stack.enter_context(FleetLauncher(
-                mission.file, ids, speedup=args.speedup, base_port=args.base_port,
-                extra_args=extra))
+            if plan is None:
+                fl = stack.enter_context(FleetLauncher(
+                    mission.file, ids, speedup=args.speedup, base_port=args.base_port,
+                    extra_args=extra))
             gcs = stack.enter_context(GroundStation(
                 fl.endpoints(), heartbeat_hz=max(1.0, args.speedup),
-                min_heartbeat_period_s=heartbeat_floor_s(args.speedup)))
+                min_heartbeat_period_s=heartbeat_floor_s(args.speedup), **gcs_kw))
             try:
                 gcs.wait_heartbeats(timeout=10.0 + 2.0 * len(ids),
                                     wake=lambda: _launch_check(fl))
@@ -782,29 +949,44 @@ def _cmd_launch(args) -> int:
             reg["state"] = "running"
             reg["vehicles"] = {str(vid): {"host": h, "port": p, "pid": fl.vehicles[vid].pid,
                                           "endpoint": f"udpin:{h}:{p}",
-                                          "name": mission.vehicle(vid).name}
+                                          "name": mission.vehicle(vid).name,
+                                          "restarts": 0}
                                for vid, (h, p) in fl.endpoints().items()}
+            if plan is not None:
+                for vid, agent in plan.host_of().items():
+                    reg["vehicles"][str(vid)]["agent"] = agent
             reg_path = _write_registry(name, reg)
             print(f"fleet '{name}': {len(ids)} vehicle(s) at speed-up {args.speedup:g} "
                   f"(registry {reg_path})")
-            print(f"{'id':>3}  {'name':<16} {'endpoint':<24} {'pid':>8}")
+            print(f"{'id':>3}  {'name':<16} {'endpoint':<24} {'pid':>8}"
+                  + ("  agent" if plan is not None else ""))
             for vid, (h, p) in sorted(fl.endpoints().items()):
                 print(f"{vid:>3}  {mission.vehicle(vid).name:<16} {'udpin:' + h + ':' + str(p):<24} "
-                      f"{fl.vehicles[vid].pid:>8}")
+                      f"{fl.vehicles[vid].pid:>8}"
+                      + (f"  {plan.host_of()[vid]}" if plan is not None else ""))
             print("ready: connect a ground station to these endpoints; Ctrl-C stops the fleet",
                   flush=True)
             states = {vid: LinkState.OK for vid in ids}
             t_end = time.monotonic() + args.duration if args.duration else None
             while not stop.is_set():
+                for _, _, text in getattr(fl, "drain_events", list)():  # agents lost
+                    print(f"fleet launch: {text}", file=sys.stderr, flush=True)
                 for vid, rc in fl.exited():
                     print(f"fleet launch: vehicle {vid} process exited with status {rc}",
                           file=sys.stderr, flush=True)
                     if args.restart:
-                        fl.restart(vid)
-                        reg["vehicles"][str(vid)]["pid"] = fl.vehicles[vid].pid
+                        try:
+                            fl.restart(vid)     # a multi-host fleet's: by its agent
+                        except LaunchError as exc:
+                            print(f"fleet launch: {exc}", file=sys.stderr, flush=True)
+                            continue
+                        entry = reg["vehicles"][str(vid)]
+                        entry["pid"] = fl.vehicles[vid].pid
+                        entry["restarts"] = entry.get("restarts", 0) + 1
                         _write_registry(name, reg)
                         print(f"fleet launch: vehicle {vid} restarted (pid "
-                              f"{fl.vehicles[vid].pid})", file=sys.stderr, flush=True)
+                              f"{fl.vehicles[vid].pid}, restart {entry['restarts']})",
+                              file=sys.stderr, flush=True)
                 for vid, st in gcs.link_states().items():
                     if st is not states[vid]:
                         print(f"fleet launch: vehicle {vid} link {st.value}", file=sys.stderr,
@@ -1031,6 +1213,9 @@ def add_subcommands(sub) -> None:
                         "local process can hear and publish records; default: members only)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after S wall seconds (default: until Ctrl-C)")
+    p.add_argument("--hosts", metavar="FILE",
+                   help="a multi-host fleet: which agent runs which vehicles (TOML, "
+                        "docs/multihost.md)")
     p.set_defaults(gcs_handler=_cmd_launch)
 
     p = sub.add_parser("status", help="one row per vehicle of a running fleet")
@@ -1058,6 +1243,11 @@ def add_subcommands(sub) -> None:
     _add_targets(p)
     p.add_argument("--disarm", action="store_true",
                    help="disarm after entering HOLD (thrusters off)")
+    p.add_argument("--shutdown", action="store_true",
+                   help="then end the fleet started by 'fleet launch': its vehicle "
+                        "processes stop (a multi-host fleet's through their agents)")
+    p.add_argument("--shutdown-timeout", type=float, default=30.0, metavar="S",
+                   help="seconds to wait for the launcher to end (default 30)")
     p.set_defaults(gcs_handler=_cmd_stop)
 
     p = sub.add_parser("upload", help="upload a path (waypoints or loiter) or a mission file")
