@@ -319,6 +319,105 @@ def test_a_fleet_on_two_hosts_converges_survives_a_lost_host_and_keeps_an_intrud
     assert len(vehicle_pids) == 8 and all(_gone(p) for p in vehicle_pids)
 
 
+def _ns_pids(ns: str) -> list[int]:
+    return [int(x) for x in _ip("netns", "pids", ns, check=False).stdout.split()]
+
+
+@pytest.mark.slow
+def test_a_launched_fleet_on_two_hosts_is_listed_restarted_and_stopped(net, tmp_path):
+    """``fleet launch --hosts --restart`` (detached) on the supervisor's namespace, the
+    agents on hosts A and B: ``fleet status --json`` lists the 8 vehicles with their
+    hosts and agents (signed: the key from the registry's 0600 file); a vehicle killed
+    on host A is restarted by its agent (restart 1) and heard again; ``fleet stop
+    --shutdown`` leaves no process in the hosts' namespaces."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1",
+               AUV_FLEET_RUNTIME_DIR=str(tmp_path / "rt"))
+    cred = tmp_path / "agents"
+    make_agent_credentials(cred, ["a", "b"])
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(f'supervisor = "{SUP_ADDR}"\nrouter_port = {ROUTER_PORT}\n'
+                     f'credentials = "agents"\n[agents]\na = [1, 2, 3, 4]\nb = [5, 6, 7, 8]\n')
+    router = f"tcp/{SUP_ADDR}:{ROUTER_PORT}"
+    procs: list[_Proc] = []
+    vehicle_pids: list[int] = []
+
+    def fleet(*argv: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["ip", "netns", "exec", net.ns["s"], PY, "-m", "fleet", *argv],
+                              cwd=str(ROOT), env=env, capture_output=True, text=True,
+                              timeout=60)
+    try:
+        agents = {}
+        for k in ("a", "b"):
+            agents[k] = _Proc(net.ns[k], [PY, "-m", "fleet", "agent", "--name", k, "--fleet",
+                                          FLEET, "--connect", router, "--credentials",
+                                          str(cred / f"agent-{k}.cred"), "--bind",
+                                          net.addr[k]], env)
+            procs.append(agents[k])
+        launch = _Proc(net.ns["s"], [PY, "-m", "fleet", "launch", str(MISSION), "--speedup",
+                                     str(SPEEDUP), "--restart", "--hosts", str(hosts)], env)
+        procs.append(launch)
+        for k in ("a", "b"):
+            vehicle_pids += list(agents[k].event("launched", 60)["pids"].values())
+        assert _wait(lambda: any(ln.startswith("ready") for ln in launch.lines), 60), \
+            "\n".join(launch.err[-20:])
+        reg_file = tmp_path / "rt" / f"{FLEET}.json"
+        reg = json.loads(reg_file.read_text())
+        key_file = Path(reg["signing_key_file"])
+        # the key in a 0600 file of a 0700 directory; the registry holds its path only
+        assert (key_file.stat().st_mode & 0o777, key_file.parent.stat().st_mode & 0o777) \
+            == (0o600, 0o700)
+        assert key_file.read_text().strip() not in reg_file.read_text()
+        assert reg["agents"] == {"a": [1, 2, 3, 4], "b": [5, 6, 7, 8]}
+        r = fleet("status", "--json", "--timeout", "10")
+        assert r.returncode == 0, r.stderr
+        rows = json.loads(r.stdout)
+        print("fleet status: " + ", ".join(f"{x['id']}@{x['host']}({x['agent']}) {x['link']}"
+                                           for x in rows))
+        assert [(x["id"], x["host"], x["agent"], x["link"]) for x in rows] == \
+            [(v, net.addr["a"], "a", "ok") for v in (1, 2, 3, 4)] + \
+            [(v, net.addr["b"], "b", "ok") for v in (5, 6, 7, 8)]
+        assert all(x["mode"] != "?" and x["last_heard_s"] < 2.0 for x in rows), rows
+        # a vehicle killed on host A: its agent restarts it at the launcher's request
+        old = int(reg["vehicles"]["3"]["pid"])
+        os.kill(old, signal.SIGKILL)
+        restarted = agents["a"].event("restarted", 30)
+        vehicle_pids.append(restarted["pid"])
+        assert (restarted["id"], restarted["starts"]) == (3, 2), restarted
+        assert _wait(lambda: json.loads(reg_file.read_text())["vehicles"]["3"]["restarts"]
+                     == 1, 10)
+        assert json.loads(reg_file.read_text())["vehicles"]["3"]["pid"] == restarted["pid"]
+        r = fleet("status", "--json", "--id", "3", "--timeout", "10")
+        assert r.returncode == 0, r.stderr
+        (row,) = json.loads(r.stdout)
+        print(f"vehicle 3 after its restart: pid {old} -> {restarted['pid']}, link "
+              f"{row['link']}, heard {row['last_heard_s']:.2f} s ago")
+        assert row["link"] == "ok" and row["last_heard_s"] < 2.0
+        assert any(f"vehicle 3 restarted (pid {restarted['pid']}, restart 1)" in ln
+                   for ln in launch.err), launch.err
+        # the launcher asks the agents to stop their vehicles; nothing is left on the hosts
+        r = fleet("stop", "--shutdown")
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert r.stdout.count(": OK: holding and disarmed") == 8, r.stdout
+        assert "asking agents a, b to stop their vehicles" in r.stdout, r.stdout
+        assert launch.wait(10) == 0, launch.err
+        rc = [agents[k].wait(10) for k in ("a", "b")]
+        stops = [agents[k].event("stopped", 1) for k in ("a", "b")]
+        left = {k: _ns_pids(net.ns[k]) for k in ("a", "b")}
+    finally:
+        for p in procs:
+            p.kill()
+        for pid in vehicle_pids:
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+    print(f"after fleet stop --shutdown: processes left on host A {len(left['a'])}, "
+          f"host B {len(left['b'])}; agents exited {rc}")
+    assert rc == [0, 0] and [s["why"] for s in stops] == ["stop request"] * 2, stops
+    assert sorted(stops[0]["returncodes"]) == ["1", "2", "3", "4"]
+    assert left == {"a": [], "b": []}
+    assert len(vehicle_pids) == 9 and all(_gone(p) for p in vehicle_pids)
+    assert not reg_file.exists()
+
+
 def test_the_namespaces_are_removed_on_a_failure():
     why = _netns_reason()
     if why is not None:
