@@ -26,9 +26,9 @@ import pytest
 import zenoh
 
 from comms.zenoh_transport import ZenohMode, agent_keys, make_config, write_fleet_credentials
-from fleet.agent import (EXIT_SUPERVISOR_GONE, make_agent_credentials, read_agent_credentials,
-                         read_hosts)
-from fleet.launcher import free_tcp_port
+from fleet.agent import (EXIT_SUPERVISOR_GONE, RemoteFleet, make_agent_credentials,
+                         read_agent_credentials, read_hosts)
+from fleet.launcher import LaunchError, free_tcp_port
 
 from _support import kinematic_mission
 
@@ -616,3 +616,67 @@ def test_a_remote_vehicle_killed_is_restarted_by_its_agent_and_rejoins(tmp_path)
     assert v2["restarts"] == 1 and not v2["failed"]
     assert v2["t_end_s"] == pytest.approx(16.0, abs=0.3)
     assert summary["vehicles"]["1"]["restarts"] == 0
+
+
+def test_the_agent_restarts_on_request_once_per_request_and_a_lost_agent_refuses(tmp_path):
+    """On loopback, the supervisor's side of the protocol (:class:`RemoteFleet`) with two
+    agents: a restart request (the mission's text, a mission time) restarts vehicle 1 on
+    its port with a new pid, the old process's exit is not reported again; with agent b
+    killed, a restart of its vehicle is refused as soon as the agent is reported lost."""
+    mission, hosts, argv, env = _loopback_fleet(tmp_path, 600.0, "5")
+    plan = read_hosts(hosts, [1, 2])
+    creds = read_agent_credentials(plan.credentials, plan.agents)
+    fc = write_fleet_credentials(str(tmp_path / "z"), "two-hosts", [1, 2], creds)
+    router = zenoh.open(make_config(ZenohMode.ROUTER, listen=[plan.router],
+                                    auth_dictionary=fc.dictionary, acl=fc.acl))
+    procs = [subprocess.Popen(a, cwd=str(ROOT), env=env, stdin=subprocess.DEVNULL,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for a in argv]
+    pids: list[int] = []
+    try:
+        rf = RemoteFleet(router, "two-hosts", plan, mission, speedup=2.0, gcs=None,
+                         coordinated=False, vehicle_credentials=None, signing_key=None)
+        with rf:
+            v1 = rf.vehicles[1]
+            pid0, port0 = v1.pid, v1.port
+            pids += [pid0, rf.vehicles[2].pid]
+            v1.argv = ["--mission", str(mission), "--mission-time", "12.5"]
+            rf.restart(1)
+            pids.append(v1.pid)
+            assert (v1.starts, v1.port, v1.alive()) == (2, port0, True)
+            assert v1.pid != pid0 and _wait(lambda: _gone(pid0), 5)
+            cmd = Path(f"/proc/{v1.pid}/cmdline").read_bytes().split(b"\0")
+            assert cmd[cmd.index(b"--mission-time") + 1] == b"12.5", cmd
+            # the same request twice (a resend): one restart
+            req = json.dumps({"op": "restart", "seq": 10**6, "id": 1, "mission": None,
+                              "mission_time": None})
+            router.put(agent_keys("two-hosts", "a")[0], req)
+            router.put(agent_keys("two-hosts", "a")[0], req)
+            ev = threading.Event()
+            ev.wait(1.5)        # three heartbeat answers: the killed starts are no exits
+            assert rf.exited() == [] and rf.alive_ids() == [1, 2]
+            os.kill(procs[1].pid, signal.SIGKILL)      # agent b gone (its vehicle with it)
+            t0 = time.monotonic()
+            with pytest.raises(LaunchError, match="vehicle 2: not restarted: its agent b "
+                                                  "(was|is) lost"):
+                rf.restart(2)
+            waited = time.monotonic() - t0
+            print(f"restart of vehicle 2 refused {waited:.1f} s after agent b died")
+            assert waited < 6.0
+            assert [k for k, _, _ in rf.drain_events()] == ["agent-lost"]
+        rc_a = procs[0].wait(20)
+        out_a = [json.loads(ln) for ln in procs[0].stdout.read().splitlines()]
+        assert rc_a == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGKILL)
+            p.wait()
+        for pid in pids:
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+        router.close()
+    starts = [e["starts"] for e in out_a if e["event"] == "restarted"]
+    assert starts == [2, 3], out_a
+    pids += [e["pid"] for e in out_a if e["event"] == "restarted"]
+    assert all(_gone(p) for p in pids)
