@@ -3,12 +3,12 @@ stop, upload, param, watch, run.
 
 ::
 
-    fleet launch MISSION.toml [--speedup K] [--base-port P|auto] [--restart]
+    fleet launch MISSION.toml [--speedup K] [--base-port P|auto] [--restart] [--hosts FILE]
     fleet status  [TARGETS] [--json]
     fleet arm     [TARGETS] [--force]          fleet disarm [TARGETS] [--force]
     fleet mode MODE [TARGETS]                  (idle, hold, tt, pf, pt, coordinated, abort or its number)
     fleet start   [TARGETS]                    (MAV_CMD_MISSION_START)
-    fleet stop    [TARGETS] [--disarm]         (mode HOLD: stop and keep heading)
+    fleet stop    [TARGETS] [--disarm] [--shutdown]  (mode HOLD; --shutdown: end the fleet)
     fleet upload  [TARGETS] (--waypoints X,Y X,Y ... | --loiter X,Y,R[,TURNS] | --file F) [--speed V]
     fleet param get NAME... [TARGETS]          fleet param set NAME VALUE [TARGETS]
     fleet param diff [TARGETS] [--file F.parm]
@@ -27,7 +27,9 @@ TARGETS says which vehicles and where they are:
 - ``--mission FILE``: the vehicle ids of a mission on the default ports
   (``--base-port``, 14560 + id);
 - ``--vehicles 1,2,5`` or ``--vehicles 1=127.0.0.1:14561,2=127.0.0.1:15000``;
-- ``--id N`` (repeatable): only these vehicles of the fleet.
+- ``--id N`` (repeatable): only these vehicles of the fleet;
+- ``--signing-key FILE``: sign with this MAVLink 2 key (a ``fleet launch --hosts``
+  fleet's key is found through its registry: docs/multihost.md).
 
 Every command that changes something tracks each vehicle's acknowledgement with the
 protocol's retries (:mod:`comms.gcs`), prints one line per vehicle (``vehicle 2: OK`` or
