@@ -169,3 +169,37 @@ def test_sigint_stops_the_fleet(launched):
     assert not (launched["runtime"] / "cli-fleet.json").exists()
     code, _, err = run_cli("status")
     assert code == 2 and "no running fleet found" in err
+
+
+def test_stop_shutdown_ends_a_launched_fleet(tmp_path, monkeypatch):
+    """``fleet stop --shutdown``: HOLD and disarm each vehicle, then SIGTERM to the
+    registry's ``fleet launch``, which stops every vehicle process and removes the
+    registry; refused (exit 2) for targets that are not a launched fleet."""
+    runtime = tmp_path / "runtime"
+    monkeypatch.setenv("AUV_FLEET_RUNTIME_DIR", str(runtime))
+    mission = write_mission(tmp_path / "m.toml", kinematic_mission(
+        "shutdown-fleet", 600.0, [(1, 0.0, -3.0), (2, 0.0, 3.0)]))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "fleet", "launch", str(mission),
+                             "--base-port", "auto", "--speedup", "5"], cwd=str(ROOT), env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stdout:
+            if line.startswith("ready"):
+                break
+        reg = json.loads((runtime / "shutdown-fleet.json").read_text())
+        pids = [v["pid"] for v in reg["vehicles"].values()]
+        code, _, err = run_cli("stop", "--shutdown", "--vehicles", "1")
+        assert code == 2 and "--shutdown ends a fleet started by 'fleet launch'" in err
+        code, out, err = run_cli("stop", "--shutdown")
+        assert code == 0, out + err
+        assert out.count(": OK: holding and disarmed") == 2, out
+        assert f"its 'fleet launch' (pid {proc.pid}) ended, every vehicle process " \
+               "stopped" in out, out
+        assert proc.wait(5) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert all(gone(p) for p in pids)
+    assert not (runtime / "shutdown-fleet.json").exists()

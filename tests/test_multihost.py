@@ -377,6 +377,12 @@ def test_a_launched_fleet_on_two_hosts_is_listed_restarted_and_stopped(net, tmp_
             [(v, net.addr["a"], "a", "ok") for v in (1, 2, 3, 4)] + \
             [(v, net.addr["b"], "b", "ok") for v in (5, 6, 7, 8)]
         assert all(x["mode"] != "?" and x["last_heard_s"] < 2.0 for x in rows), rows
+        r = fleet("watch", "--count", "1", "--timeout", "10")      # the table, signed too
+        table = r.stdout.strip().splitlines()
+        assert r.returncode == 0 and table[0].split()[-2:] == ["host", "agent"], r.stdout
+        assert [ln.split()[-2:] for ln in table[1:]] == \
+            [[net.addr["a"], "a"]] * 4 + [[net.addr["b"], "b"]] * 4, r.stdout
+        assert all(ln.split()[1] == "ok" for ln in table[1:]), r.stdout
         # a vehicle killed on host A: its agent restarts it at the launcher's request
         old = int(reg["vehicles"]["3"]["pid"])
         os.kill(old, signal.SIGKILL)
