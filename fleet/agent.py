@@ -485,7 +485,8 @@ class RemoteFleet:
                  mission_file: str | os.PathLike, *, speedup: float, gcs: str,
                  coordinated: bool, vehicle_credentials: Mapping[int, ZenohAuth] | None,
                  signing_key: bytes | None, launch_timeout_s: float = 60.0,
-                 agent_timeout_s: float = 3.0, grace_s: float = 3.0) -> None:
+                 agent_timeout_s: float = 3.0, grace_s: float = 3.0,
+                 cancel: threading.Event | None = None) -> None:
         self.session = session
         self.fleet = fleet
         self.plan = plan
@@ -498,6 +499,7 @@ class RemoteFleet:
         self.launch_timeout_s = launch_timeout_s
         self.agent_timeout_s = agent_timeout_s
         self.grace_s = grace_s
+        self.cancel = cancel        # set: stop waiting for the agents' launch answers
         self.vehicles = {vid: RemoteVehicle(vid, name, fleet=self)
                          for name, ids in plan.agents.items() for vid in ids}
         self._lock = threading.Lock()
@@ -598,6 +600,9 @@ class RemoteFleet:
             seq = next(self._seq)
             waiting[name] = (seq, dict(self._launch_request(name), seq=seq))
         while waiting:
+            if self.cancel is not None and self.cancel.is_set():
+                raise LaunchError(None, "interrupted while waiting for agent(s) "
+                                        + ", ".join(sorted(waiting)))
             if time.monotonic() > deadline:
                 raise LaunchError(None, f"agent(s) {', '.join(sorted(waiting))} did not "
                                         f"answer the launch request within "
@@ -722,8 +727,14 @@ class RemoteFleet:
                 continue
             seqs[name] = next(self._seq)
             self._send(name, {"op": "stop", "seq": seqs[name]})
+        deadline = time.monotonic() + self.grace_s + 3.0
+        with self._lock:
+            # an agent never heard from gets its stop request but is not waited for (it
+            # stops whatever it started by itself, --supervisor-timeout after this one)
+            seqs = {n: q for n, q in seqs.items() if n in self._heard}
         for name, seq in seqs.items():
-            rep = self._wait_reply(name, {"stopped"}, seq, self.grace_s + 3.0)
+            rep = self._wait_reply(name, {"stopped"}, seq,
+                                   max(0.0, deadline - time.monotonic()))
             for k, rc in ((rep or {}).get("returncodes") or {}).items():
                 out[int(k)] = rc
                 v = self.vehicles.get(int(k))

@@ -838,7 +838,8 @@ def _close_router(zt) -> None:
         print(f"fleet launch: zenoh router close: {exc}", file=sys.stderr)
 
 
-def _start_remote(stack: contextlib.ExitStack, args, mission, plan, agents, reg: dict):
+def _start_remote(stack: contextlib.ExitStack, args, mission, plan, agents, reg: dict,
+                  cancel: threading.Event):
     """``fleet launch --hosts``: the fleet's router on the plan's address (members only,
     agents included), a signing key, the vehicles through the agents. The credentials
     and the key go into an owned 0700 directory (the key file 0600), whose paths the
@@ -864,7 +865,7 @@ def _start_remote(stack: contextlib.ExitStack, args, mission, plan, agents, reg:
                      coordinated=getattr(mission, "coordination", None) is not None,
                      vehicle_credentials={vid: ZenohAuth.read(f)
                                           for vid, f in creds.vehicle_files.items()},
-                     signing_key=key)
+                     signing_key=key, cancel=cancel)
     return stack.enter_context(fl), {"bind": (plan.address, 0), "signing_key": key,
                                      "link_id": 1}
 
@@ -920,7 +921,7 @@ def _cmd_launch(args) -> int:
         with contextlib.ExitStack() as stack:
             gcs_kw = {}
             if plan is not None:    # the vehicles on the agents' hosts
-                fl, gcs_kw = _start_remote(stack, args, mission, plan, agents, reg)
+                fl, gcs_kw = _start_remote(stack, args, mission, plan, agents, reg, stop)
             elif coordinated:       # the fleet's zenoh router (members only by default)
                 if not args.zenoh_open:
                     reclaim_tempdirs(ZENOH_DIR_PREFIX)

@@ -686,3 +686,38 @@ def test_the_agent_restarts_on_request_once_per_request_and_a_lost_agent_refuses
     assert starts == [2, 3], out_a
     pids += [e["pid"] for e in out_a if e["event"] == "restarted"]
     assert all(_gone(p) for p in pids)
+
+
+def test_fleet_launch_hosts_refuses_bad_options_and_stops_waiting_on_sigterm(tmp_path):
+    """``fleet launch --hosts``: missing agent credentials and ``--zenoh-open`` are
+    refused (exit 2); with no agent running, SIGTERM ends the wait for their answers
+    (exit 1, naming them) and the registry is removed."""
+    mission, hosts, _, env = _loopback_fleet(tmp_path, 60.0, "5")
+    env["AUV_FLEET_RUNTIME_DIR"] = str(tmp_path / "rt")
+    base = [PY, "-m", "fleet", "launch", str(mission), "--hosts"]
+    r = subprocess.run(base + [str(hosts), "--zenoh-open"], cwd=str(ROOT), env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "members only (no --zenoh-open)" in r.stderr, r.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text(hosts.read_text().replace('credentials = "agents"',
+                                             'credentials = "none"'))
+    r = subprocess.run(base + [str(bad)], cwd=str(ROOT), env=env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "fleet agent --make-credentials" in r.stderr, r.stderr
+    p = subprocess.Popen(base + [str(hosts)], cwd=str(ROOT), env=env, text=True,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        reg = tmp_path / "rt" / "two-hosts.json"
+        assert _wait(reg.exists, 30)
+        p.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        rc = p.wait(20)
+        waited = time.monotonic() - t0
+        err = p.stderr.read()
+    finally:
+        if p.poll() is None:
+            os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+    assert rc == 1 and "interrupted while waiting for agent(s) a, b" in err, err
+    assert waited < 10.0, waited         # not the 60 s launch timeout
+    assert not reg.exists()
