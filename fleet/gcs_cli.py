@@ -981,6 +981,9 @@ def _cmd_launch(args) -> int:
                         try:
                             fl.restart(vid)     # a multi-host fleet's: by its agent
                         except LaunchError as exc:
+                            if plan is None:
+                                raise
+                            # its agent lost or refusing: the others go on
                             print(f"fleet launch: {exc}", file=sys.stderr, flush=True)
                             continue
                         entry = reg["vehicles"][str(vid)]

@@ -243,7 +243,8 @@ def test_a_fleet_on_two_hosts_converges_survives_a_lost_host_and_keeps_an_intrud
         out = tmp_path / "run"
         sup = _Proc(net.ns["s"], [PY, "-m", "fleet", "run", str(MISSION), "--out", str(out),
                                   "--speedup", str(SPEEDUP), "--duration", str(DURATION),
-                                  "--no-plots", "--no-tlogs", "--hosts", str(hosts)], env)
+                                  "--no-plots", "--no-tlogs", "--restart", "--hosts",
+                                  str(hosts)], env)
         procs.append(sup)
         for k in ("a", "b"):
             ev = agents[k].event("launched", 60)
@@ -283,6 +284,10 @@ def test_a_fleet_on_two_hosts_converges_survives_a_lost_host_and_keeps_an_intrud
     assert {v for k, v in kinds if k == "lost"} >= {5, 6, 7, 8}, kinds
     for vid in (1, 2, 3, 4):    # a stall of the loaded machine may lose one for a moment
         assert kinds.count(("lost", vid)) == kinds.count(("regained", vid)), kinds
+    # --restart: host B's vehicles are not restarted, their agent being lost
+    failed = {e["vehicle"]: e["text"] for e in events if e["kind"] == "restart-failed"}
+    assert sorted(failed) == [5, 6, 7, 8], failed
+    assert all("its agent b " in t for t in failed.values()), failed
     t_lost = min(e["t_mission_s"] for e in events if e["kind"] == "lost"
                  and e["vehicle"] in (5, 6, 7, 8) and e["t_mission_s"] is not None)
     assert T_FAULT - 1.0 < t_lost < T_FAULT + 10.0, t_lost
