@@ -590,18 +590,23 @@ def test_agents_stop_their_vehicles_and_exit_when_the_supervisor_dies(tmp_path):
     assert len(pids) == 2 and all(_gone(p) for p in pids)
 
 
-def test_a_remote_vehicle_killed_is_restarted_by_its_agent_and_rejoins(tmp_path):
-    """On loopback: ``fleet run --hosts --restart --fault 6:2:kill``: the supervisor
-    asks vehicle 2's agent to restart it (from its last state, at the fleet's mission
-    time, as on one host); it is heard again, started, and runs to the end."""
+@pytest.mark.parametrize("fault,speedup", [("6:2:kill", "4"), ("5:2:freeze", "2")])
+def test_a_remote_vehicle_killed_is_restarted_by_its_agent_and_rejoins(tmp_path, fault,
+                                                                       speedup):
+    """On loopback: ``fleet run --hosts --restart --fault 6:2:kill`` (its process exits)
+    or ``5:2:freeze`` (SIGSTOP: it is LOST, restarted after 5 heartbeat periods, at
+    least 2 s of wall time, hence speed-up 2 to leave it mission time to rejoin): the
+    supervisor asks vehicle 2's agent to restart it (from its last state, at the
+    fleet's mission time, as on one host); it is heard again, started, and runs to the
+    end."""
     mission, hosts, argv, env = _loopback_fleet(tmp_path, 16.0, "5")
     procs = [subprocess.Popen(a, cwd=str(ROOT), env=env, stdin=subprocess.DEVNULL,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for a in argv]
     try:
         r = subprocess.run([PY, "-m", "fleet", "run", str(mission), "--out",
-                            str(tmp_path / "out"), "--speedup", "4", "--no-plots",
-                            "--no-tlogs", "--quiet", "--restart", "--fault", "6:2:kill",
+                            str(tmp_path / "out"), "--speedup", speedup, "--no-plots",
+                            "--no-tlogs", "--quiet", "--restart", "--fault", fault,
                             "--hosts", str(hosts)], cwd=str(ROOT), env=env,
                            capture_output=True, text=True, timeout=90)
         rcs = [p.wait(20) for p in procs]
@@ -615,14 +620,15 @@ def test_a_remote_vehicle_killed_is_restarted_by_its_agent_and_rejoins(tmp_path)
     assert rcs == [0, 0]
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     ev = [(e["kind"], e["vehicle"]) for e in summary["run"]["events"]]
-    assert ("exited", 2) in ev and ("restart", 2) in ev and ("rejoined", 2) in ev, ev
+    assert (("exited", 2) if fault.endswith("kill") else ("lost", 2)) in ev, ev
+    assert ("restart", 2) in ev and ("rejoined", 2) in ev, ev
     assert ("restart-failed", 2) not in ev, ev
     # agent b restarted it once (its own record of the new process)
     restarted = [json.loads(ln) for ln in outs[1].splitlines()
                  if json.loads(ln).get("event") == "restarted"]
     assert [(x["id"], x["starts"]) for x in restarted] == [(2, 2)], outs[1]
     v2 = summary["vehicles"]["2"]
-    print(f"vehicle 2: restarts {v2['restarts']}, t_end {v2['t_end_s']} s, "
+    print(f"{fault}: vehicle 2: restarts {v2['restarts']}, t_end {v2['t_end_s']} s, "
           f"failed {v2['failed']}")
     assert v2["restarts"] == 1 and not v2["failed"]
     assert v2["t_end_s"] == pytest.approx(16.0, abs=0.3)
