@@ -590,16 +590,20 @@ def test_agents_stop_their_vehicles_and_exit_when_the_supervisor_dies(tmp_path):
     assert len(pids) == 2 and all(_gone(p) for p in pids)
 
 
-@pytest.mark.parametrize("fault,speedup", [("6:2:kill", "4"), ("5:2:freeze", "2")])
+@pytest.mark.parametrize("fault,speedup,duration", [
+    ("6:2:kill", "4", 16.0),
+    pytest.param("4:2:freeze", "2", 24.0, marks=pytest.mark.slow)])     # 16-20 s
 def test_a_remote_vehicle_killed_is_restarted_by_its_agent_and_rejoins(tmp_path, fault,
-                                                                       speedup):
+                                                                       speedup, duration):
     """On loopback: ``fleet run --hosts --restart --fault 6:2:kill`` (its process exits)
-    or ``5:2:freeze`` (SIGSTOP: it is LOST, restarted after 5 heartbeat periods, at
-    least 2 s of wall time, hence speed-up 2 to leave it mission time to rejoin): the
+    or ``4:2:freeze`` (SIGSTOP: it is LOST, restarted after 5 heartbeat periods, at
+    least 2 s of wall time, at mission time ~10 s; it rejoined at 12.8-13.5 s in three
+    runs of a loaded machine, 15.0-17.8 s from a fault at 5 s: hence speed-up 2 and a
+    24 s mission): the
     supervisor asks vehicle 2's agent to restart it (from its last state, at the
     fleet's mission time, as on one host); it is heard again, started, and runs to the
     end."""
-    mission, hosts, argv, env = _loopback_fleet(tmp_path, 16.0, "5")
+    mission, hosts, argv, env = _loopback_fleet(tmp_path, duration, "5")
     procs = [subprocess.Popen(a, cwd=str(ROOT), env=env, stdin=subprocess.DEVNULL,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for a in argv]
@@ -620,6 +624,8 @@ def test_a_remote_vehicle_killed_is_restarted_by_its_agent_and_rejoins(tmp_path,
     assert rcs == [0, 0]
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     ev = [(e["kind"], e["vehicle"]) for e in summary["run"]["events"]]
+    print(fault, [(e["kind"], e["vehicle"], round(e["t_mission_s"] or -1, 2))
+                  for e in summary["run"]["events"]])
     assert (("exited", 2) if fault.endswith("kill") else ("lost", 2)) in ev, ev
     assert ("restart", 2) in ev and ("rejoined", 2) in ev, ev
     assert ("restart-failed", 2) not in ev, ev
@@ -631,7 +637,7 @@ def test_a_remote_vehicle_killed_is_restarted_by_its_agent_and_rejoins(tmp_path,
     print(f"{fault}: vehicle 2: restarts {v2['restarts']}, t_end {v2['t_end_s']} s, "
           f"failed {v2['failed']}")
     assert v2["restarts"] == 1 and not v2["failed"]
-    assert v2["t_end_s"] == pytest.approx(16.0, abs=0.3)
+    assert v2["t_end_s"] == pytest.approx(duration, abs=0.3)
     assert summary["vehicles"]["1"]["restarts"] == 0
 
 
