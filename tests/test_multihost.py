@@ -26,9 +26,9 @@ import pytest
 import zenoh
 
 from comms.zenoh_transport import ZenohMode, agent_keys, make_config, write_fleet_credentials
-from fleet.agent import (EXIT_SUPERVISOR_GONE, make_agent_credentials, read_agent_credentials,
-                         read_hosts)
-from fleet.launcher import free_tcp_port
+from fleet.agent import (EXIT_SUPERVISOR_GONE, RemoteFleet, make_agent_credentials,
+                         read_agent_credentials, read_hosts)
+from fleet.launcher import LaunchError, free_tcp_port
 
 from _support import kinematic_mission
 
@@ -243,7 +243,8 @@ def test_a_fleet_on_two_hosts_converges_survives_a_lost_host_and_keeps_an_intrud
         out = tmp_path / "run"
         sup = _Proc(net.ns["s"], [PY, "-m", "fleet", "run", str(MISSION), "--out", str(out),
                                   "--speedup", str(SPEEDUP), "--duration", str(DURATION),
-                                  "--no-plots", "--no-tlogs", "--hosts", str(hosts)], env)
+                                  "--no-plots", "--no-tlogs", "--restart", "--hosts",
+                                  str(hosts)], env)
         procs.append(sup)
         for k in ("a", "b"):
             ev = agents[k].event("launched", 60)
@@ -283,6 +284,10 @@ def test_a_fleet_on_two_hosts_converges_survives_a_lost_host_and_keeps_an_intrud
     assert {v for k, v in kinds if k == "lost"} >= {5, 6, 7, 8}, kinds
     for vid in (1, 2, 3, 4):    # a stall of the loaded machine may lose one for a moment
         assert kinds.count(("lost", vid)) == kinds.count(("regained", vid)), kinds
+    # --restart: host B's vehicles are not restarted, their agent being lost
+    failed = {e["vehicle"]: e["text"] for e in events if e["kind"] == "restart-failed"}
+    assert sorted(failed) == [5, 6, 7, 8], failed
+    assert all("its agent b " in t for t in failed.values()), failed
     t_lost = min(e["t_mission_s"] for e in events if e["kind"] == "lost"
                  and e["vehicle"] in (5, 6, 7, 8) and e["t_mission_s"] is not None)
     assert T_FAULT - 1.0 < t_lost < T_FAULT + 10.0, t_lost
@@ -317,6 +322,111 @@ def test_a_fleet_on_two_hosts_converges_survives_a_lost_host_and_keeps_an_intrud
     assert (rc_a, stop_a["why"]) == (0, "stop request"), (rc_a, stop_a)
     assert rc_b == EXIT_SUPERVISOR_GONE and stop_b["why"].startswith("no request"), stop_b
     assert len(vehicle_pids) == 8 and all(_gone(p) for p in vehicle_pids)
+
+
+def _ns_pids(ns: str) -> list[int]:
+    return [int(x) for x in _ip("netns", "pids", ns, check=False).stdout.split()]
+
+
+@pytest.mark.slow
+def test_a_launched_fleet_on_two_hosts_is_listed_restarted_and_stopped(net, tmp_path):
+    """``fleet launch --hosts --restart`` (detached) on the supervisor's namespace, the
+    agents on hosts A and B: ``fleet status --json`` lists the 8 vehicles with their
+    hosts and agents (signed: the key from the registry's 0600 file); a vehicle killed
+    on host A is restarted by its agent (restart 1) and heard again; ``fleet stop
+    --shutdown`` leaves no process in the hosts' namespaces."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1",
+               AUV_FLEET_RUNTIME_DIR=str(tmp_path / "rt"))
+    cred = tmp_path / "agents"
+    make_agent_credentials(cred, ["a", "b"])
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(f'supervisor = "{SUP_ADDR}"\nrouter_port = {ROUTER_PORT}\n'
+                     f'credentials = "agents"\n[agents]\na = [1, 2, 3, 4]\nb = [5, 6, 7, 8]\n')
+    router = f"tcp/{SUP_ADDR}:{ROUTER_PORT}"
+    procs: list[_Proc] = []
+    vehicle_pids: list[int] = []
+
+    def fleet(*argv: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["ip", "netns", "exec", net.ns["s"], PY, "-m", "fleet", *argv],
+                              cwd=str(ROOT), env=env, capture_output=True, text=True,
+                              timeout=60)
+    try:
+        agents = {}
+        for k in ("a", "b"):
+            agents[k] = _Proc(net.ns[k], [PY, "-m", "fleet", "agent", "--name", k, "--fleet",
+                                          FLEET, "--connect", router, "--credentials",
+                                          str(cred / f"agent-{k}.cred"), "--bind",
+                                          net.addr[k]], env)
+            procs.append(agents[k])
+        launch = _Proc(net.ns["s"], [PY, "-m", "fleet", "launch", str(MISSION), "--speedup",
+                                     str(SPEEDUP), "--restart", "--hosts", str(hosts)], env)
+        procs.append(launch)
+        for k in ("a", "b"):
+            vehicle_pids += list(agents[k].event("launched", 60)["pids"].values())
+        assert _wait(lambda: any(ln.startswith("ready") for ln in launch.lines), 60), \
+            "\n".join(launch.err[-20:])
+        reg_file = tmp_path / "rt" / f"{FLEET}.json"
+        reg = json.loads(reg_file.read_text())
+        key_file = Path(reg["signing_key_file"])
+        # the key in a 0600 file of a 0700 directory; the registry holds its path only
+        assert (key_file.stat().st_mode & 0o777, key_file.parent.stat().st_mode & 0o777) \
+            == (0o600, 0o700)
+        assert key_file.read_text().strip() not in reg_file.read_text()
+        assert reg["agents"] == {"a": [1, 2, 3, 4], "b": [5, 6, 7, 8]}
+        r = fleet("status", "--json", "--timeout", "10")
+        assert r.returncode == 0, r.stderr
+        rows = json.loads(r.stdout)
+        print("fleet status: " + ", ".join(f"{x['id']}@{x['host']}({x['agent']}) {x['link']}"
+                                           for x in rows))
+        assert [(x["id"], x["host"], x["agent"], x["link"]) for x in rows] == \
+            [(v, net.addr["a"], "a", "ok") for v in (1, 2, 3, 4)] + \
+            [(v, net.addr["b"], "b", "ok") for v in (5, 6, 7, 8)]
+        assert all(x["mode"] != "?" and x["last_heard_s"] < 2.0 for x in rows), rows
+        r = fleet("watch", "--count", "1", "--timeout", "10")      # the table, signed too
+        table = r.stdout.strip().splitlines()
+        assert r.returncode == 0 and table[0].split()[-2:] == ["host", "agent"], r.stdout
+        assert [ln.split()[-2:] for ln in table[1:]] == \
+            [[net.addr["a"], "a"]] * 4 + [[net.addr["b"], "b"]] * 4, r.stdout
+        assert all(ln.split()[1] == "ok" for ln in table[1:]), r.stdout
+        # a vehicle killed on host A: its agent restarts it at the launcher's request
+        old = int(reg["vehicles"]["3"]["pid"])
+        os.kill(old, signal.SIGKILL)
+        restarted = agents["a"].event("restarted", 30)
+        vehicle_pids.append(restarted["pid"])
+        assert (restarted["id"], restarted["starts"]) == (3, 2), restarted
+        assert _wait(lambda: json.loads(reg_file.read_text())["vehicles"]["3"]["restarts"]
+                     == 1, 10)
+        assert json.loads(reg_file.read_text())["vehicles"]["3"]["pid"] == restarted["pid"]
+        r = fleet("status", "--json", "--id", "3", "--timeout", "10")
+        assert r.returncode == 0, r.stderr
+        (row,) = json.loads(r.stdout)
+        print(f"vehicle 3 after its restart: pid {old} -> {restarted['pid']}, link "
+              f"{row['link']}, heard {row['last_heard_s']:.2f} s ago")
+        assert row["link"] == "ok" and row["last_heard_s"] < 2.0
+        assert any(f"vehicle 3 restarted (pid {restarted['pid']}, restart 1)" in ln
+                   for ln in launch.err), launch.err
+        # the launcher asks the agents to stop their vehicles; nothing is left on the hosts
+        r = fleet("stop", "--shutdown")
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert r.stdout.count(": OK: holding and disarmed") == 8, r.stdout
+        assert "asking agents a, b to stop their vehicles" in r.stdout, r.stdout
+        assert launch.wait(10) == 0, launch.err
+        rc = [agents[k].wait(10) for k in ("a", "b")]
+        stops = [agents[k].event("stopped", 1) for k in ("a", "b")]
+        left = {k: _ns_pids(net.ns[k]) for k in ("a", "b")}
+    finally:
+        for p in procs:
+            p.kill()
+        for pid in vehicle_pids:
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+    print(f"after fleet stop --shutdown: processes left on host A {len(left['a'])}, "
+          f"host B {len(left['b'])}; agents exited {rc}")
+    assert rc == [0, 0] and [s["why"] for s in stops] == ["stop request"] * 2, stops
+    assert sorted(stops[0]["returncodes"]) == ["1", "2", "3", "4"]
+    assert left == {"a": [], "b": []}
+    assert len(vehicle_pids) == 9 and all(_gone(p) for p in vehicle_pids)
+    assert not reg_file.exists()
 
 
 def test_the_namespaces_are_removed_on_a_failure():
@@ -478,3 +588,153 @@ def test_agents_stop_their_vehicles_and_exit_when_the_supervisor_dies(tmp_path):
     assert rcs == [EXIT_SUPERVISOR_GONE] * 2
     assert [s["why"][:15] for s in stopped] == ["no request for "] * 2, stopped
     assert len(pids) == 2 and all(_gone(p) for p in pids)
+
+
+@pytest.mark.parametrize("fault,speedup,duration", [
+    ("6:2:kill", "4", 16.0),
+    pytest.param("4:2:freeze", "2", 24.0, marks=pytest.mark.slow)])     # 16-20 s
+def test_a_remote_vehicle_killed_is_restarted_by_its_agent_and_rejoins(tmp_path, fault,
+                                                                       speedup, duration):
+    """On loopback: ``fleet run --hosts --restart --fault 6:2:kill`` (its process exits)
+    or ``4:2:freeze`` (SIGSTOP: it is LOST, restarted after 5 heartbeat periods, at
+    least 2 s of wall time, at mission time ~10 s; it rejoined at 12.8-13.5 s in three
+    runs of a loaded machine, 15.0-17.8 s from a fault at 5 s: hence speed-up 2 and a
+    24 s mission): the
+    supervisor asks vehicle 2's agent to restart it (from its last state, at the
+    fleet's mission time, as on one host); it is heard again, started, and runs to the
+    end."""
+    mission, hosts, argv, env = _loopback_fleet(tmp_path, duration, "5")
+    procs = [subprocess.Popen(a, cwd=str(ROOT), env=env, stdin=subprocess.DEVNULL,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for a in argv]
+    try:
+        r = subprocess.run([PY, "-m", "fleet", "run", str(mission), "--out",
+                            str(tmp_path / "out"), "--speedup", speedup, "--no-plots",
+                            "--no-tlogs", "--quiet", "--restart", "--fault", fault,
+                            "--hosts", str(hosts)], cwd=str(ROOT), env=env,
+                           capture_output=True, text=True, timeout=90)
+        rcs = [p.wait(20) for p in procs]
+        outs = [p.stdout.read() for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGKILL)
+            p.wait()
+    assert r.returncode == 0, r.stderr
+    assert rcs == [0, 0]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    ev = [(e["kind"], e["vehicle"]) for e in summary["run"]["events"]]
+    print(fault, [(e["kind"], e["vehicle"], round(e["t_mission_s"] or -1, 2))
+                  for e in summary["run"]["events"]])
+    assert (("exited", 2) if fault.endswith("kill") else ("lost", 2)) in ev, ev
+    assert ("restart", 2) in ev and ("rejoined", 2) in ev, ev
+    assert ("restart-failed", 2) not in ev, ev
+    # agent b restarted it once (its own record of the new process)
+    restarted = [json.loads(ln) for ln in outs[1].splitlines()
+                 if json.loads(ln).get("event") == "restarted"]
+    assert [(x["id"], x["starts"]) for x in restarted] == [(2, 2)], outs[1]
+    v2 = summary["vehicles"]["2"]
+    print(f"{fault}: vehicle 2: restarts {v2['restarts']}, t_end {v2['t_end_s']} s, "
+          f"failed {v2['failed']}")
+    assert v2["restarts"] == 1 and not v2["failed"]
+    assert v2["t_end_s"] == pytest.approx(duration, abs=0.3)
+    assert summary["vehicles"]["1"]["restarts"] == 0
+
+
+def test_the_agent_restarts_on_request_once_per_request_and_a_lost_agent_refuses(tmp_path):
+    """On loopback, the supervisor's side of the protocol (:class:`RemoteFleet`) with two
+    agents: a restart request (the mission's text, a mission time) restarts vehicle 1 on
+    its port with a new pid, the old process's exit is not reported again; with agent b
+    killed, a restart of its vehicle is refused as soon as the agent is reported lost."""
+    mission, hosts, argv, env = _loopback_fleet(tmp_path, 600.0, "5")
+    plan = read_hosts(hosts, [1, 2])
+    creds = read_agent_credentials(plan.credentials, plan.agents)
+    fc = write_fleet_credentials(str(tmp_path / "z"), "two-hosts", [1, 2], creds)
+    router = zenoh.open(make_config(ZenohMode.ROUTER, listen=[plan.router],
+                                    auth_dictionary=fc.dictionary, acl=fc.acl))
+    procs = [subprocess.Popen(a, cwd=str(ROOT), env=env, stdin=subprocess.DEVNULL,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for a in argv]
+    pids: list[int] = []
+    try:
+        rf = RemoteFleet(router, "two-hosts", plan, mission, speedup=2.0, gcs=None,
+                         coordinated=False, vehicle_credentials=None, signing_key=None)
+        with rf:
+            v1 = rf.vehicles[1]
+            pid0, port0 = v1.pid, v1.port
+            pids += [pid0, rf.vehicles[2].pid]
+            v1.argv = ["--mission", str(mission), "--mission-time", "12.5"]
+            rf.restart(1)
+            pids.append(v1.pid)
+            assert (v1.starts, v1.port, v1.alive()) == (2, port0, True)
+            assert v1.pid != pid0 and _wait(lambda: _gone(pid0), 5)
+            cmd = Path(f"/proc/{v1.pid}/cmdline").read_bytes().split(b"\0")
+            assert cmd[cmd.index(b"--mission-time") + 1] == b"12.5", cmd
+            # the same request twice (a resend): one restart
+            req = json.dumps({"op": "restart", "seq": 10**6, "id": 1, "mission": None,
+                              "mission_time": None})
+            router.put(agent_keys("two-hosts", "a")[0], req)
+            router.put(agent_keys("two-hosts", "a")[0], req)
+            ev = threading.Event()
+            ev.wait(1.5)        # three heartbeat answers: the killed starts are no exits
+            assert rf.exited() == [] and rf.alive_ids() == [1, 2]
+            os.kill(procs[1].pid, signal.SIGKILL)      # agent b gone (its vehicle with it)
+            t0 = time.monotonic()
+            with pytest.raises(LaunchError, match="vehicle 2: not restarted: its agent b "
+                                                  "(was|is) lost"):
+                rf.restart(2)
+            waited = time.monotonic() - t0
+            print(f"restart of vehicle 2 refused {waited:.1f} s after agent b died")
+            assert waited < 6.0
+            assert [k for k, _, _ in rf.drain_events()] == ["agent-lost"]
+        rc_a = procs[0].wait(20)
+        out_a = [json.loads(ln) for ln in procs[0].stdout.read().splitlines()]
+        assert rc_a == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGKILL)
+            p.wait()
+        for pid in pids:
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+        router.close()
+    starts = [e["starts"] for e in out_a if e["event"] == "restarted"]
+    assert starts == [2, 3], out_a
+    pids += [e["pid"] for e in out_a if e["event"] == "restarted"]
+    assert all(_gone(p) for p in pids)
+
+
+def test_fleet_launch_hosts_refuses_bad_options_and_stops_waiting_on_sigterm(tmp_path):
+    """``fleet launch --hosts``: missing agent credentials and ``--zenoh-open`` are
+    refused (exit 2); with no agent running, SIGTERM ends the wait for their answers
+    (exit 1, naming them) and the registry is removed."""
+    mission, hosts, _, env = _loopback_fleet(tmp_path, 60.0, "5")
+    env["AUV_FLEET_RUNTIME_DIR"] = str(tmp_path / "rt")
+    base = [PY, "-m", "fleet", "launch", str(mission), "--hosts"]
+    r = subprocess.run(base + [str(hosts), "--zenoh-open"], cwd=str(ROOT), env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "members only (no --zenoh-open)" in r.stderr, r.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text(hosts.read_text().replace('credentials = "agents"',
+                                             'credentials = "none"'))
+    r = subprocess.run(base + [str(bad)], cwd=str(ROOT), env=env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "fleet agent --make-credentials" in r.stderr, r.stderr
+    p = subprocess.Popen(base + [str(hosts)], cwd=str(ROOT), env=env, text=True,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        reg = tmp_path / "rt" / "two-hosts.json"
+        assert _wait(reg.exists, 30)
+        p.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        rc = p.wait(20)
+        waited = time.monotonic() - t0
+        err = p.stderr.read()
+    finally:
+        if p.poll() is None:
+            os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+    assert rc == 1 and "interrupted while waiting for agent(s) a, b" in err, err
+    assert waited < 10.0, waited         # not the 60 s launch timeout
+    assert not reg.exists()
