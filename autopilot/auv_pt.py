@@ -125,14 +125,14 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
-from .command_filter import filter_step
+from .command_filter import filter_accel, filter_step
 from .frenet import frame, tracking_error_rates
 from .guidance import los_angle
 from .law_variant import LawVariant, motion_limits
 from .models import AUVParams
 from .paths import Path
 from .transition import Actuation, Blend, transition_factor
-from .yaw_chain import advance, yaw_moment
+from .sway_reference import advance_sway_ref, sway_ref_rates, yaw_reference
 from .types import ControlOutput, Reference, VehicleState
 
 __all__ = [
@@ -270,12 +270,13 @@ class AUVPTGains:
     k_sway: float = 0.5
     course_lead_s: float = 0.0
     k_r: float | None = 2.0
+    course_accel_max_rad_s2: float = 0.3
 
     def __post_init__(self) -> None:
         _check_pos("course_lead_s", self.course_lead_s, ">= 0", allow_zero=True)
         for name in ("speed_min_m_s", "filter_omega_rad_s", "filter_zeta",
                      "surge_accel_max_m_s2", "sway_accel_max_m_s2", "yaw_accel_max_rad_s2",
-                     "k_sway"):
+                     "k_sway", "course_accel_max_rad_s2"):
             _check_pos(name, getattr(self, name))
         for name in ("speed_max_m_s", "yaw_rate_max_rad_s", "k_r"):
             if getattr(self, name) is not None:
@@ -692,56 +693,104 @@ class AUVPathTracking:
         # the course loop kept twice as slow as the sway loop that turns the course
         # (time-scale separation; docs/robust-laws.md): min(k_psi, k_sway / 2)
         k_course = g.k_psi if g.k_psi < 0.5 * g.k_sway else 0.5 * g.k_sway
-        # the path's turn fed forward from course_lead_s ahead (the yaw channel's lag)
-        omega_d = psilos_dot + (cc + gc * s_dot * g.course_lead_s) * s_dot - k_course * e
-        w_cmd = W if omega_d > W else (-W if omega_d < -W else omega_d)
-
-        # --- filters' state: (r_c, r_c_dot, v_c, v_c_dot, u_c, u_c_dot) ---------------------
-        filt = memory.filt if memory.filt is not None else (r, 0.0, v, 0.0, u, 0.0)
-        u_c, u_c_dot = filt[4], filt[5]
+        # feedback part of the course rate (filtered: its rate is the feed-forward of the
+        # sway reference) and the path's own turn at the target, exact (section 5.1)
+        w_fb = psilos_dot - k_course * e
+        w_ff = wb * taudot                                  # cc s_dot
 
         # --- surge: total speed vt_c at the measured side-slip ------------------------------
         d_u = -mdl.X_u - mdl.X_uu * abs(u)
         d_v = -mdl.Y_v - mdl.Y_vv * abs(v)
         d_r = -mdl.N_r - mdl.N_rr * abs(r)
+        f, fp = self.transition(vt)
+        bdot_c = -g.k_beta * beta                          # (5.33), beta_d = 0
+        vt_s = vt if vt > 0.05 else 0.05
+        u_s = u if u > 0.05 else 0.05
+        vdot_u = -(m_u * u * r + d_v * v) / m_v
+
+        # --- filters' state: (w_c, w_c_dot, v_ref, 0, u_c, u_c_dot) --------------------------
+        filt = memory.filt
+        if filt is None:        # start on the measured course rate and sway: no step
+            w0 = r + f * (u * vdot_u) / (vt_s * vt_s) + (1.0 - f) * bdot_c - w_ff
+            filt = (W if w0 > W else (-W if w0 < -W else w0), 0.0, v, 0.0, u, 0.0)
+        u_c, u_c_dot = filt[4], filt[5]
         udot = u_c_dot - (g.k_vt / m_u) * (u - u_c)
         tau_u = m_u * udot - m_v * v * r + d_u * u
 
-        # --- sway (fully actuated / transition) and the yaw channel -------------------------
-        f, _fp = self.transition(vt)
-        bdot_c = -g.k_beta * beta                          # (5.33), beta_d = 0
-        vt_s = vt if vt > 0.05 else 0.05
-        vdot_u = -(m_u * u * r + d_v * v) / m_v
+        # --- sway (fully actuated / transition) ---------------------------------------------
         bdot_u = (u * vdot_u - v * udot) / (vt_s * vt_s)
         if f < 1.0:
             cbs = cb if cb > 1e-3 else 1e-3
             tau_v = (1.0 - f) * (m_v * vt_s / cbs) * (bdot_c - bdot_u)   # (5.35), (5.64)
         else:
             tau_v = 0.0
-        u_s = u if u > 0.05 else 0.05
-        tau_r, r_d, v_d = yaw_moment(mdl, W, f, w_cmd, bdot_c, u, v, r, u_s, d_v, d_r,
-                                     filt[:4], g.k_sway, g.k_w / m_r if g.k_r is None else g.k_r)
-        z_w = r - filt[0]
+        bdot = f * bdot_u + (1.0 - f) * bdot_c
+
+        # --- tau_ddot for the feed-forward's rate (5.54 differentiated at the state) ------
+        omega = r + bdot
+        xe_dot = -s_dot * (1.0 - cc * ye) + vt * cpe
+        psie_dot = omega - cc * s_dot
+        th = math.tanh(Phi)
+        Phi_dot = (one_lam * (-_ubp * taudot * xe - ub * xe_dot
+                              - (psie_dot * wb + psie * _wbp * taudot) / g.gamma)
+                   + lam * g.k_tau * (taudot - td))
+        tau_ddot = ref.tau_d_ddot - g.k_v * (1.0 - th * th) * Phi_dot
+
+        # --- course-rate command and its rate -------------------------------------------------
+        w_raw = w_ff + filt[0]
+        if w_raw > W:
+            w_cmd, w_dot = W, 0.0
+        elif w_raw < -W:
+            w_cmd, w_dot = -W, 0.0
+        else:
+            w_cmd = w_raw
+            w_dot = _wbp * taudot * taudot + wb * tau_ddot + filt[1]
+
+        # --- yaw channel: sway reference -> yaw rate (autopilot.sway_reference) -------------
+        v_ref = filt[2]
+        A = g.sway_accel_max_m_s2
+        u_c_ddot = filter_accel(u_c, u_c_dot, vt_c * cb, g.filter_omega_rad_s, g.filter_zeta,
+                                vmax, g.surge_accel_max_m_s2)
+        a_u_dot = u_c_ddot - (g.k_vt / m_u) * (udot - u_c_dot)
+        vrd, vrdd, g_v = sway_ref_rates(mdl, u_s, udot, v_ref, w_cmd, w_dot, A, a_u_dot)
+        r_u, r_u_dot = yaw_reference(mdl, u_s, udot, v, r, tau_v, v_ref, vrd, vrdd, g.k_sway)
+        if f < 1.0:
+            r_f = w_cmd - bdot_c
+            r_d = f * r_u + (1.0 - f) * r_f
+            r_d_dot = (f * r_u_dot + (1.0 - f) * (w_dot + g.k_beta * bdot)
+                       + fp * udot * (r_u - r_f))
+        else:
+            r_d, r_d_dot = r_u, r_u_dot
+        if r_d > W:
+            r_d, r_d_dot = W, 0.0
+        elif r_d < -W:
+            r_d, r_d_dot = -W, 0.0
+        R = g.yaw_accel_max_rad_s2
+        r_d_dot = R if r_d_dot > R else (-R if r_d_dot < -R else r_d_dot)
+        k_r = g.k_w / m_r if g.k_r is None else g.k_r
+        z_w = r - r_d
+        tau_r = m_r * (r_d_dot - k_r * z_w) - m_uv * u * v + d_r * r
 
         # --- advance the memory -----------------------------------------------------
         if dt > 0.0:
-            yaw = advance(filt[:4], r_d, v_d, dt, g.filter_omega_rad_s, g.filter_zeta, W,
-                          g.yaw_accel_max_rad_s2, g.sway_accel_max_m_s2)
+            w_c, w_c_dot = filter_step(filt[0], filt[1], w_fb, dt, g.filter_omega_rad_s,
+                                       g.filter_zeta, W, g.course_accel_max_rad_s2)
+            v_ref = advance_sway_ref(mdl, u_s, udot, v_ref, w_cmd, w_dot, g_v, dt, A, a_u_dot)
             u_c, u_c_dot = filter_step(u_c, u_c_dot, vt_c * cb, dt, g.filter_omega_rad_s,
                                        g.filter_zeta, vmax, g.surge_accel_max_m_s2)
-            filt = (*yaw, u_c, u_c_dot)
+            filt = (w_c, w_c_dot, v_ref, 0.0, u_c, u_c_dot)
         V = (0.5 * one_lam * (xe * xe + ye * ye + e * e / g.gamma)
              + 0.5 * lam * g.k_tau * (tau - taud) ** 2)
         z_vt = vt - vt_c
         tau_new = tau + taudot * dt
         out = ControlOutput(
             tau_u=tau_u, tau_v=tau_v, tau_r=tau_r, xe=xe, ye=ye, psie=psie,
-            path_param=tau_new, path_param_ref=taud, lyapunov=V, u_cmd=vt_c, r_cmd=filt[0],
-            beta_dot=f * bdot_u + (1.0 - f) * bdot_c,
+            path_param=tau_new, path_param_ref=taud, lyapunov=V, u_cmd=vt_c, r_cmd=r_d,
+            beta_dot=bdot,
             extras={
                 "Phi_e": Phi, "tau_dot": taudot, "z_vt": z_vt, "z_w": z_w,
                 "V_dyn": V + 0.5 * (m_u * z_vt * z_vt + m_r * z_w * z_w), "f": f,
-                "A1": w_cmd, "psi_los": psilos, "r_d": r_d, "v_d": v_d,
+                "A1": w_cmd, "psi_los": psilos, "r_d": r_d, "v_d": v_ref, "r_d_dot": r_d_dot, "vrd": vrd, "vrdd": vrdd, "w_dot": w_dot,
             },
         )
         return out, AUVPTMemory(tau=tau_new, filt=filt)

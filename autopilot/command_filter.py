@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["filter_step"]
+__all__ = ["filter_step", "filter_accel"]
 
 
 def filter_step(x1: float, x2: float, alpha: float, dt: float, omega_n: float, zeta: float,
@@ -65,3 +65,14 @@ def filter_step(x1: float, x2: float, alpha: float, dt: float, omega_n: float, z
         x2 += h * kd * (w - x2)
         x1 += h * x2
     return x1, x2
+
+
+def filter_accel(x1: float, x2: float, alpha: float, omega_n: float, zeta: float,
+                 magnitude: float, rate: float) -> float:
+    """``x2_dot`` of the filter at its state ``(x1, x2)`` (the command's second rate)."""
+    a = alpha if alpha < magnitude else magnitude
+    if a < -magnitude:
+        a = -magnitude
+    w = 0.5 * omega_n / zeta * (a - x1)
+    w = rate if w > rate else (-rate if w < -rate else w)
+    return 2.0 * zeta * omega_n * (w - x2)
