@@ -258,7 +258,7 @@ class AUVPTGains:
     vt_floor_width: float = 0.1
     course_rate_max: float = math.inf
     blend: Blend = Blend.SMOOTHSTEP
-    variant: LawVariant = LawVariant.THESIS
+    variant: LawVariant = LawVariant.ROBUST
     speed_min_m_s: float = 0.3
     speed_max_m_s: float | None = None
     yaw_rate_max_rad_s: float | None = None
@@ -269,7 +269,7 @@ class AUVPTGains:
     yaw_accel_max_rad_s2: float = 0.3
     k_sway: float = 0.5
     course_lead_s: float = 0.0
-    k_r: float | None = 2.0
+    k_r: float | None = 5.0
     course_accel_max_rad_s2: float = 0.3
 
     def __post_init__(self) -> None:

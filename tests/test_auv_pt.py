@@ -21,11 +21,15 @@ from autopilot.auv_pt import (
     _geometry,
     lyapunov_kinematic,
 )
+from autopilot.law_variant import LawVariant
 from autopilot.models import INFANTE, SIRENE, NotSternDominantError
 from autopilot.paths import Circle, PolynomialPath, S_PATH_TABLE_5_2, Sinusoid
 from autopilot.transition import Actuation
 from autopilot.types import Reference, VehicleState
 from vehicle_sim.plant import derivatives, rk4_step
+
+#: the thesis's literal law (the default is the robust one, docs/robust-laws.md)
+THESIS = LawVariant.THESIS
 
 SINUSOID = Sinusoid()          # x = tau, y = -6 + 6 cos(0.04 pi tau)
 CASE2_START = (-10.0, 10.0, math.pi / 2, 1.0, 0.0, 0.0)   # x, y, psi, u, v, r (sec. 5.3)
@@ -109,7 +113,8 @@ def case2_runs():
     """
     runs = {}
     for lam in (0.1, 0.5, 0.99):
-        gains = AUVPTGains(lam=lam, speed_law=SpeedLaw.TANH, vt_floor=0.3, course_rate_max=0.3)
+        gains = AUVPTGains(variant=THESIS, lam=lam, speed_law=SpeedLaw.TANH, vt_floor=0.3,
+                           course_rate_max=0.3)
         ctrl = AUVPathTracking(SIRENE, gains, Actuation.FULL)
         # control at 0.02 s: at 0.05 s the zero-order hold already shows (a yaw-rate spike
         # to 0.72 rad/s at t = 3.7 s, against 0.38 at 0.02 s and 0.33 at 0.01 s)
@@ -162,7 +167,7 @@ def test_sirene_underactuated_case2_start_is_ill_posed():
     near the path converges (test_dynamic_lyapunov_does_not_increase).
     """
     assert 1.0 - SIRENE.mass_ratio == pytest.approx(0.00464, abs=1e-5)
-    ctrl = AUVPathTracking(SIRENE, AUVPTGains(lam=0.5), Actuation.UNDER)
+    ctrl = AUVPathTracking(SIRENE, AUVPTGains(variant=THESIS, lam=0.5), Actuation.UNDER)
     ref = Reference(t=0.0, tau_d=0.0, tau_d_dot=TAU_D_DOT)
     st = VehicleState(*CASE2_START)
     out, _ = ctrl.step(st, SINUSOID, ref, ctrl.init_memory(st, SINUSOID, ref), 0.05)
@@ -174,7 +179,7 @@ def test_sirene_underactuated_case2_start_is_ill_posed():
 
 def test_sirene_underactuated_tracks_from_near_the_path():
     """Locally the underactuated law works on SIRENE with a fast loop (0.01 s)."""
-    ctrl = AUVPathTracking(SIRENE, AUVPTGains(lam=0.5), Actuation.UNDER)
+    ctrl = AUVPathTracking(SIRENE, AUVPTGains(variant=THESIS, lam=0.5), Actuation.UNDER)
     res = simulate(ctrl, SINUSOID, (0.0, 0.2, 0.0, 1.0, 0.0, 0.0), 30.0, dt_c=0.01, dt_p=0.01)
     d_path = distance_to_path(SINUSOID, res["x"][-100:], res["y"][-100:], tau0=res["x"][-100])
     beta = np.arctan2(res["v"], res["u"])
@@ -204,7 +209,7 @@ def test_kinematic_lyapunov_does_not_increase(seed):
     """
     rng = np.random.default_rng(seed)
     lam = float(rng.uniform(0.05, 0.95))
-    ctrl = AUVPathTracking(SIRENE, AUVPTGains(lam=lam))
+    ctrl = AUVPathTracking(SIRENE, AUVPTGains(variant=THESIS, lam=lam))
     path = (SINUSOID, Circle(radius_m=20.0), PolynomialPath(*S_PATH_TABLE_5_2))[seed % 3]
     z = np.array([rng.uniform(-15, 15), rng.uniform(-15, 15), rng.uniform(-math.pi, math.pi),
                   rng.uniform(-5, 5)])
@@ -235,7 +240,7 @@ def test_kinematic_lyapunov_does_not_increase(seed):
                                              (INFANTE, Actuation.TRANSITION)])
 def test_dynamic_lyapunov_does_not_increase(model, actuation):
     """V_dyn of (5.55) on the truth plant, control at the physics rate (0.002 s)."""
-    ctrl = AUVPathTracking(model, AUVPTGains(lam=0.5, vt1=0.6, vt2=1.6), actuation)
+    ctrl = AUVPathTracking(model, AUVPTGains(variant=THESIS, lam=0.5, vt1=0.6, vt2=1.6), actuation)
     res = simulate(ctrl, SINUSOID, (1.0, -0.5, 0.2, 1.0, 0.0, 0.0), 10.0, dt_c=0.002, dt_p=0.002)
     v_dyn = res["V_dyn"]
     # measured: V_dyn decreases every step (largest step change about -1e-7)
@@ -245,7 +250,7 @@ def test_dynamic_lyapunov_does_not_increase(model, actuation):
 
 # --- trajectory tracking limit -------------------------------------------------------------
 def test_kv_zero_is_trajectory_tracking():
-    gains = AUVPTGains(lam=0.5, k_v=0.0, speed_law=SpeedLaw.TANH, vt_floor=0.3,
+    gains = AUVPTGains(variant=THESIS, lam=0.5, k_v=0.0, speed_law=SpeedLaw.TANH, vt_floor=0.3,
                        course_rate_max=0.3)
     ctrl = AUVPathTracking(SIRENE, gains, Actuation.FULL)
     res = simulate(ctrl, SINUSOID, CASE2_START, 30.0, dt_c=0.05, dt_p=0.01)
@@ -255,7 +260,7 @@ def test_kv_zero_is_trajectory_tracking():
 
 # --- full actuation and the transition ------------------------------------------------------
 def test_full_actuation_uses_sway_force_and_converges():
-    ctrl = AUVPathTracking(SIRENE, AUVPTGains(lam=0.5), Actuation.FULL)
+    ctrl = AUVPathTracking(SIRENE, AUVPTGains(variant=THESIS, lam=0.5), Actuation.FULL)
     res = simulate(ctrl, SINUSOID, (0.0, 1.0, 0.0, 0.2, 0.1, 0.0), 30.0, dt_c=0.05, dt_p=0.01)
     slow = res["vt"] < ctrl.gains.vt1
     assert slow[0] and abs(res["tau_v"][0]) > 500.0          # measured 5.0e3 N
@@ -268,7 +273,7 @@ def test_full_actuation_uses_sway_force_and_converges():
 
 
 def test_transition_blends_sway_force_off_above_vt2():
-    gains = AUVPTGains(lam=0.5, vt1=0.3, vt2=0.8)
+    gains = AUVPTGains(variant=THESIS, lam=0.5, vt1=0.3, vt2=0.8)
     ctrl = AUVPathTracking(INFANTE, gains, Actuation.TRANSITION)
     res = simulate(ctrl, SINUSOID, (0.0, 1.0, 0.0, 0.2, 0.1, 0.0), 30.0, dt_c=0.05, dt_p=0.01)
     slow = res["vt"] < gains.vt1
@@ -286,7 +291,7 @@ def test_transition_blends_sway_force_off_above_vt2():
 @pytest.mark.parametrize("model", [SIRENE, INFANTE])
 def test_forces_reproduce_commanded_accelerations(model, actuation):
     rng = np.random.default_rng(7)
-    ctrl = AUVPathTracking(model, AUVPTGains(lam=0.3, vt1=0.8, vt2=1.4), actuation)
+    ctrl = AUVPathTracking(model, AUVPTGains(variant=THESIS, lam=0.3, vt1=0.8, vt2=1.4), actuation)
     for _ in range(20):
         st = VehicleState(x=rng.uniform(-5, 5), y=rng.uniform(-5, 5), psi=rng.uniform(-1, 1),
                           u=rng.uniform(0.5, 1.8), v=rng.uniform(-0.3, 0.3), r=rng.uniform(-0.2, 0.2))
@@ -327,7 +332,7 @@ def test_target_start_options():
 
 
 def test_lyapunov_value_known_answer():
-    g = AUVPTGains(lam=0.25, gamma=2.0, k_tau=0.5)
+    g = AUVPTGains(variant=THESIS, lam=0.25, gamma=2.0, k_tau=0.5)
     # (1-0.25)(9 + 16 + 1/2)/2 + 0.25 * 0.5 * 4 / 2
     assert lyapunov_kinematic(3.0, 4.0, 1.0, 2.0, 0.0, g) == pytest.approx(0.75 * 25.5 / 2 + 0.25)
 
@@ -336,7 +341,7 @@ def test_lyapunov_value_known_answer():
 @pytest.mark.parametrize("lam", [0.0, 1.0, -0.1, 1.5, float("nan")])
 def test_lambda_outside_open_interval_is_refused(lam):
     with pytest.raises(ValueError, match=r"lam \(lambda\).*\(0, 1\)"):
-        AUVPTGains(lam=lam)
+        AUVPTGains(variant=THESIS, lam=lam)
 
 
 @pytest.mark.parametrize("name", ["k_x", "k_psi", "gamma", "k_tau", "k_v", "k_vt", "k_w",
@@ -344,18 +349,18 @@ def test_lambda_outside_open_interval_is_refused(lam):
                                   "course_rate_max"])
 def test_negative_gain_is_refused_by_name(name):
     with pytest.raises(ValueError, match=rf"^{name}: expected .*got -0\.5"):
-        AUVPTGains(**{name: -0.5})
+        AUVPTGains(variant=THESIS, **{name: -0.5})
 
 
 def test_zero_kv_allowed_zero_kx_refused_and_speed_order():
-    assert AUVPTGains(k_v=0.0).k_v == 0.0
+    assert AUVPTGains(variant=THESIS, k_v=0.0).k_v == 0.0
     with pytest.raises(ValueError, match=r"^k_x: expected a finite value > 0, got 0"):
-        AUVPTGains(k_x=0.0)
+        AUVPTGains(variant=THESIS, k_x=0.0)
     with pytest.raises(ValueError, match=r"^vt2: expected a value > vt1"):
-        AUVPTGains(vt1=1.0, vt2=0.5)
+        AUVPTGains(variant=THESIS, vt1=1.0, vt2=0.5)
 
 
 def test_non_stern_dominant_model_is_refused():
     bow = SIRENE.with_changes(Y_vdot=-200.0, name="bow-dominant")   # m_v 4200 < m_u 4290
     with pytest.raises(NotSternDominantError, match="bow-dominant.*not stern-dominant"):
-        AUVPathTracking(bow, AUVPTGains())
+        AUVPathTracking(bow, AUVPTGains(variant=THESIS))

@@ -246,9 +246,10 @@ def _case2(model: str):
         t = tel["t"][m]
         dp = distance_to_path(Sinusoid(), tel["x"][m], tel["y"][m], tau0=-10.0)
         dtg = tel["dist_target"][m]
-        out[lam] = dict(t_path=settle_time(t, dp, 1.0), t_target=settle_time(t, dtg, 1.0),
-                        late_path=float(dp[t > 130.0].max()),
-                        late_target=float(dtg[t > 130.0].max()),
+        late = t > t[-1] - 10.0
+        out[lam] = dict(t_path=settle_time(t, dp, 0.5), t_target=settle_time(t, dtg, 1.0),
+                        late_path=float(dp[late].max()),
+                        late_target=float(dtg[late].max()),
                         r_over=float(np.max(np.abs(tel["r"][m]) / np.array(
                             [lim.yaw_rate_max(u) for u in tel["u"][m]]))),
                         u=float(tel["u"][m].max()),
@@ -258,13 +259,16 @@ def _case2(model: str):
 
 @pytest.mark.parametrize("model, params", [("sirene", SIRENE), ("infante", INFANTE)])
 def test_case2_underactuated_converges_and_the_lambda_trend_holds(model, params):
-    """Thesis case 2 from its start, underactuated, 50 Hz, thrusters on (about 23 s each).
+    """Thesis case 2 from its start, underactuated, 50 Hz, thrusters on (about 4 s each),
+    with the robust PT (the default; docs/robust-laws.md section 5.1).
 
-    Measured (time to stay within 1 m of the path / of the TT target, s):
-    SIRENE 19.2 / 38.2 / 46.8 and inf / 67.4 / 47.2; INFANTE 27.8 / 38.4 / 40.0 and
-    144.5 / 52.3 / 40.2 for lambda 0.1 / 0.5 / 0.99. Final distance to the path 0.35 m
-    (SIRENE) and 0.27 m (INFANTE) for every lambda (the yaw channel's lag on the
-    sinusoid's turns).
+    Measured (time to stay within 0.5 m of the path / within 1 m of the TT target, s):
+    SIRENE 23.5 / 36.6 / 36.9 and inf / 64.1 / 33.2; INFANTE 18.3 / 33.3 / 38.1 and
+    inf / 51.3 / 32.6 for lambda 0.1 / 0.5 / 0.99. Largest distance to the path over the
+    last 10 s: SIRENE 0.041 / 0.040 / 0.039 m, INFANTE 0.009 / 0.010 / 0.010 m (before the
+    sway reference model: 0.35 and 0.27 m). The 1 m band is entered on the vehicles'
+    common first approach (17.7 s for lambda 0.1 and 0.5 on INFANTE, both), before the
+    targets' laws have separated them: the spatial trend is read at 0.5 m.
     """
     # the lag is met by the law, not by the on-board lead (with the lead, SIRENE's spatial
     # settle times are 19.6 / 19.6 / 38.7 s: lambda 0.1 and 0.5 tie)
@@ -278,7 +282,7 @@ def test_case2_underactuated_converges_and_the_lambda_trend_holds(model, params)
     assert math.isfinite(t_target[1]) and math.isfinite(t_target[2])
     lim = motion_limits(params)
     for lam, run in runs.items():
-        assert run["late_path"] < 0.4, (lam, run)
+        assert run["late_path"] < 0.05, (lam, run)
         assert run["r_over"] <= 1.1 and run["u"] <= lim.speed_max_m_s, (lam, run)
         assert run["sat"] <= 0.05, (lam, run)
-    assert runs[0.5]["late_target"] < 0.4 and runs[0.99]["late_target"] < 0.4
+    assert runs[0.5]["late_target"] < 0.1 and runs[0.99]["late_target"] < 0.1
