@@ -126,6 +126,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from .command_filter import filter_accel, filter_step
+from .current import crab_angle, in_path_frame
 from .frenet import frame, tracking_error_rates
 from .guidance import los_angle
 from .law_variant import LawVariant, motion_limits
@@ -681,14 +682,24 @@ class AUVPathTracking:
         taudot = td - g.k_v * math.tanh(Phi)
         s_dot = ub * taudot
 
+        # --- on-board current estimate in the target's frame (autopilot.current) ---------
+        c_n, c_e = state.current_n_m_s, state.current_e_m_s
+        vc_t, vc_n = in_path_frame(c_n, c_e, cF, sF) if (c_n or c_e) else (0.0, 0.0)
+
         # --- speed: the along-track error to the target decays (bounded, 4.32) -----------
-        raw = (s_dot - g.k_x * math.tanh(xe)) / (cpe if cpe > 0.5 else 0.5)
+        # xe_dot = -s_dot (1 - cc ye) + vt cos psi_e + V_t: the water-relative speed makes
+        # up what the along-path current does not
+        raw = (s_dot - vc_t - g.k_x * math.tanh(xe)) / (cpe if cpe > 0.5 else 0.5)
         vt_c = vmin if raw < vmin else (vmax if raw > vmax else raw)
 
         # --- course: helmsman LOS in the target's frame (5.3) ---------------------------
         Delta = 2.0 * L
-        ye_dot = -cc * s_dot * xe + vt * spe
+        ye_dot = -cc * s_dot * xe + vt * spe + vc_n
         psilos, psilos_dot = los_angle(ye, ye_dot, Delta, 0.0)
+        if c_n or c_e:      # crab angle: the course over ground on the LOS (autopilot.current)
+            d_c, d_c_dot = crab_angle(vc_t, vc_n, psilos, psilos_dot, cc * s_dot,
+                                      vt if vt > 0.05 else 0.05, 0.0)
+            psilos, psilos_dot = psilos + d_c, psilos_dot + d_c_dot
         e = psie - psilos
         # the course loop kept twice as slow as the sway loop that turns the course
         # (time-scale separation; docs/robust-laws.md): min(k_psi, k_sway / 2)
