@@ -786,7 +786,8 @@ class AUVPathTracking:
         if dt > 0.0:
             w_c, w_c_dot = filter_step(filt[0], filt[1], w_fb, dt, g.filter_omega_rad_s,
                                        g.filter_zeta, W, g.course_accel_max_rad_s2)
-            v_ref = advance_sway_ref(mdl, u_s, udot, v_ref, w_cmd, w_dot, g_v, dt, A, a_u_dot)
+            v_ref = advance_sway_ref(mdl, u_s, udot, v_ref, w_cmd, w_dot, g_v, dt, A, a_u_dot,
+                                     vrd)
             u_c, u_c_dot = filter_step(u_c, u_c_dot, vt_c * cb, dt, g.filter_omega_rad_s,
                                        g.filter_zeta, vmax, g.surge_accel_max_m_s2)
             filt = (w_c, w_c_dot, v_ref, 0.0, u_c, u_c_dot)

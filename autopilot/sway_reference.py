@@ -102,19 +102,23 @@ def yaw_reference(mdl, u: float, a_u: float, v: float, r: float, tau_v: float,
 
 
 def advance_sway_ref(mdl, u: float, a_u: float, v_ref: float, w: float, w_dot: float,
-                     g_v: float, dt: float, accel_max: float, a_u_dot: float = 0.0) -> float:
+                     g_v: float, dt: float, accel_max: float, a_u_dot: float = 0.0,
+                     vd0: float | None = None) -> float:
     """``v_ref`` at the end of the period: the reference model integrated (midpoint rule)
     with ``u`` and ``w`` moving at their rates ``a_u``, ``w_dot``, on sub-steps of at most
     ``0.5 / |g_v|`` s: SIRENE's zero dynamics are stiff (about -21 1/s near beta = 0), and
-    the feed-forward ``v_ref_ddot`` holds only along the continuous solution."""
+    the feed-forward ``v_ref_ddot`` holds only along the continuous solution. ``vd0``:
+    ``v_ref_dot`` at the start, if already computed."""
+    if vd0 is None:
+        vd0 = sway_ref_rates(mdl, u, a_u, v_ref, w, w_dot, accel_max)[0]
     gv = -g_v if g_v < 0.0 else g_v
     q = gv * dt
     n = 1 if q <= 0.5 else int(math.ceil(q / 0.5))
     h = dt / n
     t = 0.0
-    for _ in range(n):
-        k1 = sway_ref_rates(mdl, u + a_u * t, a_u + a_u_dot * t, v_ref, w + w_dot * t,
-                            w_dot, accel_max)[0]
+    for i in range(n):
+        k1 = vd0 if i == 0 else sway_ref_rates(mdl, u + a_u * t, a_u + a_u_dot * t, v_ref,
+                                               w + w_dot * t, w_dot, accel_max)[0]
         th = t + 0.5 * h
         k2 = sway_ref_rates(mdl, u + a_u * th, a_u + a_u_dot * th, v_ref + 0.5 * h * k1,
                             w + w_dot * th, w_dot, accel_max)[0]
