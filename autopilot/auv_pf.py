@@ -129,6 +129,8 @@ from .law_variant import LawVariant, motion_limits
 from .models import AUVParams
 from .paths import Path
 from .transition import Actuation, Blend, transition_factor
+from .command_filter import filter_step
+from .sway_reference import advance_sway_ref, sway_ref_rates, yaw_reference
 from .yaw_chain import advance, yaw_moment
 from .types import ControlOutput, Reference, VehicleState
 
@@ -227,6 +229,13 @@ class AUVPFGains:
         sway follow the sway of a steady turn at the commanded course rate.
     k_r : float or None
         ROBUST: yaw-rate error gain, 1/s; ``None`` uses k3.
+    sway_reference : bool
+        ROBUST: turn the course through the sway reference model of
+        :mod:`autopilot.sway_reference` (exact course feed-forward, docs/robust-laws.md
+        section 5.1) instead of the steady-turn sway of :mod:`autopilot.yaw_chain`
+        (default False).
+    course_accel_max_rad_s2 : float
+        ROBUST with ``sway_reference``: rate limit of the filtered course-rate feedback.
     """
 
     k0: float = 0.1
@@ -253,11 +262,13 @@ class AUVPFGains:
     sway_accel_max_m_s2: float = 0.2
     k_v: float = 0.5
     k_r: float | None = 1.0
+    sway_reference: bool = False
+    course_accel_max_rad_s2: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("k0", "k1", "k2", "k3", "k4", "k5", "vt1_m_s", "vt2_m_s", "k_vt",
                      "vt_min_m_s", "yaw_accel_max_rad_s2", "filter_omega_rad_s",
-                     "filter_zeta", "sway_accel_max_m_s2", "k_v"):
+                     "filter_zeta", "sway_accel_max_m_s2", "k_v", "course_accel_max_rad_s2"):
             _gain_positive(name, getattr(self, name))
         for name in ("yaw_rate_max_rad_s", "k_r"):
             if getattr(self, name) is not None:
@@ -649,6 +660,11 @@ class AUVPathFollowing:
         # (5.12) grows with |ye| vt without bound and keeps the command saturated
         omega_d = psilos_dot - k2 * e + cc * s_dot
 
+        if g.sway_reference:
+            return self._sway_reference_tail(
+                state, path, memory, dt, W, k_r, f, bdot_c, bdot_u, beta_dot, tau_u, tau_v,
+                udot, u_d, u_d_dot, ref.u_d_ddot, d_r, xe, ye, psie, e, psilos, psilos_dot,
+                cc, gc, s_dot, tau_dot, xe_dot, vt_true, cpe, spe, psie_dot)
         # --- robust yaw channel: course -> sway -> yaw rate (autopilot.yaw_chain) -------
         filt = memory.filt if memory.filt is not None else (r, 0.0, v, 0.0)
         w_cmd = W if omega_d > W else (-W if omega_d < -W else omega_d)
@@ -674,5 +690,71 @@ class AUVPathFollowing:
             {"beta": beta, "beta_ddot": 0.0, "psi_los": psilos, "f": f, "r_d": r_d,
              "c": 1.0, "s_dot": s_dot, "tau_dot": tau_dot, "r_c_dot": filt[1],
              "v_d": v_d, "v_c": filt[2]},
+        )
+        return out, AUVPFMemory(tau_new, filt)
+
+    def _sway_reference_tail(self, state, path, memory, dt, W, k_r, f, bdot_c, bdot_u,
+                             beta_dot, tau_u, tau_v, udot, u_d, u_d_dot, u_d_ddot, d_r, xe,
+                             ye, psie, e, psilos, psilos_dot, cc, gc, s_dot, tau_dot, xe_dot,
+                             vt, cpe, spe, psie_dot):
+        """The robust yaw channel with the sway reference model (``sway_reference``):
+        ``w = sat_W(cc s_dot + filter(psilos_dot - k2 e))``, then
+        :mod:`autopilot.sway_reference` (docs/robust-laws.md section 5.1)."""
+        g = self.gains
+        mdl = self.model
+        u, v, r = state.u, state.v, state.r
+        u_s = u if u > g.vt_min_m_s else g.vt_min_m_s
+        w_ff = cc * s_dot
+        w_fb = psilos_dot - g.k2 * e
+        filt = memory.filt
+        if filt is None:        # start on the measured course rate and sway
+            w0 = r + beta_dot - w_ff
+            filt = (W if w0 > W else (-W if w0 < -W else w0), 0.0, v, 0.0)
+        w_raw = w_ff + filt[0]
+        if w_raw > W:
+            w_cmd, w_dot = W, 0.0
+        elif w_raw < -W:
+            w_cmd, w_dot = -W, 0.0
+        else:
+            # (5.16) differentiated at the state: s_ddot = k1 xe_dot + d/dt (vt cos psi_e)
+            vt_dot = udot * (u / vt if vt > 0.05 else 1.0)
+            s_ddot = g.k1 * xe_dot + vt_dot * cpe - vt * spe * psie_dot
+            w_cmd, w_dot = w_raw, gc * s_dot * s_dot + cc * s_ddot + filt[1]
+        A = g.sway_accel_max_m_s2
+        a_u_dot = u_d_ddot - g.k4 * (udot - u_d_dot)
+        vrd, vrdd, g_v = sway_ref_rates(mdl, u_s, udot, filt[2], w_cmd, w_dot, A, a_u_dot)
+        r_u, r_u_dot = yaw_reference(mdl, u_s, udot, v, r, tau_v, filt[2], vrd, vrdd, g.k_v)
+        if f < 1.0:
+            r_f = w_cmd - bdot_c
+            r_d = f * r_u + (1.0 - f) * r_f
+            r_d_dot = f * r_u_dot + (1.0 - f) * (w_dot + g.k5 * beta_dot)
+        else:
+            r_d, r_d_dot = r_u, r_u_dot
+        if r_d > W:
+            r_d, r_d_dot = W, 0.0
+        elif r_d < -W:
+            r_d, r_d_dot = -W, 0.0
+        R = g.yaw_accel_max_rad_s2
+        r_d_dot = R if r_d_dot > R else (-R if r_d_dot < -R else r_d_dot)
+        z = r - r_d
+        tau_r = mdl.m_r * (r_d_dot - k_r * z) - (mdl.m_u - mdl.m_v) * u * v + d_r * r
+        V2 = 0.5 * (xe * xe + ye * ye + e * e + z * z)
+        if dt > 0.0:
+            w_c, w_c_dot = filter_step(filt[0], filt[1], w_fb, dt, g.filter_omega_rad_s,
+                                       g.filter_zeta, W, g.course_accel_max_rad_s2)
+            v_ref = advance_sway_ref(mdl, u_s, udot, filt[2], w_cmd, w_dot, g_v, dt, A,
+                                     a_u_dot, vrd)
+            filt = (w_c, w_c_dot, v_ref, 0.0)
+        tau = memory.tau
+        tau_new = tau + tau_dot * dt
+        if tau_new < path.tau_min:
+            tau_new = path.tau_min
+        elif tau_new > path.tau_max:
+            tau_new = path.tau_max
+        out = ControlOutput(
+            tau_u, tau_v, tau_r, xe, ye, psie, tau_new, tau_new, V2, u_d, r_d, beta_dot,
+            {"beta": math.atan2(v, u) if (u or v) else 0.0, "beta_ddot": 0.0,
+             "psi_los": psilos, "f": f, "r_d": r_d, "c": 1.0, "s_dot": s_dot,
+             "tau_dot": tau_dot, "r_c_dot": r_d_dot, "v_d": filt[2], "v_c": filt[2]},
         )
         return out, AUVPFMemory(tau_new, filt)

@@ -733,6 +733,13 @@ class AUVPathTracking:
         if f < 1.0:
             cbs = cb if cb > 1e-3 else 1e-3
             tau_v = (1.0 - f) * (m_v * vt_s / cbs) * (bdot_c - bdot_u)   # (5.35), (5.64)
+            TV = lim.sway_force_max_n
+            if tau_v > TV or tau_v < -TV:
+                # the sway force the thrusters make (INFANTE's tunnel: 246 N): the side-slip
+                # rate is then that of the blend with f' = 1 - a (1 - f), a = TV/|tau_v|
+                a = TV / abs(tau_v)
+                tau_v *= a
+                f, fp = 1.0 - a * (1.0 - f), a * fp
         else:
             tau_v = 0.0
         bdot = f * bdot_u + (1.0 - f) * bdot_c

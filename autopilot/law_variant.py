@@ -54,11 +54,15 @@ class MotionLimits:
         Surge speeds (m/s, increasing from 0 to ``speed_max_m_s``).
     r_grid : tuple of float
         The largest steady yaw rate at each (rad/s).
+    sway_force_max_n : float
+        The largest sway force the default table makes at rest (N; every thruster at its
+        larger limit with the sign of its sway column, as :class:`autopilot.guard.Envelope`).
     """
 
     speed_max_m_s: float
     u_grid: tuple[float, ...]
     r_grid: tuple[float, ...]
+    sway_force_max_n: float = math.inf
 
     def yaw_rate_max(self, u_m_s: float) -> float:
         """Largest steady yaw rate at surge speed ``u`` (rad/s; linear in between,
@@ -101,4 +105,6 @@ def motion_limits(model) -> MotionLimits:
     table = default_table(model, env)
     us = tuple(env.speed_m_s * k / (_GRID - 1) for k in range(_GRID))
     rs = tuple(_largest_turn(model, table, u) for u in us)
-    return MotionLimits(env.speed_m_s, us, rs)
+    sway = sum(abs(b) * max(abs(lo), abs(hi))
+               for b, (lo, hi) in zip(table.matrix(0.0)[1], table.bounds_n))
+    return MotionLimits(env.speed_m_s, us, rs, float(sway) if sway > 0.0 else math.inf)

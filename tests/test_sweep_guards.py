@@ -20,9 +20,11 @@ slowly (first drifting away: INFANTE fully actuated at 10 Hz from (3.0, 13.6, 2.
 0.26 m at 90 s, 0.01 m at 140 s). At 30 s, 54 of the 200 runs were still > 1 m off (e.g.
 SIRENE auv-pf under at 100 Hz, 5.4 m), none diverging: the 52 AUV runs among them are within
 1 m by 90 s (with 80 s, the run above is not), the 2 unicycle-tt runs by 60 s (4e-5 m).
-Measured: 84 converged, 116 in HOLD with a reason, 0 unconverged, 0 crash, 0 non-finite
-commands at the plant; about 56 s of CPU for the whole file on this loaded machine
-(60 s user time, the 90 s horizon for every run: 65 s).
+Measured: 200 converged, 0 in HOLD, 0 unconverged, 0 crash, 0 non-finite commands at the
+plant, since the robust path tracking is the default (docs/robust-laws.md section 5.1; with
+the literal PT and TT laws it was 84 converged and 116 in HOLD; with the robust PT before
+its sway force was bounded by the tunnel thruster's, 196 and 4: INFANTE fully actuated
+asked 2460 N of sway force, 10 x its 246 N, tests/test_pt_robust_default.py).
 """
 from __future__ import annotations
 
@@ -80,6 +82,7 @@ def test_every_run_converges_or_holds_with_a_reason_and_no_nan_reaches_the_plant
                        for r in stuck[:5]]
     tot = Counter(r.outcome for r in results)
     assert tot["converged"] + tot["safe"] == TOTAL_RUNS
+    assert tot["converged"] >= 195        # measured 200 (84 with the literal PT/TT laws)
     # the converged runs are within the tolerance at the end
     assert all(r.final_error_m <= sweep_guards.CONVERGED_M for r in results
                if r.outcome == "converged")
