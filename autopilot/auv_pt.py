@@ -217,9 +217,9 @@ class AUVPTGains:
     blend : Blend
         Shape of the transition factor (default the C1 smoothstep; ``ARCSINE`` = 5.63).
     variant : LawVariant
-        ``THESIS`` (default for now, the literal (5.43), (5.50), (5.54), (5.61)) or ``ROBUST``
-        (docs/robust-laws.md: bounded, no NaN, within the limits, but it does not yet
-        converge from the thesis's case-2 start; see the doc).
+        ``ROBUST`` (default: bounded, the course turned through a sway reference model,
+        within the limits; docs/robust-laws.md sections 5, 5.1) or ``THESIS`` (the literal
+        (5.43), (5.50), (5.54), (5.61)).
     speed_min_m_s, speed_max_m_s : float
         ROBUST: range of the total-speed command, m/s; ``speed_max_m_s = None`` is the
         model's design speed (:func:`autopilot.law_variant.motion_limits`).
@@ -229,17 +229,19 @@ class AUVPTGains:
     filter_omega_rad_s, filter_zeta : float
         ROBUST: natural frequency (rad/s) and damping of the command filters.
     surge_accel_max_m_s2, sway_accel_max_m_s2, yaw_accel_max_rad_s2 : float
-        ROBUST: rate limits of the surge, sway and yaw-rate command filters.
+        ROBUST: rate limits of the surge command filter, of the sway reference model and
+        of the yaw-rate command.
     k_sway : float
-        ROBUST: sway error gain, 1/s (the yaw rate makes the sway of a steady turn). The
-        course gain used is ``min(k_psi, k_sway / 2)``.
+        ROBUST: sway error gain, 1/s (the yaw rate keeps the sway on the sway reference
+        model's). The course gain used is ``min(k_psi, k_sway / 2)``.
     k_r : float or None
-        ROBUST: yaw-rate error gain, 1/s (None: ``k_w / m_r``). It sets how far the yaw
-        rate can exceed its command while a thruster lags: about ``lag * dtau_r/dt /
-        (m_r k_r)``.
+        ROBUST: yaw-rate error gain, 1/s (None: ``k_w / m_r``). Default 5: the yaw rate
+        follows its command within about ``lag * r_d_ddot / k_r`` while a thruster lags.
     course_lead_s : float
-        ROBUST: the path's turn ``cc s_dot`` is fed forward from this many seconds ahead
-        (``cc + gc s_dot lead``), s (>= 0; 0 = off).
+        Unused since the sway reference model feeds the path's turn forward exactly
+        (docs/robust-laws.md section 5.1); kept so missions that set it still load, s (>= 0).
+    course_accel_max_rad_s2 : float
+        ROBUST: rate limit of the filtered course-rate feedback, rad/s^2.
     """
 
     k_x: float = 1.0
