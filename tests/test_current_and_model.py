@@ -10,8 +10,10 @@ Measured on this machine (recorded for the report, docs/robust-laws-current.md):
 - the same on a line with thrusters lagging 0.2 s: not compensated, the yaw loop
   oscillates (|r| up to 4.6 rad/s, |ye| 13.9 m); compensated, |ye| < 1e-5 m;
 - the lossy pipeline (examples/ch6_pipeline_current_thrusters.toml): formation error after
-  t = 170 s at most 0.130 m, against 0.080 m without thrusters and current (11.6 m with
-  uncompensated thrusters, 0.79 m with the current and no observer);
+  t = 170 s at most 0.130 m, against 0.080 m without thrusters and current, with the literal
+  law (11.6 m with uncompensated thrusters, 0.79 m with the current and no observer); with
+  the robust law and the sway reference model (the example since issue 10's session 5):
+  0.131 against 0.075 m;
 - the circles on the full model (examples/ch6_circles_full_model.toml): speeds along the
   paths 0.999, 2.000, 3.001, 4.002 m/s, radii within 0.008 m, disagreement 0.017.
 """
@@ -256,18 +258,18 @@ def coordination_series(res):
 @pytest.mark.slow
 def test_pipeline_with_thrusters_and_current_within_0_1_m_of_the_ideal_figure():
     data = tomllib.loads((EX / "ch6_pipeline_current_thrusters.toml").read_text())
-    # the literal law, as the lossy pipeline whose figure this is (measured with the
-    # robust default: 0.132 against 0.084 m, but |ye| 2.9e-3 m after 240 s)
-    lossy = tomllib.loads((EX / "ch6_pipeline_lossy_channel.toml").read_text())
-    assert data["defaults"]["gains"]["variant"] == "thesis" == \
-        lossy["defaults"]["gains"]["variant"]
+    # the robust law with the sway reference model (docs/robust-laws.md section 5.3; the
+    # literal law: 0.130 against 0.080 m; the robust one with the steady-turn yaw channel:
+    # 0.132 against 0.084 m, but |ye| 2.9e-3 m after 240 s)
+    assert data["defaults"]["gains"]["variant"] == "robust"
+    assert data["defaults"]["gains"]["sway_reference"] is True
     res = run_mission(parse_mission(data, "ch6_pipeline_current_thrusters.toml"))
     data["world"] = {}                                  # no current, no thrusters
     ideal = run_mission(parse_mission(data, "ideal.toml"))
     fe, fe0 = (float(np.max(s["formation_error_max"][s["t"] >= 170.0]))
                for s in (coordination_series(res), coordination_series(ideal)))
-    assert fe0 < 0.1                                    # measured 0.080
-    assert fe < fe0 + 0.1                               # measured 0.130
+    assert fe0 < 0.1                                    # measured 0.075
+    assert fe < fe0 + 0.1                               # measured 0.131
     # the path errors vanish (they do not without the observer: 0.6 m)
     assert late_max(res, "ye", 240.0) < 1e-3 and late_max(res, "xe", 240.0) < 1e-3
 
