@@ -317,8 +317,9 @@ class AUVPTGains:
 @dataclass(frozen=True, slots=True)
 class AUVPTMemory:
     """Controller memory: the PT target's path parameter ``tau`` (unit of the path) and,
-    ROBUST only, the command filters' states ``(u_c, u_c_dot, v_c, v_c_dot, r_c, r_c_dot)``
-    (``None`` until the first period)."""
+    ROBUST only, ``(w_c, w_c_dot, v_ref, 0, u_c, u_c_dot)``: the filtered course-rate
+    feedback and its rate, the sway reference (autopilot.sway_reference), the surge
+    command filter (``None`` until the first period)."""
 
     tau: float
     filt: tuple | None = None
@@ -811,7 +812,8 @@ class AUVPathTracking:
             extras={
                 "Phi_e": Phi, "tau_dot": taudot, "z_vt": z_vt, "z_w": z_w,
                 "V_dyn": V + 0.5 * (m_u * z_vt * z_vt + m_r * z_w * z_w), "f": f,
-                "A1": w_cmd, "psi_los": psilos, "r_d": r_d, "v_d": v_ref, "r_d_dot": r_d_dot, "vrd": vrd, "vrdd": vrdd, "w_dot": w_dot,
+                "A1": w_cmd, "psi_los": psilos, "r_d": r_d, "v_d": v_ref, "r_d_dot": r_d_dot,
+                "v_ref_dot": vrd, "v_ref_ddot": vrdd, "w_dot": w_dot,
             },
         )
         return out, AUVPTMemory(tau=tau_new, filt=filt)

@@ -26,8 +26,8 @@ Eliminating r: ``omega = w`` holds along a motion ``(v_ref, r_ref)`` iff
 
 ``kappa >= (m_v/m_u - 1)/u > 0`` for a stern-dominant model, so this is the model's zero
 dynamics, stable (its pole is ``-D'(v)/(m_v - m_u cos^2 beta)``: -0.22 1/s for INFANTE,
--21 1/s for SIRENE; the latter is stiff, hence the linearly implicit step of
-:func:`advance`). ``v_ref`` is integrated on board (memory), driven by ``w``; nothing about
+-21 1/s for SIRENE; the latter is stiff, hence the sub-steps of
+:func:`advance_sway_ref`). ``v_ref`` is integrated on board (memory), driven by ``w``; nothing about
 it is measured. The sway is kept on it by the yaw rate (as in :mod:`autopilot.yaw_chain`)::
 
     a_v = v_ref_dot - k_v (v - v_ref),    r_d = -(D(v) + m_v a_v) / (m_u u)
@@ -60,8 +60,9 @@ def sway_ref_rates(mdl, u: float, a_u: float, v_ref: float, w: float, w_dot: flo
 
     ``u`` is the (floored) surge speed, ``a_u`` its commanded rate (m/s^2) and
     ``a_u_dot`` the rate of that (m/s^3; SIRENE's course turns with it: the term
-    ``v_ref a_u / q`` is divided by kappa, 0.02 1/(m/s) at 0.15 rad of side-slip), ``w, w_dot`` the course-rate command and its rate; ``g_v`` is
-    ``d v_ref_dot / d v_ref`` (its stiff part), for the implicit step. While
+    ``v_ref a_u / q`` is divided by kappa, 0.02 1/(m/s) at 0.15 rad of side-slip),
+    ``w, w_dot`` the course-rate command and its rate; ``g_v`` is
+    ``d v_ref_dot / d v_ref`` (its stiff part), which sets the sub-step. While
     ``|v_ref_dot|`` is clipped at ``accel_max`` its rate is 0.
     """
     m_u, m_v = mdl.m_u, mdl.m_v
