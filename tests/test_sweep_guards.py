@@ -24,7 +24,10 @@ Measured: 200 converged, 0 in HOLD, 0 unconverged, 0 crash, 0 non-finite command
 plant, since the robust path tracking is the default (docs/robust-laws.md section 5.1; with
 the literal PT and TT laws it was 84 converged and 116 in HOLD; with the robust PT before
 its sway force was bounded by the tunnel thruster's, 196 and 4: INFANTE fully actuated
-asked 2460 N of sway force, 10 x its 246 N, tests/test_pt_robust_default.py).
+asked 2460 N of sway force, 10 x its 246 N, tests/test_pt_robust_default.py). CPU: 115 s
+user time for the file on this loaded machine (56-65 s before: the 116 literal PT/TT runs
+tripped at t ~ 0 and cost nothing; the 116 robust ones run their 90 s, ~75 s of CPU; at a
+45 s horizon 4 TT runs are not yet within 1 m).
 """
 from __future__ import annotations
 
