@@ -1,7 +1,8 @@
 """The robust AUVs' yaw channel: course-rate command -> sway -> yaw rate -> yaw moment.
 
-Shared by the ROBUST variants of :mod:`autopilot.auv_pf` and :mod:`autopilot.auv_pt`
-(docs/robust-laws.md, "The yaw channel"). The course rate of the underactuated model is
+Used by the ROBUST path following (:mod:`autopilot.auv_pf`; docs/robust-laws.md, "The yaw
+channel"); the ROBUST path tracking, and the path following with ``sway_reference``, use
+the exact course feed-forward of :mod:`autopilot.sway_reference` instead (section 5.1). The course rate of the underactuated model is
 ``omega = r + beta_dot = c r + b0(u, v, udot)`` with ``c = 1 - (m_u/m_v) cos^2 beta``
 (5.18): the thesis inverts it for r, dividing by c (0.0046 for SIRENE). Here the course
 is turned the way the vehicle turns it, through its sway:
