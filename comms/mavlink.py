@@ -82,7 +82,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .mavlink_codec import (STREAM_BY_ID, STREAMS, LocalGeo, MSG_ID_PROTOCOL_VERSION,
                             VehicleSnapshot, encode_autopilot_version, encode_home_position,
-                            encode_protocol_version, pack_frame, statustext_messages)
+                            encode_protocol_version, pack_fields, pack_frame,
+                            statustext_messages)
 from .mavlink_limits import Bucket, LinkLimits, RecentCommands
 from .mavlink_mission import MissionItem, MissionServer
 from .mavlink_params import ParamTable
@@ -552,7 +553,7 @@ class VehicleEndpoint:
         # MAX_TX_DATAGRAM_BYTES (one, at the default rates): MAVLink over UDP is a byte
         # stream cut into datagrams, and every ground station parses several frames per
         # datagram (ArduPilot's SITL sends them so too)
-        bufs = [self._pack(m) for mid in due for m in STREAM_BY_ID[mid].encode(snap, self.geo)]
+        bufs = self._pack_streams(due, snap)
         limit = self.MAX_TX_DATAGRAM_BYTES
         start, size = 0, 0
         for k, b in enumerate(bufs):
@@ -563,6 +564,23 @@ class VehicleEndpoint:
         if bufs:
             self._send_joined(bufs, start, len(bufs), peers)
         return len(bufs)
+
+    def _pack_streams(self, due: list, snap) -> list[bytes]:
+        """The frames of the streams ``due`` of ``snap``, in order: unsigned, straight from
+        the encoders' fields (:func:`comms.mavlink_codec.pack_fields`, the bytes
+        :meth:`_pack` gives, without building the messages)."""
+        geo = self.geo
+        if self.signing is not None:
+            return [self._pack(m) for mid in due for m in STREAM_BY_ID[mid].encode(snap, geo)]
+        tx = self._tx
+        seq, sysid = tx.seq, self.sysid
+        bufs = []
+        for mid in due:
+            for cls, args in STREAM_BY_ID[mid].fields(snap, geo):
+                bufs.append(pack_fields(cls, args, seq, sysid, COMPONENT_ID))
+                seq = (seq + 1) & 0xFF
+        tx.seq = seq
+        return bufs
 
     def _send_joined(self, bufs: list, i: int, j: int, peers) -> None:
         data = bufs[i] if j - i == 1 else b"".join(bufs[i:j])

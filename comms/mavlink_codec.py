@@ -25,6 +25,7 @@ decode it.
 from __future__ import annotations
 
 import binascii
+import inspect
 import math
 import operator
 import struct
@@ -32,6 +33,11 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
+
+try:        # pymavlink's own dependency (its CRC); binascii below when it is missing
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:  # pragma: no cover - pymavlink installed without it
+    _mcrf4xx = None
 
 __all__ = [
     "mavlink",
@@ -59,6 +65,7 @@ __all__ = [
     "FIRMWARE_VERSION",
     "x25_crc",
     "pack_frame",
+    "pack_fields",
 ]
 
 #: Software version reported in AUTOPILOT_VERSION (major, minor, patch).
@@ -219,11 +226,71 @@ def pack_frame(msg: mavlink.MAVLink_message, seq: int, sysid: int, compid: int) 
         mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         mav.seq = seq
         return msg.pack(mav)
-    payload = spec.unpacker.pack(*spec.values(msg))
+    return _wrap(spec.unpacker.pack(*spec.values(msg)), spec.msg_id, spec.crc_extra, seq, sysid,
+                 compid)
+
+
+def _wrap(payload: bytes, mid: int, crc_extra: bytes, seq: int, sysid: int, compid: int
+          ) -> bytes:
+    """The unsigned MAVLink 2 frame of a packed payload (trailing zero bytes cut)."""
     p = payload.rstrip(b"\0") or payload[:1]
-    mid = spec.msg_id
     frame = _HEADER_V2.pack(0xFD, len(p), 0, 0, seq, sysid, compid, mid & 0xFFFF, mid >> 16) + p
-    return frame + x25_crc(frame[1:] + spec.crc_extra).to_bytes(2, "little")
+    crc = _CRC(frame[1:] + crc_extra)
+    return frame + crc.to_bytes(2, "little")
+
+
+#: The frame checksum: :func:`x25_crc`, from fastcrc when it is there (the same values,
+#: a quarter of the cost).
+_CRC: Callable[[bytes], int] = _mcrf4xx if _mcrf4xx is not None else x25_crc
+
+
+@dataclass(frozen=True, slots=True)
+class _FieldsSpec:
+    unpacker: struct.Struct
+    order: Callable[[tuple], tuple]
+    defaults: tuple
+    msg_id: int
+    crc_extra: bytes
+
+
+_FIELDS_SPECS: dict[type, _FieldsSpec | None] = {}
+
+
+def _fields_spec(cls: type) -> _FieldsSpec | None:
+    """How to pack a message of class ``cls`` straight from its constructor's arguments
+    (``cls.fieldnames`` order), or None when the constructor does not keep them as the
+    wire takes them (numeric arrays) or the class is not the common dialect's."""
+    if cls.__module__ != mavlink.__name__ or not hasattr(cls, "unpacker"):
+        return None
+    kinds = dict(zip(cls.fieldnames, cls.fieldtypes))
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    if any(lengths[name] and kinds[name] != "char" for name in cls.fieldnames):
+        return None
+    params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+    if [p.name for p in params] != list(cls.fieldnames):
+        return None
+    defaults = tuple(p.default for p in params)
+    idx = [cls.fieldnames.index(name) for name in cls.ordered_fieldnames]
+    order = operator.itemgetter(*idx) if len(idx) > 1 else (lambda a, i=idx[0]: (a[i],))
+    return _FieldsSpec(cls.unpacker, order, defaults, cls.id, bytes((cls.crc_extra,)))
+
+
+def pack_fields(cls: type, args: tuple, seq: int, sysid: int, compid: int) -> bytes:
+    """``pack_frame(cls(*args), seq, sysid, compid)`` without building the message: the
+    encoders' ``(class, arguments)`` pairs (:attr:`StreamSpec.fields`) straight to the
+    frame (pymavlink's constructors keep their arguments as given, char arrays as the
+    raw bytes; arguments left out take the constructor's defaults). Bitwise the same
+    bytes (checked in the tests)."""
+    try:
+        spec = _FIELDS_SPECS[cls]
+    except KeyError:
+        spec = _FIELDS_SPECS[cls] = _fields_spec(cls)
+    if spec is None:
+        return pack_frame(cls(*args), seq, sysid, compid)
+    if len(args) < len(spec.defaults):
+        args = args + spec.defaults[len(args):]
+    return _wrap(spec.unpacker.pack(*spec.order(args)), spec.msg_id, spec.crc_extra, seq, sysid,
+                 compid)
 
 
 # --------------------------------------------------------------------------------------
@@ -460,99 +527,112 @@ def pwm_to_thrust(pwm_us: float, lo_n: float, hi_n: float) -> float:
 # --------------------------------------------------------------------------------------
 # Encoders
 # --------------------------------------------------------------------------------------
-def encode_heartbeat(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+def _heartbeat(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     base = s.mode_flags | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if s.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    return [mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_SUBMARINE, AUTOPILOT, base & 0xFF,
-        s.custom_mode & 0xFFFFFFFF, s.system_state, 3)]
+    return [(mavlink.MAVLink_heartbeat_message,
+             (mavlink.MAV_TYPE_SUBMARINE, AUTOPILOT, base & 0xFF,
+              s.custom_mode & 0xFFFFFFFF, s.system_state, 3))]
+
+
+def encode_heartbeat(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+    """The HEARTBEAT of ``s`` (a list of one message)."""
+    return [cls(*args) for cls, args in _heartbeat(s, geo)]
 
 
 def _sys_status(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     e = [min(max(int(v), 0), 65535) for v in s.errors_count]
-    return [mavlink.MAVLink_sys_status_message(
-        s.sensors_present, s.sensors_enabled, s.sensors_health,
-        min(max(int(s.load_permille), 0), 1000), 65535, -1, -1, 0,
-        min(max(int(s.errors_comm), 0), 65535), e[0], e[1], e[2], e[3])]
+    return [(mavlink.MAVLink_sys_status_message,
+             (s.sensors_present, s.sensors_enabled, s.sensors_health,
+              min(max(int(s.load_permille), 0), 1000), 65535, -1, -1, 0,
+              min(max(int(s.errors_comm), 0), 65535), e[0], e[1], e[2], e[3]))]
 
 
 def _system_time(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
-    return [mavlink.MAVLink_system_time_message(int(s.unix_time_us), time_boot_ms(s.time_s))]
+    return [(mavlink.MAVLink_system_time_message,
+             (int(s.unix_time_us), time_boot_ms(s.time_s)))]
 
 
 def _attitude(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     psi = (s.psi_rad + math.pi) % (2.0 * math.pi) - math.pi
-    return [mavlink.MAVLink_attitude_message(time_boot_ms(s.time_s), 0.0, 0.0, _f(psi), 0.0,
-                                             0.0, _f(s.r_rad_s))]
+    return [(mavlink.MAVLink_attitude_message,
+             (time_boot_ms(s.time_s), 0.0, 0.0, _f(psi), 0.0, 0.0, _f(s.r_rad_s)))]
 
 
 def _local_position(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
-    return [mavlink.MAVLink_local_position_ned_message(
-        time_boot_ms(s.time_s), _f(s.x_m), _f(s.y_m), 0.0, _f(s.vn_m_s), _f(s.ve_m_s), 0.0)]
+    return [(mavlink.MAVLink_local_position_ned_message,
+             (time_boot_ms(s.time_s), _f(s.x_m), _f(s.y_m), 0.0, _f(s.vn_m_s), _f(s.ve_m_s),
+              0.0))]
 
 
 def _global_position(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     geo = geo or LocalGeo()
     lat, lon = geo.to_global(_f(s.x_m), _f(s.y_m))
-    return [mavlink.MAVLink_global_position_int_message(
-        time_boot_ms(s.time_s), _clamp_int(lat * 1e7, -900000000, 900000000),
-        _clamp_int(lon * 1e7, -1800000000, 1800000000), 0, 0,
-        _clamp_int(s.vn_m_s * 100.0, -32768, 32767), _clamp_int(s.ve_m_s * 100.0, -32768, 32767),
-        0, _cdeg_0_36000(s.psi_rad))]
+    return [(mavlink.MAVLink_global_position_int_message,
+             (time_boot_ms(s.time_s), _clamp_int(lat * 1e7, -900000000, 900000000),
+              _clamp_int(lon * 1e7, -1800000000, 1800000000), 0, 0,
+              _clamp_int(s.vn_m_s * 100.0, -32768, 32767),
+              _clamp_int(s.ve_m_s * 100.0, -32768, 32767), 0, _cdeg_0_36000(s.psi_rad)))]
 
 
 def _nav_controller(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     n = s.nav
     if n is None:
-        return [mavlink.MAVLink_nav_controller_output_message(0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)]
-    return [mavlink.MAVLink_nav_controller_output_message(
-        0.0, 0.0, _deg_pm180(n.nav_bearing_rad), _deg_pm180(n.target_bearing_rad),
-        _clamp_int(n.wp_dist_m, 0, 65535), 0.0, _f(n.speed_error_m_s), _f(n.xtrack_m))]
+        return [(mavlink.MAVLink_nav_controller_output_message,
+                 (0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0))]
+    return [(mavlink.MAVLink_nav_controller_output_message,
+             (0.0, 0.0, _deg_pm180(n.nav_bearing_rad), _deg_pm180(n.target_bearing_rad),
+              _clamp_int(n.wp_dist_m, 0, 65535), 0.0, _f(n.speed_error_m_s), _f(n.xtrack_m)))]
 
 
 def _servo_output(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     ch = list(s.servo_pwm[:16]) + [0] * (16 - min(16, len(s.servo_pwm)))
     usec = int(s.time_s * 1e6) & 0xFFFFFFFF
-    return [mavlink.MAVLink_servo_output_raw_message(usec, 0, *ch)]
+    return [(mavlink.MAVLink_servo_output_raw_message, (usec, 0, *ch))]
 
 
 def _mission_current(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
-    return [mavlink.MAVLink_mission_current_message(
-        min(max(s.mission_seq, 0), 65535), min(max(s.mission_total, 0), 65535),
-        s.mission_state, s.mission_mode)]
+    return [(mavlink.MAVLink_mission_current_message,
+             (min(max(s.mission_seq, 0), 65535), min(max(s.mission_total, 0), 65535),
+              s.mission_state, s.mission_mode))]
 
 
 def _extended_sys_state(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     # no VTOL, and "landed" has no meaning for an underwater vehicle: both UNDEFINED
-    return [mavlink.MAVLink_extended_sys_state_message(
-        mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_UNDEFINED)]
+    return [(mavlink.MAVLink_extended_sys_state_message,
+             (mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_UNDEFINED))]
+
+
+_NVF = mavlink.MAVLink_named_value_float_message
+_FLOAT_NAMES_B = tuple(n.encode() for n in NAMED_FLOAT_NAMES)
+_FORCE_NAMES_B = tuple(n.encode() for n in NAMED_FORCE_NAMES)
+_NEIGHBOUR_NAME_B = NAMED_NEIGHBOUR_NAME.encode()
 
 
 def _named_floats(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     t = time_boot_ms(s.time_s)
-    names, vals = NAMED_FLOAT_NAMES, (s.path_param, s.side_slip_rad, s.coord_error)
+    names, vals = _FLOAT_NAMES_B, (s.path_param, s.side_slip_rad, s.coord_error)
     if s.tau_n is not None:
-        names, vals = names + NAMED_FORCE_NAMES, vals + tuple(s.tau_n)
+        names, vals = names + _FORCE_NAMES_B, vals + tuple(s.tau_n)
     if s.neighbour_error is not None:
-        names, vals = names + (NAMED_NEIGHBOUR_NAME,), vals + (s.neighbour_error,)
-    return [mavlink.MAVLink_named_value_float_message(t, name.encode(), _f32(v))
-            for name, v in zip(names, vals)]
+        names, vals = names + (_NEIGHBOUR_NAME_B,), vals + (s.neighbour_error,)
+    return [(_NVF, (t, name, _f32(v))) for name, v in zip(names, vals)]
 
 
 def _named_ints(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     t = time_boot_ms(s.time_s)
-    return [mavlink.MAVLink_named_value_int_message(t, b"FAILSAFE", int(s.failsafe_flags)),
-            mavlink.MAVLink_named_value_int_message(t, b"STEPS", int(s.paced_steps) % 2**31),
-            mavlink.MAVLink_named_value_int_message(t, b"LATE_STEPS",
-                                                    int(s.late_steps) % 2**31)]
+    cls = mavlink.MAVLink_named_value_int_message
+    return [(cls, (t, b"FAILSAFE", int(s.failsafe_flags))),
+            (cls, (t, b"STEPS", int(s.paced_steps) % 2**31)),
+            (cls, (t, b"LATE_STEPS", int(s.late_steps) % 2**31))]
 
 
 def _vfr_hud(s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
     gs = _f(math.hypot(_f(s.vn_m_s), _f(s.ve_m_s)))
     heading = _cdeg_0_36000(s.psi_rad) // 100
-    return [mavlink.MAVLink_vfr_hud_message(_f(math.hypot(s.u_m_s, s.v_m_s)), gs, heading,
-                                            0, 0.0, 0.0)]
+    return [(mavlink.MAVLink_vfr_hud_message,
+             (_f(math.hypot(s.u_m_s, s.v_m_s)), gs, heading, 0, 0.0, 0.0))]
 
 
 def encode_autopilot_version(sysid: int) -> mavlink.MAVLink_autopilot_version_message:
@@ -596,16 +676,22 @@ def statustext_messages(severity: int, text: str, chunk_id: int) -> list:
 @dataclass(frozen=True)
 class StreamSpec:
     """One telemetry stream: message id, name, default rate (Hz of simulation time) and
-    its encoder ``(snapshot, geo) -> list of messages``."""
+    its encoder ``fields(snapshot, geo) -> list of (message class, constructor
+    arguments)``: :meth:`encode` builds the messages, :func:`pack_fields` their frames
+    without building them (the vehicle's telemetry path)."""
 
     msg_id: int
     name: str
     default_hz: float
-    encode: Callable[[VehicleSnapshot, LocalGeo | None], list]
+    fields: Callable[[VehicleSnapshot, LocalGeo | None], list]
+
+    def encode(self, s: VehicleSnapshot, geo: LocalGeo | None = None) -> list:
+        """The messages of one emission."""
+        return [cls(*args) for cls, args in self.fields(s, geo)]
 
 
 STREAMS: tuple[StreamSpec, ...] = (
-    StreamSpec(mavlink.MAVLINK_MSG_ID_HEARTBEAT, "HEARTBEAT", 1.0, encode_heartbeat),
+    StreamSpec(mavlink.MAVLINK_MSG_ID_HEARTBEAT, "HEARTBEAT", 1.0, _heartbeat),
     StreamSpec(mavlink.MAVLINK_MSG_ID_SYS_STATUS, "SYS_STATUS", 1.0, _sys_status),
     StreamSpec(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, "SYSTEM_TIME", 1.0, _system_time),
     StreamSpec(mavlink.MAVLINK_MSG_ID_ATTITUDE, "ATTITUDE", 10.0, _attitude),

@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["derivatives", "eta_dot", "rk4_step", "STATE_FIELDS"]
+__all__ = ["derivatives", "eta_dot", "rk4_step", "rk4_forced", "STATE_FIELDS"]
 
 STATE_FIELDS = ("x", "y", "psi", "u", "v", "r")
 
@@ -93,6 +93,46 @@ def rk4_step(f: Callable, x, h: float):
     h6 = h / 6.0
     out = [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
     return out if type(x) is list else np.array(out)
+
+
+def rk4_forced(nu_dot: Callable, x, h: float, nsub: int, tau: tuple[float, float, float],
+               cx: float = 0.0, cy: float = 0.0) -> list[float]:
+    """``nsub`` steps of :func:`rk4_step` over ``h`` of the 6-state plant ``[x, y, psi, u,
+    v, r]`` (Python floats) under a constant generalized force ``tau``, with ``nu_dot`` a
+    scalar closure (:meth:`autopilot.models.AUVParams.scalar_nu_dot`) and a constant
+    current ``(cx, cy)``: bitwise what ``rk4_step`` gives with the truth world's
+    derivative (:func:`eta_dot` (3.17) and ``nu_dot``), the same operations in the same
+    order, in local variables instead of lists (the truth world's hot path; the tests
+    compare the two). The stage positions are not formed: no derivative reads them.
+    """
+    cos, sin = math.cos, math.sin
+    tu, tv, tr = tau
+    hh = 0.5 * h
+    h6 = h / 6.0
+    X, Y, P, U, V, R = x
+    for _ in range(nsub):
+        c, s = cos(P), sin(P)                               # k1, (3.17)
+        x1, y1 = U * c - V * s + cx, U * s + V * c + cy
+        u1, v1, r1 = nu_dot(U, V, R, tu, tv, tr)
+        p2, u2, v2, r2 = P + hh * R, U + hh * u1, V + hh * v1, R + hh * r1
+        c, s = cos(p2), sin(p2)                             # k2
+        x2, y2 = u2 * c - v2 * s + cx, u2 * s + v2 * c + cy
+        ud2, vd2, rd2 = nu_dot(u2, v2, r2, tu, tv, tr)
+        p3, u3, v3, r3 = P + hh * r2, U + hh * ud2, V + hh * vd2, R + hh * rd2
+        c, s = cos(p3), sin(p3)                             # k3
+        x3, y3 = u3 * c - v3 * s + cx, u3 * s + v3 * c + cy
+        ud3, vd3, rd3 = nu_dot(u3, v3, r3, tu, tv, tr)
+        p4, u4, v4, r4 = P + h * r3, U + h * ud3, V + h * vd3, R + h * rd3
+        c, s = cos(p4), sin(p4)                             # k4
+        x4, y4 = u4 * c - v4 * s + cx, u4 * s + v4 * c + cy
+        ud4, vd4, rd4 = nu_dot(u4, v4, r4, tu, tv, tr)
+        X = X + h6 * (x1 + 2.0 * (x2 + x3) + x4)
+        Y = Y + h6 * (y1 + 2.0 * (y2 + y3) + y4)
+        P = P + h6 * (R + 2.0 * (r2 + r3) + r4)
+        U = U + h6 * (u1 + 2.0 * (ud2 + ud3) + ud4)
+        V = V + h6 * (v1 + 2.0 * (vd2 + vd3) + vd4)
+        R = R + h6 * (r1 + 2.0 * (rd2 + rd3) + rd4)
+    return [X, Y, P, U, V, R]
 
 
 def wrap_angle(a):

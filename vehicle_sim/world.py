@@ -45,7 +45,7 @@ from autopilot.allocation import Allocation, ThrusterTable
 from autopilot.models import AUVParams, UnicycleParams
 from autopilot.types import ControlOutput, VehicleState
 
-from .plant import eta_dot, rk4_step
+from .plant import eta_dot, rk4_forced, rk4_step
 from .thrusters import DEFAULT_TIME_CONSTANT_S, ThrusterBank
 
 __all__ = [
@@ -143,7 +143,7 @@ class SimVehicle:
     """
 
     __slots__ = ("model", "bank", "mode", "physics_dt_s", "_cx", "_cy", "_x", "_meas", "_t",
-                 "_cmd", "_tau", "_nu_dot", "_gf", "_tc")
+                 "_cmd", "_tau", "_nu_dot", "_gf", "_tc", "_scalar")
 
     def __init__(self, model: AUVParams | UnicycleParams,
                  initial: VehicleState | Sequence[float] = (0.0,) * 6, *,
@@ -175,6 +175,7 @@ class SimVehicle:
         self._cy = _check_finite("current_m_s[1]", current_m_s[1])
         fast = getattr(model, "scalar_nu_dot", None)
         self._nu_dot = fast() if fast is not None else model.nu_dot
+        self._scalar = fast is not None     # floats in, floats out: rk4_forced applies
         if thrusters is not None:
             self._gf = thrusters.table.generalized_force
             self._tc = thrusters.time_constant_s
@@ -380,6 +381,11 @@ class SimVehicle:
                 if tc == 0.0:
                     x[6 + i] = self._cmd[i]
             f = self.derivative
+        elif self._scalar and len(x) == 6:     # rk4_step on derivative, in locals
+            self._x = rk4_forced(self._nu_dot, x, h, nsub, tau, self._cx, self._cy)
+            self._t += dt_s if dt_s is not None else h
+            self._tau = tau
+            return
         else:
             deriv = self.derivative
 
