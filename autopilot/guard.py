@@ -286,6 +286,39 @@ def finite_tree(obj: Any, where: str = "memory", depth: int = 0) -> str | None:
     return None
 
 
+def _all_finite(obj: Any, depth: int = 0) -> bool:
+    """``finite_tree(obj) is None``, the same walk without naming the places (the guard's
+    test of every period; the name is built only for a value that fails it)."""
+    tp = type(obj)
+    if tp is float:
+        return _isfinite(obj)
+    kind, names = _kind(tp)
+    if kind == "obj":
+        if depth >= 6:
+            return True
+        for n in names:
+            v = getattr(obj, n, None)
+            if type(v) is float:
+                if not _isfinite(v):
+                    return False
+            elif not _all_finite(v, depth + 1):
+                return False
+        return True
+    if kind == "num":
+        return _isfinite(obj)
+    if kind == "array":
+        return not (obj.dtype.kind in "fc" and not np.all(np.isfinite(obj)))
+    if kind == "leaf" or depth >= 6:
+        return True
+    for v in (obj if kind == "seq" else obj.values()):
+        if type(v) is float:
+            if not _isfinite(v):
+                return False
+        elif not _all_finite(v, depth + 1):
+            return False
+    return True
+
+
 @dataclass(frozen=True, slots=True)
 class Guard:
     """The vehicle's command guard.
@@ -320,7 +353,7 @@ class Guard:
                 v = getattr(out, name)
                 if not fin(v):
                     return TripKind.NON_FINITE_COMMAND, f"non-finite command {name} = {v!r}"
-        bad = finite_tree(memory)
+        bad = None if _all_finite(memory) else finite_tree(memory)
         if bad:
             return TripKind.NON_FINITE_MEMORY, f"non-finite law memory {bad}"
         if self.envelope is not None:

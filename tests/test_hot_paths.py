@@ -109,3 +109,35 @@ def test_telemetry_fields_pack_to_the_messages_frames():
                     pack_frame(msg, seq, sysid, comp), spec.name
                 n += 1
     assert n == len(snaps) * 21 - 4     # 21 frames of 13 streams; 4 fewer NVF in one
+
+
+def test_the_guards_memory_test_is_finite_tree_bitwise():
+    """The guard's per-period test (``_all_finite``) says what ``finite_tree`` says, on the
+    laws' memories and on every kind finite_tree walks, finite or not, at every depth."""
+    import numpy as np
+
+    from autopilot.auv_pf import AUVPFMemory
+    from autopilot.coordination import CoordMemory
+    from autopilot.guard import _all_finite, finite_tree
+    from autopilot.loop import Mode
+
+    def nest(v, d):
+        for _ in range(d):
+            v = (v,)
+        return v
+
+    bad_values = [math.nan, math.inf, -math.inf, np.float64(math.nan), np.array([1.0, math.nan])]
+    cases = [None, 1.0, 3, True, "x", Mode.HOLD, np.array([1, 2]), np.array([1.0, 2.0]),
+             (AUVPFMemory(1.0, (0.0, 0.1, 0.2, 0.3)), CoordMemory(0.0), 1.5, 0.5),
+             {"a": 1.0, "b": [2.0, (3.0,)]}, [AUVPFMemory(2.0)]]
+    for b in bad_values:
+        cases += [b, (1.0, b), [0.0, {"k": b}], AUVPFMemory(1.0, (0.0, b, 0.0, 0.0)),
+                  (AUVPFMemory(1.0), CoordMemory(b) if isinstance(b, float) else b)]
+        cases += [nest(b, d) for d in range(9)]
+        cases += [nest(AUVPFMemory(1.0, (0.0, b)), d) for d in range(8)]
+    n_bad = 0
+    for c in cases:
+        bad = finite_tree(c)
+        assert _all_finite(c) == (bad is None), (c, bad)
+        n_bad += bad is not None
+    assert n_bad == 5 * 5 + 5 * 7 + 5 * 5       # nothing is looked at beyond 6 levels
