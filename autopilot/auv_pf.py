@@ -124,6 +124,7 @@ from enum import Enum
 
 from .current import add_current, crab_angle, in_path_frame
 from .frenet import curvature_rates, frame, frenet_error_rates
+from .frozen import fast_init
 from .guidance import los_angle, los_lookahead
 from .law_variant import LawVariant, motion_limits
 from .models import AUVParams
@@ -288,6 +289,7 @@ class AUVPFGains:
             raise TypeError(f"actuation: expected an Actuation member, got {self.actuation!r}")
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class AUVPFMemory:
     """Controller memory: the virtual target's path parameter.

@@ -36,6 +36,7 @@ from typing import Any, Iterable
 from .coordination import (CoordinationKind, CoordinationLaw, CoordMemory, CoordOutput,
                            Neighbour, OwnState, PredictMode)
 from .formation import Formation
+from .frozen import fast_init
 from .neighbours import NeighbourTable, Plausibility, next_seq
 from .types import ControlOutput, Reference, VehicleState
 
@@ -100,6 +101,7 @@ class CoordinationConfig:
             raise ValueError(f"silence_s: expected a time > 0 s (inf: never), got {self.silence_s!r}")
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Outgoing:
     """The record a vehicle sends: what :class:`comms.coordination.CoordRecord` encodes.

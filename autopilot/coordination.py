@@ -139,6 +139,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Mapping, Protocol, runtime_checkable
 
+from .frozen import fast_init
 from .paths import Path
 from .types import ControlOutput, Reference
 
@@ -206,6 +207,7 @@ class CoordinationKind(Enum):
 # --------------------------------------------------------------------------------------
 # Inputs and outputs
 # --------------------------------------------------------------------------------------
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Neighbour:
     """What the vehicle knows of one neighbour now.
@@ -227,6 +229,7 @@ class Neighbour:
     age_s: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class OwnState:
     """The vehicle's own coordination state at the start of a control period.
@@ -256,6 +259,7 @@ class OwnState:
     aux: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class CoordOutput:
     """One period's coordination result.
@@ -282,6 +286,7 @@ class CoordOutput:
     extras: Mapping | None = field(default=None, compare=False)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class CoordMemory:
     """Coordination memory: the on-board copy of the FRP's parameter ``tau_0`` (PT laws

@@ -31,6 +31,7 @@ from typing import Sequence
 import numpy as np
 
 from .frenet import frame as _frame, heading_rates as _heading_rates
+from .frozen import fast_init
 
 __all__ = [
     "PathPoint",
@@ -46,6 +47,7 @@ __all__ = [
 ]
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class PathPoint:
     """Differential geometry of a path at one parameter value (see the module doc)."""

@@ -17,9 +17,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from .frozen import fast_init
+
 __all__ = ["VehicleState", "Reference", "ControlOutput", "Controller"]
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class VehicleState:
     """What the autopilot measures (or estimates): pose and body velocities.
@@ -48,6 +51,7 @@ class VehicleState:
         return math.hypot(self.u, self.v)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Reference:
     """The time-varying part of the task, handed to the controller every step.
@@ -73,6 +77,7 @@ class Reference:
     tau_d_ddot: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class ControlOutput:
     """One step's command and the figures that describe it.

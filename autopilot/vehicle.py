@@ -54,6 +54,7 @@ from .coordination import CoordOutput
 from .current import CurrentEstimate, CurrentObserverGains, observe
 from .disturbance import DisturbanceEstimate, DisturbanceObserverGains, applied
 from .disturbance import observe as observe_disturbance
+from .frozen import fast_init
 from .guard import Guard, GuardTrip, TripKind
 from .loop import PATH_MODES, LoopState, Mode, Task, loop_step, set_mode
 from .thrust_lag import ThrustLag, compensate
@@ -64,6 +65,7 @@ __all__ = ["Vehicle", "StepOutput"]
 _ZERO = (0.0, 0.0, 0.0)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class StepOutput:
     """One control period's result.

@@ -34,6 +34,8 @@ from typing import Callable, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.frozen import fast_init
+
 try:        # pymavlink's own dependency (its CRC); binascii below when it is missing
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 except ImportError:  # pragma: no cover - pymavlink installed without it
@@ -296,6 +298,7 @@ def pack_fields(cls: type, args: tuple, seq: int, sysid: int, compid: int) -> by
 # --------------------------------------------------------------------------------------
 # Value objects
 # --------------------------------------------------------------------------------------
+@fast_init
 @dataclass(frozen=True, slots=True)
 class NavOutput:
     """What NAV_CONTROLLER_OUTPUT reports while a path law runs.
@@ -323,6 +326,7 @@ class NavOutput:
     speed_error_m_s: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class VehicleSnapshot:
     """The vehicle at one instant, in SI units, as the telemetry encoders need it.

@@ -141,3 +141,57 @@ def test_the_guards_memory_test_is_finite_tree_bitwise():
         assert _all_finite(c) == (bad is None), (c, bad)
         n_bad += bad is not None
     assert n_bad == 5 * 5 + 5 * 7 + 5 * 5       # nothing is looked at beyond 6 levels
+
+
+def test_fast_init_builds_the_same_frozen_objects():
+    """fast_init keeps a frozen dataclass's constructor: parameters, defaults, a fresh
+    default-factory value each time, __post_init__, frozenness, equality, hash, replace."""
+    import dataclasses
+    import inspect
+
+    from autopilot.frozen import fast_init
+    from autopilot.types import ControlOutput, Reference, VehicleState
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Plain:
+        a: float
+        b: float = 2.0
+        c: dict = dataclasses.field(default_factory=dict, compare=False)
+
+    @fast_init
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Fast:
+        a: float
+        b: float = 2.0
+        c: dict = dataclasses.field(default_factory=dict, compare=False)
+
+        def __post_init__(self):
+            if self.a < 0:
+                raise ValueError("a < 0")
+
+    assert [p.name for p in inspect.signature(Fast).parameters.values()] == ["a", "b", "c"]
+    x, y = Fast(1.0), Fast(1.0, c={"k": 1})
+    assert (x.a, x.b, x.c, y.c) == (1.0, 2.0, {}, {"k": 1})
+    assert Fast(1.0).c is not Fast(1.0).c
+    assert x == Fast(a=1.0, b=2.0) and hash(x) == hash(Fast(1.0, 2.0))
+    assert repr(Fast(1.0, 3.0)) == repr(Plain(1.0, 3.0)).replace("Plain", "Fast")
+    assert dataclasses.replace(x, b=5.0) == Fast(1.0, 5.0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        x.a = 3.0
+    with pytest.raises(ValueError, match="a < 0"):
+        Fast(-1.0)
+    with pytest.raises(TypeError):
+        Fast()
+    @dataclasses.dataclass(slots=True)
+    class Mutable:
+        a: float
+
+    with pytest.raises(TypeError, match="not a frozen dataclass with slots"):
+        fast_init(Mutable)
+    # the hot value objects kept their constructors
+    assert VehicleState(1.0, 2.0, 0.5, 1.0).r == 0.0
+    assert Reference(t=1.0, u_d=2.0).tau_d_ddot == 0.0
+    out = ControlOutput(1.0, 0.0, 2.0)
+    assert math.isnan(out.lyapunov) and out.extras == {} and out.extras is not \
+        ControlOutput(1.0, 0.0, 2.0).extras
+    assert ControlOutput.__init__.__qualname__ == "ControlOutput.__init__"

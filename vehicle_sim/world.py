@@ -42,6 +42,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from autopilot.allocation import Allocation, ThrusterTable
+from autopilot.frozen import fast_init
 from autopilot.models import AUVParams, UnicycleParams
 from autopilot.types import ControlOutput, VehicleState
 
@@ -98,6 +99,7 @@ class ThrustCommand:
     thrust_n: tuple[float, ...]
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class ForceCommand:
     """Generalized forces applied directly: surge N, sway N, yaw N m (ideal actuators)."""
