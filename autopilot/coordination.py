@@ -446,12 +446,12 @@ def path_scale(own_path: Path, baseline: Path, tau: float) -> tuple[float, float
     ``kappa = ubar_i(tau) / ubar_0(tau)``, metres of the vehicle's path per metre of the
     baseline (``1 + dy c_c`` of 6.3 for a lateral offset ``dy``).
     """
-    pi = own_path.point(tau)
-    p0 = baseline.point(tau) if baseline is not own_path else pi
-    ub0 = float(p0.ubar)
+    ui, ui_p = own_path.ubar_and_rate(tau)
+    u0, u0_p = baseline.ubar_and_rate(tau) if baseline is not own_path else (ui, ui_p)
+    ub0 = float(u0)
     # (6.3) for a lateral offset
-    k = float(pi.ubar) / ub0
-    kp = (float(pi.ubar_p) * ub0 - float(pi.ubar) * float(p0.ubar_p)) / (ub0 * ub0)
+    k = float(ui) / ub0
+    kp = (float(ui_p) * ub0 - float(ui) * float(u0_p)) / (ub0 * ub0)
     return k, kp, ub0
 
 

@@ -268,6 +268,11 @@ class FormationPath(Path):
         lo = self._scalar3(tau - h)
         return a + ((hi[6] - lo[6]) / (2 * h), (hi[7] - lo[7]) / (2 * h))
 
+    def ubar_and_rate(self, tau: float) -> tuple[float, float]:
+        if self._line is not None:
+            return self._line.ubar_and_rate(tau)
+        return super().ubar_and_rate(tau)
+
     def _point_scalar(self, tau: float) -> PathPoint:
         # point() needs orders up to 3 only
         if self._line is not None:

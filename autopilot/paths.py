@@ -128,6 +128,18 @@ class Path:
         x1, y1 = self.scalar_derivatives(tau)[2:4]
         return math.sqrt(x1 * x1 + y1 * y1)
 
+    def ubar_and_rate(self, tau: float) -> tuple[float, float]:
+        """``(ubar, ubar_p)`` at one scalar ``tau``: ``point(tau).ubar`` and ``.ubar_p``
+        bit for bit, without the rest of the :class:`PathPoint` (the coordination laws'
+        path scale asks for them every control period)."""
+        if type(self)._point_scalar is not Path._point_scalar:
+            p = self._point_scalar(float(tau))
+            return p.ubar, p.ubar_p
+        x1, y1, x2, y2 = self.scalar_derivatives(float(tau))[2:6]
+        q = x1 * x1 + y1 * y1                   # the operations of frenet.frame
+        ubar = math.sqrt(q)
+        return ubar, 0.5 * (2.0 * (x1 * x2 + y1 * y2)) / ubar
+
     def _point_scalar(self, tau: float) -> PathPoint:
         x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)[:8]
         psi, ubar, wbar, cc, gc, ubar_p, wbar_p = _frame(x1, y1, x2, y2, x3, y3)

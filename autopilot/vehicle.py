@@ -376,7 +376,7 @@ class Vehicle:
 
 def finite_command(out: StepOutput, kinematic: bool) -> bool:
     """Whether a period's command is finite (the fault guard's test)."""
-    if not all(math.isfinite(v) for v in out.tau):
+    if not all(map(math.isfinite, out.tau)):
         return False
     c = out.control
     if kinematic and c is not None and not (math.isfinite(c.u_cmd) and math.isfinite(c.r_cmd)):

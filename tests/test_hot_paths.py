@@ -195,3 +195,31 @@ def test_fast_init_builds_the_same_frozen_objects():
     assert math.isnan(out.lyapunov) and out.extras == {} and out.extras is not \
         ControlOutput(1.0, 0.0, 2.0).extras
     assert ControlOutput.__init__.__qualname__ == "ControlOutput.__init__"
+
+
+def test_path_scale_reads_ubar_and_its_rate_as_point_does():
+    """``Path.ubar_and_rate`` is ``point(tau).ubar, .ubar_p`` bitwise on every path kind
+    (lines, circles, sinusoids, offset paths, formation paths on a line and on a circle),
+    and the coordination laws' ``path_scale`` gives what it gave from the two points."""
+    from autopilot.coordination import path_scale
+    from autopilot.formation import Formation, Offset, circle, in_line
+    from autopilot.paths import Circle, OffsetPath, Sinusoid, StraightLine
+
+    line, ring = StraightLine((1.0, -2.0), 0.3, 1.5), Circle((5.0, 5.0), 40.0)
+    paths = [line, ring, Sinusoid(), OffsetPath(ring, lateral_m=3.0, along_m=1.0)]
+    for base, pattern in ((line, in_line([1, 2, 3], 8.0)), (ring, circle([1, 2, 3], 6.0)),
+                          (ring, {1: Offset(2.0, -4.0), 2: Offset(0.0, 0.0)})):
+        f = Formation(base, pattern)
+        paths += [f.path(v, 0.0) for v in pattern]
+    rng = random.Random(2)
+    for p in paths:
+        for tau in [0.0, 1.0] + [rng.uniform(0.0, 200.0) for _ in range(40)]:
+            pt = p.point(tau)
+            assert p.ubar_and_rate(tau) == (pt.ubar, pt.ubar_p), (p, tau)
+            for base in (line, ring, p):
+                p0 = base.point(tau) if base is not p else pt
+                ub0 = float(p0.ubar)
+                want = (float(pt.ubar) / ub0,
+                        (float(pt.ubar_p) * ub0 - float(pt.ubar) * float(p0.ubar_p)) / (ub0 * ub0),
+                        ub0)
+                assert path_scale(p, base, tau) == want

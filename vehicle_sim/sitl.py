@@ -728,8 +728,7 @@ class Sitl:
             else:
                 self.launch_hold = False
                 rig.advance(dt)
-            x = rig.world.state
-            if not all(math.isfinite(v) for v in x):
+            if not all(map(math.isfinite, rig.world.state)):
                 raise ValueError("non-finite plant state")
         except Exception as exc:
             self._fault(f"plant step failed ({exc})")
