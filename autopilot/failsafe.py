@@ -142,7 +142,7 @@ class FailsafeMonitor:
     def check_gcs(self, t: float, armed: bool, mode: Mode,
                   params: Params) -> FailsafeEvent | None:
         """GCS_LOST at ``t`` for a vehicle ``armed`` or not in the selected ``mode``."""
-        if not self.gcs_seen or Failsafe.GCS_LOST in self.flags \
+        if not self.gcs_seen or (self.flags and Failsafe.GCS_LOST in self.flags) \
                 or not params.get("FS_GCS_ENABLE"):
             return None
         timeout = params.get("FS_GCS_TIMEOUT")
@@ -173,7 +173,7 @@ class FailsafeMonitor:
             return None
         radius = params.get("FENCE_RADIUS")
         d = math.hypot(meas.x, meas.y)
-        if Failsafe.GEOFENCE in self.flags:
+        if self.flags and Failsafe.GEOFENCE in self.flags:
             if d <= radius:
                 self.flags &= ~Failsafe.GEOFENCE
                 return FailsafeEvent(Severity.NOTICE,

@@ -182,12 +182,13 @@ def snapshot(s: TelemetrySource, m: VehicleState, need_nav: bool = True) -> Vehi
     health = present
     if not armed and s.arming_check() is not None:
         health &= ~_PREARM
-    if Failsafe.THRUST_SATURATION in flags:
-        health &= ~_MOTORS
-    if Failsafe.GEOFENCE in flags:
-        health &= ~_FENCE
-    if Failsafe.FAULT in flags:
-        health &= ~_CONTROLS
+    if flags:           # (no failsafe latched: nothing to look up)
+        if Failsafe.THRUST_SATURATION in flags:
+            health &= ~_MOTORS
+        if Failsafe.GEOFENCE in flags:
+            health &= ~_FENCE
+        if Failsafe.FAULT in flags:
+            health &= ~_CONTROLS
     cnt = s.endpoint.counters
     pacer = s.pacer
     t = s.t
@@ -203,5 +204,5 @@ def snapshot(s: TelemetrySource, m: VehicleState, need_nav: bool = True) -> Vehi
         load_permille=pacer.load_permille, errors_comm=cnt.errors_comm,
         errors_count=cnt.errors_count(), failsafe_flags=int(flags),
         paced_steps=pacer.paced_steps, late_steps=pacer.late_steps,
-        tau_n=tuple(float(x) for x in vehicle.output.tau),
+        tau_n=tuple(map(float, vehicle.output.tau)),
         neighbour_error=neighbour_error(vehicle, s.dt))

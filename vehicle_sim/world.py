@@ -84,6 +84,8 @@ class VelocityFrame(Enum):
 
 
 def _check_finite(name: str, value) -> float:
+    if type(value) is float and math.isfinite(value):      # the common case, at once
+        return value
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ValueError(f"{name}: expected a finite number, got {value!r}")
     value = float(value)
