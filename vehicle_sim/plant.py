@@ -8,7 +8,9 @@ fixed step. The dynamics come from the very functions the controller uses
 
 This module is the one home of the kinematics (:func:`eta_dot`) and of the integrator
 (:func:`rk4_step`): :mod:`vehicle_sim.world` (the scalar, per-vehicle truth world) calls
-both.
+both. :func:`rk4_forced` is ``rk4_step`` on the world's derivative for its commonest case
+(6 states, a generalized force, a scalar model), written out in local variables for the
+SITL's hot path; it gives the same bits (tests/test_hot_paths.py).
 
 Ocean current: a constant, irrotational current ``(Vc_x, Vc_y)`` in NED. The body
 velocities in the state are relative to the water (the hydrodynamics see them), and the
