@@ -7,16 +7,36 @@ compared here with the code it replaces, on the states and values that code sees
   against :func:`vehicle_sim.plant.rk4_step` on :meth:`vehicle_sim.world.SimVehicle.derivative`;
 - the telemetry frames packed from the encoders' fields
   (:func:`comms.mavlink_codec.pack_fields`) against the messages' own frames
-  (:func:`comms.mavlink_codec.pack_frame`, itself bitwise pymavlink's ``pack``).
+  (:func:`comms.mavlink_codec.pack_frame`, itself bitwise pymavlink's ``pack``);
+- the guard's memory test (``autopilot.guard._all_finite``) against
+  :func:`autopilot.guard.finite_tree`;
+- the value objects' constructors (:func:`autopilot.frozen.fast_init`) against the
+  dataclasses' own;
+- the coordination laws' path scale from :meth:`autopilot.paths.Path.ubar_and_rate`
+  against the two :class:`autopilot.paths.PathPoint` it read before.
+
+``bench/bench_vehicle_step.py`` checks the whole period the same way: its digests of every
+datagram and record sent must not change.
 """
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import math
 import random
 
+import numpy as np
 import pytest
 
+from autopilot.auv_pf import AUVPFMemory
+from autopilot.coordination import CoordMemory, path_scale
+from autopilot.formation import Formation, Offset, circle, in_line
+from autopilot.frozen import fast_init
+from autopilot.guard import _all_finite, finite_tree
+from autopilot.loop import Mode
 from autopilot.models import INFANTE, INFANTE_FULL, SIRENE
+from autopilot.paths import Circle, OffsetPath, Sinusoid, StraightLine
+from autopilot.types import ControlOutput, Reference, VehicleState
 from comms.mavlink_codec import (STREAMS, LocalGeo, NavOutput, VehicleSnapshot, mavlink,
                                  pack_fields, pack_frame)
 from vehicle_sim.plant import rk4_forced, rk4_step
@@ -114,13 +134,6 @@ def test_telemetry_fields_pack_to_the_messages_frames():
 def test_the_guards_memory_test_is_finite_tree_bitwise():
     """The guard's per-period test (``_all_finite``) says what ``finite_tree`` says, on the
     laws' memories and on every kind finite_tree walks, finite or not, at every depth."""
-    import numpy as np
-
-    from autopilot.auv_pf import AUVPFMemory
-    from autopilot.coordination import CoordMemory
-    from autopilot.guard import _all_finite, finite_tree
-    from autopilot.loop import Mode
-
     def nest(v, d):
         for _ in range(d):
             v = (v,)
@@ -146,12 +159,6 @@ def test_the_guards_memory_test_is_finite_tree_bitwise():
 def test_fast_init_builds_the_same_frozen_objects():
     """fast_init keeps a frozen dataclass's constructor: parameters, defaults, a fresh
     default-factory value each time, __post_init__, frozenness, equality, hash, replace."""
-    import dataclasses
-    import inspect
-
-    from autopilot.frozen import fast_init
-    from autopilot.types import ControlOutput, Reference, VehicleState
-
     @dataclasses.dataclass(frozen=True, slots=True)
     class Plain:
         a: float
@@ -201,10 +208,6 @@ def test_path_scale_reads_ubar_and_its_rate_as_point_does():
     """``Path.ubar_and_rate`` is ``point(tau).ubar, .ubar_p`` bitwise on every path kind
     (lines, circles, sinusoids, offset paths, formation paths on a line and on a circle),
     and the coordination laws' ``path_scale`` gives what it gave from the two points."""
-    from autopilot.coordination import path_scale
-    from autopilot.formation import Formation, Offset, circle, in_line
-    from autopilot.paths import Circle, OffsetPath, Sinusoid, StraightLine
-
     line, ring = StraightLine((1.0, -2.0), 0.3, 1.5), Circle((5.0, 5.0), 40.0)
     paths = [line, ring, Sinusoid(), OffsetPath(ring, lateral_m=3.0, along_m=1.0)]
     for base, pattern in ((line, in_line([1, 2, 3], 8.0)), (ring, circle([1, 2, 3], 6.0)),
