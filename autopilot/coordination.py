@@ -139,6 +139,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Mapping, Protocol, runtime_checkable
 
+from .frozen import fast_init
 from .paths import Path
 from .types import ControlOutput, Reference
 
@@ -206,6 +207,7 @@ class CoordinationKind(Enum):
 # --------------------------------------------------------------------------------------
 # Inputs and outputs
 # --------------------------------------------------------------------------------------
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Neighbour:
     """What the vehicle knows of one neighbour now.
@@ -227,6 +229,7 @@ class Neighbour:
     age_s: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class OwnState:
     """The vehicle's own coordination state at the start of a control period.
@@ -256,6 +259,7 @@ class OwnState:
     aux: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class CoordOutput:
     """One period's coordination result.
@@ -282,6 +286,7 @@ class CoordOutput:
     extras: Mapping | None = field(default=None, compare=False)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class CoordMemory:
     """Coordination memory: the on-board copy of the FRP's parameter ``tau_0`` (PT laws
@@ -441,12 +446,12 @@ def path_scale(own_path: Path, baseline: Path, tau: float) -> tuple[float, float
     ``kappa = ubar_i(tau) / ubar_0(tau)``, metres of the vehicle's path per metre of the
     baseline (``1 + dy c_c`` of 6.3 for a lateral offset ``dy``).
     """
-    pi = own_path.point(tau)
-    p0 = baseline.point(tau) if baseline is not own_path else pi
-    ub0 = float(p0.ubar)
+    ui, ui_p = own_path.ubar_and_rate(tau)
+    u0, u0_p = baseline.ubar_and_rate(tau) if baseline is not own_path else (ui, ui_p)
+    ub0 = float(u0)
     # (6.3) for a lateral offset
-    k = float(pi.ubar) / ub0
-    kp = (float(pi.ubar_p) * ub0 - float(pi.ubar) * float(p0.ubar_p)) / (ub0 * ub0)
+    k = float(ui) / ub0
+    kp = (float(ui_p) * ub0 - float(ui) * float(u0_p)) / (ub0 * ub0)
     return k, kp, ub0
 
 

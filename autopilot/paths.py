@@ -31,6 +31,7 @@ from typing import Sequence
 import numpy as np
 
 from .frenet import frame as _frame, heading_rates as _heading_rates
+from .frozen import fast_init
 
 __all__ = [
     "PathPoint",
@@ -46,6 +47,7 @@ __all__ = [
 ]
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class PathPoint:
     """Differential geometry of a path at one parameter value (see the module doc)."""
@@ -125,6 +127,18 @@ class Path:
             return float(self._point_scalar(float(tau)).ubar)
         x1, y1 = self.scalar_derivatives(tau)[2:4]
         return math.sqrt(x1 * x1 + y1 * y1)
+
+    def ubar_and_rate(self, tau: float) -> tuple[float, float]:
+        """``(ubar, ubar_p)`` at one scalar ``tau``: ``point(tau).ubar`` and ``.ubar_p``
+        bit for bit, without the rest of the :class:`PathPoint` (the coordination laws'
+        path scale asks for them every control period)."""
+        if type(self)._point_scalar is not Path._point_scalar:
+            p = self._point_scalar(float(tau))
+            return p.ubar, p.ubar_p
+        x1, y1, x2, y2 = self.scalar_derivatives(float(tau))[2:6]
+        q = x1 * x1 + y1 * y1                   # the operations of frenet.frame
+        ubar = math.sqrt(q)
+        return ubar, 0.5 * (2.0 * (x1 * x2 + y1 * y2)) / ubar
 
     def _point_scalar(self, tau: float) -> PathPoint:
         x, y, x1, y1, x2, y2, x3, y3 = self.scalar_derivatives(tau)[:8]
