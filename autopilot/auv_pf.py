@@ -141,6 +141,19 @@ _ROBUST = LawVariant.ROBUST
 _COS_BETA_MIN = 1e-3
 
 
+def _sway_force_lp(mdl, d_s: float, d_f: float, v_c: float, dt: float) -> float:
+    """The sway-force estimate ``d_s`` low-passed into ``d_f`` over ``dt`` at the sway's
+    own pole at the commanded sway ``v_c``, ``D'(v_c)/m_v`` (floored at 0.01 1/s): the
+    steady turn's sway answers ``d_f`` with the gain ``1/D'``, so this bandwidth keeps
+    the loop estimate -> sway -> yaw rate -> estimate below 1 (docs/robust-laws.md
+    section 4.1)."""
+    if not (d_s or d_f):
+        return 0.0
+    av = v_c if v_c >= 0.0 else -v_c
+    k_lp = (-mdl.Y_v - 2.0 * mdl.Y_vv * av) / mdl.m_v
+    return d_f + (d_s - d_f) * (1.0 - math.exp(-(k_lp if k_lp > 0.01 else 0.01) * dt))
+
+
 class YawRateLaw(Enum):
     """Which kinematic yaw-rate command the backstepping stage tracks."""
 
@@ -261,7 +274,7 @@ class AUVPFGains:
     filter_zeta: float = 1.0
     sway_accel_max_m_s2: float = 0.2
     k_v: float = 0.5
-    k_r: float | None = 1.0
+    k_r: float | None = 5.0
     sway_reference: bool = False
     course_accel_max_rad_s2: float = 0.3
 
@@ -316,6 +329,7 @@ class AUVPFMemory:
 
     tau: float
     filt: tuple[float, float, float, float] | None = None
+    sway_lp: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -622,7 +636,8 @@ class AUVPathFollowing:
         tau_u = m_u * udot - m_v * v * r + d_u * u
 
         # --- side-slip rate at the measured state; sway force (5.33), (5.35), (5.40) -----
-        vdot_u = -(m_u * u * r + d_v * v) / m_v
+        d_s = state.sway_force_n       # what the model misses in sway (autopilot.disturbance)
+        vdot_u = -(m_u * u * r + d_v * v - d_s) / m_v
         bdot_u = (u * vdot_u - v * udot) / vt2             # (5.18) at the measured r
         bdot_c = -g.k5 * (beta - g.beta_d)                # (5.33)
         act = g.actuation
@@ -664,13 +679,14 @@ class AUVPathFollowing:
             return self._sway_reference_tail(
                 state, path, memory, dt, W, k_r, f, bdot_c, bdot_u, beta_dot, tau_u, tau_v,
                 udot, u_d, u_d_dot, ref.u_d_ddot, d_r, xe, ye, psie, e, psilos, psilos_dot,
-                cc, gc, s_dot, tau_dot, xe_dot, vt_true, cpe, spe, psie_dot)
+                cc, gc, s_dot, tau_dot, xe_dot, vt_true, cpe, spe, psie_dot, d_s)
         # --- robust yaw channel: course -> sway -> yaw rate (autopilot.yaw_chain) -------
         filt = memory.filt if memory.filt is not None else (r, 0.0, v, 0.0)
         w_cmd = W if omega_d > W else (-W if omega_d < -W else omega_d)
         u_s = u if u > g.vt_min_m_s else g.vt_min_m_s
+        d_f = memory.sway_lp if memory.filt is not None else d_s
         tau_r, r_d, v_d = yaw_moment(mdl, W, f, w_cmd, bdot_c, u, v, r, u_s, d_v, d_r, filt,
-                                     g.k_v, k_r)
+                                     g.k_v, k_r, d_s, d_f)
         z = r - filt[0]
 
         V2 = 0.5 * (xe * xe + ye * ye + e * e + z * z)
@@ -679,6 +695,7 @@ class AUVPathFollowing:
         if dt > 0.0:
             filt = advance(filt, r_d, v_d, dt, g.filter_omega_rad_s, g.filter_zeta, W,
                            g.yaw_accel_max_rad_s2, g.sway_accel_max_m_s2)
+            d_f = _sway_force_lp(mdl, d_s, d_f, filt[2], dt)
         tau_new = tau + tau_dot * dt
         if tau_new < path.tau_min:
             tau_new = path.tau_min
@@ -691,12 +708,12 @@ class AUVPathFollowing:
              "c": 1.0, "s_dot": s_dot, "tau_dot": tau_dot, "r_c_dot": filt[1],
              "v_d": v_d, "v_c": filt[2]},
         )
-        return out, AUVPFMemory(tau_new, filt)
+        return out, AUVPFMemory(tau_new, filt, d_f)
 
     def _sway_reference_tail(self, state, path, memory, dt, W, k_r, f, bdot_c, bdot_u,
                              beta_dot, tau_u, tau_v, udot, u_d, u_d_dot, u_d_ddot, d_r, xe,
                              ye, psie, e, psilos, psilos_dot, cc, gc, s_dot, tau_dot, xe_dot,
-                             vt, cpe, spe, psie_dot):
+                             vt, cpe, spe, psie_dot, d_s=0.0):
         """The robust yaw channel with the sway reference model (``sway_reference``):
         ``w = sat_W(cc s_dot + filter(psilos_dot - k2 e))``, then
         :mod:`autopilot.sway_reference` (docs/robust-laws.md section 5.1)."""
@@ -722,8 +739,11 @@ class AUVPathFollowing:
             w_cmd, w_dot = w_raw, gc * s_dot * s_dot + cc * s_ddot + filt[1]
         A = g.sway_accel_max_m_s2
         a_u_dot = u_d_ddot - g.k4 * (udot - u_d_dot)
-        vrd, vrdd, g_v = sway_ref_rates(mdl, u_s, udot, filt[2], w_cmd, w_dot, A, a_u_dot)
-        r_u, r_u_dot = yaw_reference(mdl, u_s, udot, v, r, tau_v, filt[2], vrd, vrdd, g.k_v)
+        d_f = memory.sway_lp if memory.filt is not None else d_s
+        vrd, vrdd, g_v = sway_ref_rates(mdl, u_s, udot, filt[2], w_cmd, w_dot, A, a_u_dot,
+                                        d_f)
+        r_u, r_u_dot = yaw_reference(mdl, u_s, udot, v, r, tau_v, filt[2], vrd, vrdd, g.k_v,
+                                     d_s)
         if f < 1.0:
             r_f = w_cmd - bdot_c
             r_d = f * r_u + (1.0 - f) * r_f
@@ -743,8 +763,9 @@ class AUVPathFollowing:
             w_c, w_c_dot = filter_step(filt[0], filt[1], w_fb, dt, g.filter_omega_rad_s,
                                        g.filter_zeta, W, g.course_accel_max_rad_s2)
             v_ref = advance_sway_ref(mdl, u_s, udot, filt[2], w_cmd, w_dot, g_v, dt, A,
-                                     a_u_dot, vrd)
+                                     a_u_dot, vrd, d_f)
             filt = (w_c, w_c_dot, v_ref, 0.0)
+            d_f = _sway_force_lp(mdl, d_s, d_f, filt[2], dt)
         tau = memory.tau
         tau_new = tau + tau_dot * dt
         if tau_new < path.tau_min:
@@ -757,4 +778,4 @@ class AUVPathFollowing:
              "psi_los": psilos, "f": f, "r_d": r_d, "c": 1.0, "s_dot": s_dot,
              "tau_dot": tau_dot, "r_c_dot": r_d_dot, "v_d": filt[2], "v_c": filt[2]},
         )
-        return out, AUVPFMemory(tau_new, filt)
+        return out, AUVPFMemory(tau_new, filt, d_f)

@@ -23,7 +23,13 @@ behaves, in the actuated DOFs, as the design model with the law's force, and the
 own Lyapunov argument applies (a cascade: the estimation error decays exponentially and
 enters the closed loop as a bounded input). The sway DOF is not actuated (underactuated
 laws); its coupling ``Y_r u r`` changes the steady side-slip (measured, full model:
--0.318 rad instead of -0.356 on R = 20 m), which the laws see through the measured beta.
+-0.318 rad instead of -0.356 on R = 20 m), which the literal laws see through the measured
+beta. The same observer estimates that sway force too (``d_v``, with the sway force the
+law applied, 0 underactuated); it is not cancelled (nothing may push sideways at speed)
+but handed to the laws in ``VehicleState.sway_force_n``: the robust path following turns
+the course through the sway (:mod:`autopilot.yaw_chain`) and needs the sway equation
+right, or its course rate misses its command by a constant ratio (docs/robust-laws.md
+section 4.1).
 
 ``tau[n-1]`` is the force applied over the previous period: the allocation's achieved
 force (with thrusters; saturation included), else the command. Default K = 0.5 rad/s:
@@ -68,7 +74,8 @@ class DisturbanceEstimate:
     """The observer's memory: the last measurement, its model forces, the estimates.
 
     ``u, r`` (m/s, rad/s), ``f_u, f_r`` (design-model forces at them, N, N m), ``d_u, d_r``
-    (estimated disturbance, N, N m), ``tau_u, tau_r`` (force applied since, N, N m).
+    (estimated disturbance, N, N m), ``tau_u, tau_r`` (force applied since, N, N m); the
+    same for sway: ``v``, ``f_v``, ``d_v`` (N, estimated, not cancelled), ``tau_v``.
     """
 
     u: float
@@ -79,6 +86,10 @@ class DisturbanceEstimate:
     d_r: float = 0.0
     tau_u: float = 0.0
     tau_r: float = 0.0
+    v: float = 0.0
+    f_v: float = 0.0
+    d_v: float = 0.0
+    tau_v: float = 0.0
 
 
 def _clip(x: float, lim: float) -> float:
@@ -96,18 +107,24 @@ def observe(gains: DisturbanceObserverGains, model, memory: DisturbanceEstimate 
     m_u, m_v, m_r = model.m_u, model.m_v, model.m_r
     f_u = m_v * v * r - float(model.d_u(u)) * u              # (5.10) without tau
     f_r = (m_u - m_v) * u * v - float(model.d_r(r)) * r
+    f_v = -m_u * u * r - float(model.d_v(v)) * v
     if memory is None:
-        return DisturbanceEstimate(u, r, f_u, f_r)
+        return DisturbanceEstimate(u, r, f_u, f_r, v=v, f_v=f_v)
     m = memory
     k = gains.bandwidth_rad_s * dt
     res_u = m_u * (u - m.u) - dt * (m.tau_u + 0.5 * (m.f_u + f_u) + m.d_u)
     res_r = m_r * (r - m.r) - dt * (m.tau_r + 0.5 * (m.f_r + f_r) + m.d_r)
+    res_v = m_v * (v - m.v) - dt * (m.tau_v + 0.5 * (m.f_v + f_v) + m.d_v)
     d_u = _clip(m.d_u + k * res_u / dt, gains.max_force_n)
     d_r = _clip(m.d_r + k * res_r / dt, gains.max_moment_n_m)
-    return DisturbanceEstimate(u, r, f_u, f_r, d_u, d_r, m.tau_u, m.tau_r)
+    d_v = _clip(m.d_v + k * res_v / dt, gains.max_force_n)
+    return DisturbanceEstimate(u, r, f_u, f_r, d_u, d_r, m.tau_u, m.tau_r, v, f_v, d_v,
+                               m.tau_v)
 
 
-def applied(memory: DisturbanceEstimate, tau_u: float, tau_r: float) -> DisturbanceEstimate:
+def applied(memory: DisturbanceEstimate, tau_u: float, tau_r: float,
+            tau_v: float = 0.0) -> DisturbanceEstimate:
     """The estimate with the force that acts over the coming period recorded."""
-    return DisturbanceEstimate(memory.u, memory.r, memory.f_u, memory.f_r, memory.d_u,
-                               memory.d_r, tau_u, tau_r)
+    m = memory
+    return DisturbanceEstimate(m.u, m.r, m.f_u, m.f_r, m.d_u, m.d_r, tau_u, tau_r, m.v,
+                               m.f_v, m.d_v, tau_v)

@@ -55,7 +55,8 @@ def _damp(mdl, v: float) -> tuple[float, float]:
 
 
 def sway_ref_rates(mdl, u: float, a_u: float, v_ref: float, w: float, w_dot: float,
-                   accel_max: float, a_u_dot: float = 0.0) -> tuple[float, float, float]:
+                   accel_max: float, a_u_dot: float = 0.0, d_s: float = 0.0
+                   ) -> tuple[float, float, float]:
     """``(v_ref_dot, v_ref_ddot, g_v)`` of the reference model at ``v_ref``.
 
     ``u`` is the (floored) surge speed, ``a_u`` its commanded rate (m/s^2) and
@@ -63,14 +64,16 @@ def sway_ref_rates(mdl, u: float, a_u: float, v_ref: float, w: float, w_dot: flo
     ``v_ref a_u / q`` is divided by kappa, 0.02 1/(m/s) at 0.15 rad of side-slip),
     ``w, w_dot`` the course-rate command and its rate; ``g_v`` is
     ``d v_ref_dot / d v_ref`` (its stiff part), which sets the sub-step. While
-    ``|v_ref_dot|`` is clipped at ``accel_max`` its rate is 0.
+    ``|v_ref_dot|`` is clipped at ``accel_max`` its rate is 0. ``d_s``: the estimated sway
+    force the model misses (N, :mod:`autopilot.disturbance`; held constant): ``D(v)``
+    becomes ``D(v) - d_s`` in the sway equation.
     """
     m_u, m_v = mdl.m_u, mdl.m_v
     mu = m_u * u
     D, Dp = _damp(mdl, v_ref)
     q = u * u + v_ref * v_ref
     kap = m_v / mu - u / q
-    F = w + D / mu + v_ref * a_u / q
+    F = w + (D - d_s) / mu + v_ref * a_u / q
     vd = -F / kap
     g_v = -(Dp / mu) / kap
     if vd > accel_max:
@@ -78,40 +81,40 @@ def sway_ref_rates(mdl, u: float, a_u: float, v_ref: float, w: float, w_dot: flo
     if vd < -accel_max:
         return -accel_max, 0.0, g_v
     q_dot = 2.0 * (u * a_u + v_ref * vd)
-    F_dot = (w_dot + Dp * vd / mu - D * a_u / (mu * u)
+    F_dot = (w_dot + Dp * vd / mu - (D - d_s) * a_u / (mu * u)
              + (vd * a_u + v_ref * a_u_dot) / q - v_ref * a_u * q_dot / (q * q))
     kap_dot = -m_v * a_u / (mu * u) - a_u / q + u * q_dot / (q * q)
     return vd, -(F_dot + kap_dot * vd) / kap, g_v
 
 
 def yaw_reference(mdl, u: float, a_u: float, v: float, r: float, tau_v: float,
-                  v_ref: float, vd: float, vdd: float, k_v: float
+                  v_ref: float, vd: float, vdd: float, k_v: float, d_s: float = 0.0
                   ) -> tuple[float, float]:
     """``(r_d, r_d_dot)``: the yaw rate that keeps the sway on ``v_ref`` and its rate.
 
     ``v, r`` measured; ``tau_v`` the sway force of the period (0 underactuated);
-    ``vd, vdd`` from :func:`sway_ref_rates`.
+    ``vd, vdd`` from :func:`sway_ref_rates`; ``d_s`` as there.
     """
     m_u, m_v = mdl.m_u, mdl.m_v
     mu = m_u * u
     D, Dp = _damp(mdl, v)
-    v_dot = (tau_v - m_u * u * r - D) / m_v            # the sway equation (5.10)
+    v_dot = (tau_v + d_s - m_u * u * r - D) / m_v      # the sway equation (5.10)
     a_v = vd - k_v * (v - v_ref)
     a_v_dot = vdd - k_v * (v_dot - vd)
-    r_d = -(D + m_v * a_v) / mu
+    r_d = -(D - d_s + m_v * a_v) / mu
     return r_d, -(Dp * v_dot + m_v * a_v_dot) / mu - r_d * a_u / u
 
 
 def advance_sway_ref(mdl, u: float, a_u: float, v_ref: float, w: float, w_dot: float,
                      g_v: float, dt: float, accel_max: float, a_u_dot: float = 0.0,
-                     vd0: float | None = None) -> float:
+                     vd0: float | None = None, d_s: float = 0.0) -> float:
     """``v_ref`` at the end of the period: the reference model integrated (midpoint rule)
     with ``u`` and ``w`` moving at their rates ``a_u``, ``w_dot``, on sub-steps of at most
     ``0.5 / |g_v|`` s: SIRENE's zero dynamics are stiff (about -21 1/s near beta = 0), and
     the feed-forward ``v_ref_ddot`` holds only along the continuous solution. ``vd0``:
     ``v_ref_dot`` at the start, if already computed."""
     if vd0 is None:
-        vd0 = sway_ref_rates(mdl, u, a_u, v_ref, w, w_dot, accel_max)[0]
+        vd0 = sway_ref_rates(mdl, u, a_u, v_ref, w, w_dot, accel_max, d_s=d_s)[0]
     gv = -g_v if g_v < 0.0 else g_v
     q = gv * dt
     n = 1 if q <= 0.5 else int(math.ceil(q / 0.5))
@@ -119,10 +122,10 @@ def advance_sway_ref(mdl, u: float, a_u: float, v_ref: float, w: float, w_dot: f
     t = 0.0
     for i in range(n):
         k1 = vd0 if i == 0 else sway_ref_rates(mdl, u + a_u * t, a_u + a_u_dot * t, v_ref,
-                                               w + w_dot * t, w_dot, accel_max)[0]
+                                               w + w_dot * t, w_dot, accel_max, d_s=d_s)[0]
         th = t + 0.5 * h
         k2 = sway_ref_rates(mdl, u + a_u * th, a_u + a_u_dot * th, v_ref + 0.5 * h * k1,
-                            w + w_dot * th, w_dot, accel_max)[0]
+                            w + w_dot * th, w_dot, accel_max, d_s=d_s)[0]
         v_ref += h * k2
         t += h
     return v_ref

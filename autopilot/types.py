@@ -26,6 +26,8 @@ class VehicleState:
 
     ``current_n_m_s, current_e_m_s``: the on-board estimate of the ocean current (NED,
     m/s; :mod:`autopilot.current`), 0 when the vehicle has no current observer.
+    ``sway_force_n``: the on-board estimate of the sway force the design model misses (N;
+    :mod:`autopilot.disturbance`), 0 without the disturbance observer.
     """
 
     x: float
@@ -36,6 +38,7 @@ class VehicleState:
     r: float = 0.0
     current_n_m_s: float = 0.0
     current_e_m_s: float = 0.0
+    sway_force_n: float = 0.0
 
     @property
     def beta(self) -> float:

@@ -258,6 +258,12 @@ class Vehicle:
             ce = self._current = observe(self.current_observer, self._current, meas.x,
                                          meas.y, meas.psi, meas.u, meas.v, dt)
             meas = replace(meas, current_n_m_s=ce.c_n, current_e_m_s=ce.c_e)
+        dob = self.disturbance_observer
+        de = None
+        if dob is not None and not self.kinematic:   # what the model misses (disturbance.py)
+            de = self._dist = observe_disturbance(dob, self._task.model, self._dist,
+                                                  meas.u, meas.v, meas.r, dt)
+            meas = replace(meas, sway_force_n=de.d_v)   # to the laws (not cancelled)
         state = self._state
         mode = state.mode
         task = self._task
@@ -291,12 +297,8 @@ class Vehicle:
         else:
             trip, tau = self._trip(bad, mode, meas, t, dt)
             mode, out, ref, cout = trip.safe_mode, None, None, None
-        dob = self.disturbance_observer
-        if dob is not None and not self.kinematic:   # cancel what the model misses
-            de = self._dist = observe_disturbance(dob, task.model, self._dist, meas.u,
-                                                  meas.v, meas.r, dt)
-            if out is not None:
-                tau = (tau[0] - de.d_u, tau[1], tau[2] - de.d_r)
+        if de is not None and out is not None:       # cancel what the model misses
+            tau = (tau[0] - de.d_u, tau[1], tau[2] - de.d_r)
         allocation = None
         if self.table is not None and not self.kinematic:
             allocation = allocate(self.table, tau[0], tau[1], tau[2], meas.u)
@@ -305,7 +307,7 @@ class Vehicle:
                     self.table, self.thrust_lag, self._thrust_est, allocation, dt)
         if dob is not None and not self.kinematic:
             ach = allocation.tau_achieved if allocation is not None else tau
-            self._dist = applied(self._dist, ach[0], ach[2])
+            self._dist = applied(self._dist, ach[0], ach[2], ach[1])
         res = StepOutput(mode, tau, out, allocation, ref, cout, trip=trip)
         self._out = res
         return res

@@ -30,17 +30,26 @@ __all__ = ["yaw_moment", "advance"]
 
 def yaw_moment(mdl, W: float, f: float, w_cmd: float, bdot_c: float, u: float, v: float,
                r: float, u_s: float, d_v: float, d_r: float, filt: tuple, k_v: float,
-               k_r: float) -> tuple[float, float, float]:
+               k_r: float, d_s: float = 0.0, d_f: float | None = None
+               ) -> tuple[float, float, float]:
     """``(tau_r, r_d, v_d)`` for one period; ``filt = (r_c, r_c_dot, v_c, v_c_dot)``.
 
     ``W`` bounds the yaw-rate command (rad/s), ``f`` is the transition factor (1 =
-    underactuated), ``u_s`` the floored surge speed (m/s) it divides by.
+    underactuated), ``u_s`` the floored surge speed (m/s) it divides by. ``d_s`` is the
+    estimated sway force the model misses (N, :mod:`autopilot.disturbance`): the sway
+    equation becomes ``m_v v_dot = -m_u u r - d_v v + d_s``, in the yaw rate that makes
+    the sway (``d_s``) and in the steady turn's sway ``m_u u w + d_v(v_d) v_d = d_f``
+    (``d_f``: ``d_s`` low-passed by the caller, docs/robust-laws.md section 4.1;
+    ``None``: ``d_s``).
     """
     r_c, r_c_dot, v_c, v_c_dot = filt
     m_u, m_v = mdl.m_u, mdl.m_v
-    v_d = steady_sway(mdl, u_s, w_cmd)
+    mu = m_u * u_s
+    if d_f is None:
+        d_f = d_s
+    v_d = steady_sway(mdl, u_s, w_cmd - d_f / mu if d_f else w_cmd)
     a_v = v_c_dot - k_v * (v - v_c)
-    r_under = -(d_v * v + m_v * a_v) / (m_u * u_s)
+    r_under = -(d_v * v - d_s + m_v * a_v) / mu
     raw = f * r_under + (1.0 - f) * (w_cmd - bdot_c)
     r_d = W if raw > W else (-W if raw < -W else raw)
     tau_r = mdl.m_r * (r_c_dot - k_r * (r - r_c)) - (m_u - m_v) * u * v + d_r * r
