@@ -241,7 +241,10 @@ class AUVPFGains:
         ROBUST: sway error gain, 1/s: the yaw rate is the virtual control that makes the
         sway follow the sway of a steady turn at the commanded course rate.
     k_r : float or None
-        ROBUST: yaw-rate error gain, 1/s; ``None`` uses k3.
+        ROBUST: yaw-rate error gain, 1/s; ``None`` uses k3. Default 5: the yaw moment an
+        unmodelled ``N_v u v`` makes through the sway closes a loop around the yaw channel
+        whose small-gain condition ``|dN/dv| m_u u / (m_r m_v k_r k_v) < 1`` k_r = 1 misses
+        on INFANTE's full model at 4 m/s (docs/robust-laws.md section 4.1).
     sway_reference : bool
         ROBUST: turn the course through the sway reference model of
         :mod:`autopilot.sway_reference` (exact course feed-forward, docs/robust-laws.md
@@ -325,6 +328,9 @@ class AUVPFMemory:
         ROBUST only: the command filters' state ``(r_c, r_c_dot, v_c, v_c_dot)``
         (:mod:`autopilot.yaw_chain`); ``None`` until the first period (then started from
         the measured yaw rate and sway).
+    sway_lp : float
+        ROBUST only: the sway-force estimate (``VehicleState.sway_force_n``, N) low-passed
+        for the steady turn's sway (docs/robust-laws.md section 4.1); 0 without it.
     """
 
     tau: float

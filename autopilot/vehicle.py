@@ -122,7 +122,9 @@ class Vehicle:
         estimate (the laws see a current as a disturbance).
     disturbance_observer : DisturbanceObserverGains, optional
         Estimate the surge force and yaw moment the design model misses and subtract
-        them from the laws' demand (:mod:`autopilot.disturbance`; AUVs). None: no.
+        them from the laws' demand (:mod:`autopilot.disturbance`; AUVs); the sway force it
+        estimates too is handed to the laws in the measurement (``sway_force_n``). None:
+        no.
     guard : Guard, optional
         The command guard (default: safe mode HOLD, finiteness checks, no envelope).
     """
