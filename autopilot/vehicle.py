@@ -124,7 +124,9 @@ class Vehicle:
         estimate (the laws see a current as a disturbance).
     disturbance_observer : DisturbanceObserverGains, optional
         Estimate the surge force and yaw moment the design model misses and subtract
-        them from the laws' demand (:mod:`autopilot.disturbance`; AUVs). None: no.
+        them from the laws' demand (:mod:`autopilot.disturbance`; AUVs); the sway force it
+        estimates too is handed to the laws in the measurement (``sway_force_n``). None:
+        no.
     guard : Guard, optional
         The command guard (default: safe mode HOLD, finiteness checks, no envelope).
     """
@@ -260,6 +262,12 @@ class Vehicle:
             ce = self._current = observe(self.current_observer, self._current, meas.x,
                                          meas.y, meas.psi, meas.u, meas.v, dt)
             meas = replace(meas, current_n_m_s=ce.c_n, current_e_m_s=ce.c_e)
+        dob = self.disturbance_observer
+        de = None
+        if dob is not None and not self.kinematic:   # what the model misses (disturbance.py)
+            de = self._dist = observe_disturbance(dob, self._task.model, self._dist,
+                                                  meas.u, meas.v, meas.r, dt)
+            meas = replace(meas, sway_force_n=de.d_v)   # to the laws (not cancelled)
         state = self._state
         mode = state.mode
         task = self._task
@@ -293,12 +301,8 @@ class Vehicle:
         else:
             trip, tau = self._trip(bad, mode, meas, t, dt)
             mode, out, ref, cout = trip.safe_mode, None, None, None
-        dob = self.disturbance_observer
-        if dob is not None and not self.kinematic:   # cancel what the model misses
-            de = self._dist = observe_disturbance(dob, task.model, self._dist, meas.u,
-                                                  meas.v, meas.r, dt)
-            if out is not None:
-                tau = (tau[0] - de.d_u, tau[1], tau[2] - de.d_r)
+        if de is not None and out is not None:       # cancel what the model misses
+            tau = (tau[0] - de.d_u, tau[1], tau[2] - de.d_r)
         allocation = None
         if self.table is not None and not self.kinematic:
             allocation = allocate(self.table, tau[0], tau[1], tau[2], meas.u)
@@ -307,7 +311,7 @@ class Vehicle:
                     self.table, self.thrust_lag, self._thrust_est, allocation, dt)
         if dob is not None and not self.kinematic:
             ach = allocation.tau_achieved if allocation is not None else tau
-            self._dist = applied(self._dist, ach[0], ach[2])
+            self._dist = applied(self._dist, ach[0], ach[2], ach[1])
         res = StepOutput(mode, tau, out, allocation, ref, cout, trip=trip)
         self._out = res
         return res
