@@ -39,7 +39,7 @@ Protocols (https://mavlink.io/en/services/), with their timeouts and retries in
   the wait. Default 0.5 s and 3 retries (MAVSDK's figures).
 * parameters (:meth:`param_list`, :meth:`param_get`, :meth:`param_set`): list with
   PARAM_REQUEST_LIST, then PARAM_REQUEST_READ by index for every index still missing
-  when the flow stops (no value for ``PARAM_STALL_S`` = 0.25 s: an unsigned vehicle sends
+  when the flow stops (no value for ``PARAM_STALL_S`` = 0.05 s: an unsigned vehicle sends
   its list only as fast as the station's own frames earn it reply credit, see
   :mod:`comms.mavlink_limits`; the reads earn theirs); read by name; set with PARAM_SET and wait for the PARAM_VALUE of
   that name: a value equal to the one asked for is an acceptance, any other value a
@@ -132,7 +132,7 @@ VEHICLE_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 #: Vehicle N listens on 127.0.0.1:(DEFAULT_BASE_PORT + N).
 DEFAULT_BASE_PORT = 14560
 #: Seconds without a PARAM_VALUE after which a list in progress is completed by reads.
-PARAM_STALL_S = 0.25
+PARAM_STALL_S = 0.05
 
 
 def default_port(vehicle_id: int, base_port: int = DEFAULT_BASE_PORT) -> int:
