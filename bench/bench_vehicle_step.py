@@ -3,6 +3,7 @@
 ::
 
     python bench/bench_vehicle_step.py [--n 8] [--steps 1500] [--sleep 0]
+    python bench/bench_vehicle_step.py --n 1 --steps 300 --sleep 0.09 --positions
 
 N coordinated INFANTE AUVs of ``bench/bench_fleet_sitl.py``'s real-time mission (the
 mission of ``bench/bench_vehicle_cpu.py``), each a :class:`vehicle_sim.sitl.Sitl` with its
@@ -22,7 +23,10 @@ times, the coordination records), so a change that only makes the period cheaper
 both digests. The CPU figure is the hot-loop cost (caches warm); a vehicle at real time
 sleeps between batches of periods and pays more per period (``--sleep 0.1`` sleeps
 before every fifth round, as the paced loop does; ``bench_vehicle_cpu.py`` measures the
-real thing).
+real thing). ``--positions`` runs ``--steps`` more rounds and prints the mean CPU of a
+period by its place in its batch of five (the first one, right after the sleep, also
+sends the telemetry): with ``--n 1 --sleep 0.09`` that is the shape of a paced vehicle at
+real time, most of a batch's extra cost in its first period (BENCHMARKS.md, session 5).
 """
 from __future__ import annotations
 
@@ -71,6 +75,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=1500, help="rounds measured (x 100)")
     ap.add_argument("--sleep", type=float, default=0.0,
                     help="wall s slept before every fifth round (0: none)")
+    ap.add_argument("--positions", action="store_true",
+                    help="also print the mean CPU of a period by its place after the sleep")
     a = ap.parse_args(argv)
     clock = _Clock()
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -137,15 +143,22 @@ def main(argv=None) -> int:
     drain()
     dt = sitls[0].dt
 
-    def run(rounds: int) -> None:
+    pos_cpu, pos_n = [0.0] * 5, [0] * 5
+    tt = time.thread_time
+
+    def run(rounds: int, positions: bool = False) -> None:
         for k in range(rounds):
             if a.sleep and k % 5 == 0:
                 time.sleep(a.sleep)
+            c0 = tt() if positions else 0.0
             for s in sitls:
                 if k % 50 == 0:
                     s.on_heartbeat(255, 190, F.MAV_TYPE_GCS)
                 s.step()
                 s.endpoint.poll_input(4)
+            if positions:
+                pos_cpu[k % 5] += tt() - c0
+                pos_n[k % 5] += a.n
             clock.t += dt
             if k % 20 == 0:
                 drain()
@@ -156,6 +169,8 @@ def main(argv=None) -> int:
         c0 = time.thread_time()
         run(100)
         blocks.append((time.thread_time() - c0) / (100 * a.n))
+    if a.positions:
+        run(max(5, a.steps - a.steps % 5), positions=True)
     drain()
     for s in sitls:
         s.endpoint.close()
@@ -163,6 +178,10 @@ def main(argv=None) -> int:
     print(f"{a.n} vehicles: {1e6 * blocks[0]:.1f} us per control period (min over blocks of "
           f"100; first quartile {1e6 * blocks[len(blocks) // 4]:.1f}); telemetry "
           f"{tele.hexdigest()[:16]}, records {recs.hexdigest()[:16]}")
+    if a.positions:
+        print("us per period by its place in the batch of five (1st = after the sleep, "
+              "with the telemetry): " + ", ".join(
+                  f"{1e6 * c / max(1, m):.0f}" for c, m in zip(pos_cpu, pos_n)))
     return 0
 
 
