@@ -32,6 +32,7 @@ import ctypes
 import os
 import signal
 import threading
+import time
 
 __all__ = ["PARENT_ENV", "POLL_S", "GRACE_S", "die_with_parent", "watch_parent",
            "expected_parent"]
@@ -85,9 +86,11 @@ def watch_parent(environ=None) -> threading.Thread | None:
 
 
 def _watch(parent: int) -> None:
-    tick = threading.Event()
+    # time.sleep, not an Event's wait: one C call per wake-up, where Event.wait(timeout)
+    # runs threading.Condition's Python code (a lock made, a waiter list, a timed
+    # acquire) with the GIL, twice a second for the vehicle's whole life
     while os.getppid() == parent:
-        tick.wait(POLL_S)
+        time.sleep(POLL_S)
     os.kill(os.getpid(), signal.SIGTERM)
-    tick.wait(GRACE_S)
+    time.sleep(GRACE_S)
     os._exit(1)
