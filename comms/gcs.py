@@ -572,6 +572,11 @@ class GroundStation:
         self.tlog_dir = Path(tlog_dir) if tlog_dir is not None else None
         self._lock = threading.Lock()
         self._tx_lock = threading.Lock()
+        #: Held from packing a frame to logging it: without it a frame packed in one
+        #: thread (a parameter read) could be sent and logged after the next number,
+        #: packed in another (the heartbeat): a sequence going back, 255 "lost" frames
+        #: in mavloss.
+        self._order_lock = threading.Lock()
         self._vehicles: dict[int, VehicleLink] = {}
         self._by_addr: dict[tuple[str, int], int] = {}
         self._waiters: dict[int, list[_Waiter]] = {}
@@ -756,8 +761,9 @@ class GroundStation:
     def send(self, vehicle_id: int, msg) -> bytes:
         """Pack and send one message to a vehicle (and log it in its .tlog); the frame."""
         link = self.vehicle(vehicle_id)
-        buf = self.pack(msg, vehicle_id)
-        self._send_raw(vehicle_id, link.address, buf)
+        with self._order_lock:      # numbered, sent and logged in one order (any thread)
+            buf = self.pack(msg, vehicle_id)
+            self._send_raw(vehicle_id, link.address, buf)
         return buf
 
     def send_raw(self, vehicle_id: int, data: bytes) -> None:
@@ -782,7 +788,8 @@ class GroundStation:
         with self._lock:
             targets = [(vid, v.address) for vid, v in self._vehicles.items()]
         for vid, addr in targets:
-            self._send_raw(vid, addr, self.pack(msg, vid))
+            with self._order_lock:
+                self._send_raw(vid, addr, self.pack(msg, vid))
 
     # ------------------------------------------------------------------ receive thread
     def _run(self) -> None:
