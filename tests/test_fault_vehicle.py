@@ -131,6 +131,15 @@ def _periods(s: Sitl, clock: FakeClock, n: int) -> None:
         s.step()
 
 
+def _wait_until_uploads_are_taken(s: Sitl) -> None:
+    """An upload waits for the path library's import (done beside the loop); without this
+    wait a mission test passed only after another test had imported it."""
+    deadline = time.monotonic() + 60
+    while not s.mission_prepare():
+        assert time.monotonic() < deadline, "the warm import did not finish in 60 s"
+        time.sleep(0.01)
+
+
 def _costly(st: Station, make, limit: int = 8190) -> tuple[bytes, int]:
     """As many frames of ``make()`` as fit ``limit`` bytes; the datagram and its frame count."""
     parts, size = [], 0
@@ -274,10 +283,7 @@ def test_a_lone_request_from_a_new_address_is_answered_with_under_10_times_its_b
     telemetry, over the bytes it sent. A lone PARAM_REQUEST_LIST was answered with the
     whole list (14 B -> 1.7 kB of PARAM_VALUE, 120 times); the reply credit bounds it."""
     s, clock, gcs, stations = rig
-    deadline = time.monotonic() + 60
-    while not s.mission_prepare():              # MISSION_COUNT is answered at once
-        assert time.monotonic() < deadline, "the warm import did not finish in 60 s"
-        time.sleep(0.01)
+    _wait_until_uploads_are_taken(s)      # MISSION_COUNT is answered at once
     atk = Station(200)
     stations.append(atk)
     atk.send(s.endpoint, atk.frame(LONE[kind]()))
@@ -481,12 +487,7 @@ def test_a_mission_item_with_a_nan_coordinate_is_refused_and_counted(rig):
     s, clock, gcs, stations = rig
     ep = s.endpoint
     assert ep.counters.errors_count() == (0, 0, 0, 0)
-    # an upload waits for the path library's import (done beside the loop): without this
-    # the test passed only after another test had imported it
-    deadline = time.monotonic() + 60
-    while not s.mission_prepare():
-        assert time.monotonic() < deadline, "the warm import did not finish in 60 s"
-        time.sleep(0.01)
+    _wait_until_uploads_are_taken(s)
     for x, y, res in ((math.nan, 0.0, M.MAV_MISSION_INVALID_PARAM5_X),
                       (0.0, math.inf, M.MAV_MISSION_INVALID_PARAM6_Y),
                       (3e30, 0.0, M.MAV_MISSION_INVALID_PARAM5_X)):    # finite, too big
