@@ -32,6 +32,12 @@ default is relied upon for what matters here):
   age out in :class:`comms.coordination.NeighbourTable` (``silence_s``), and the ground
   station watches MAVLink heartbeats; a stalled peer's links are dropped after 30 s
   instead of 10 s.
+- ``transport/shared_memory/enabled: false``: zenoh's shared-memory transport moves
+  large payloads between processes of one host without copying them; a record is 16
+  bytes, and across hosts it cannot apply. When it is on (zenoh 1.x's default in the
+  Python wheel) its watchdog tasks wake the session's ``net`` thread 20 times a second
+  even on an idle session (a client, measured with ``/proc/<pid>/task/*/status``):
+  19.4-19.8 wake-ups a second with it, none without.
 
 In one host (the launcher's case) each vehicle listens on its own loopback port and
 connects to the ports of the vehicles started before it (or to one of them, with
@@ -448,6 +454,7 @@ def make_config(mode: ZenohMode = ZenohMode.PEER, listen: Sequence[str] = (),
         {"period_init_ms": 100, "period_max_ms": 2000, "period_increase_factor": 2}))
     c.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
     c.insert_json5("transport/link/tx/keep_alive", json.dumps(keep_alive))
+    c.insert_json5("transport/shared_memory/enabled", "false")
     if auth is not None:
         c.insert_json5("transport/auth/usrpwd/user", json.dumps(auth.user))
         c.insert_json5("transport/auth/usrpwd/password", json.dumps(auth.password))

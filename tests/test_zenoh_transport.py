@@ -418,3 +418,47 @@ def test_gossip_star_connects_leaves_without_multicast():
 
         assert poll_until(heard)
         assert b.stats().received >= 1 and b.stats().rejected_total == 0
+
+
+_WAKES = r"""
+import json, os, socket, sys, time, zenoh
+from comms.zenoh_transport import ZenohMode, make_config
+with socket.socket() as s:
+    s.bind(("127.0.0.1", 0)); port = s.getsockname()[1]
+ep = f"tcp/127.0.0.1:{port}"
+shm = sys.argv[1]
+cfgs = [make_config(ZenohMode.ROUTER, [ep]), make_config(ZenohMode.CLIENT, [], [ep])]
+if shm != "default":
+    for c in cfgs:
+        c.insert_json5("transport/shared_memory/enabled", shm)
+router = zenoh.open(cfgs[0])
+client = zenoh.open(cfgs[1])
+time.sleep(1.0)
+def wakes():
+    n = 0
+    for tid in os.listdir("/proc/self/task"):
+        with open(f"/proc/self/task/{tid}/comm") as f:
+            if not f.read().startswith("net-"):
+                continue
+        with open(f"/proc/self/task/{tid}/status") as f:
+            n += int(f.read().split("voluntary_ctxt_switches:")[1].split()[0])
+    return n
+a = wakes(); time.sleep(3.0); b = wakes()
+print(json.dumps({"per_s": (b - a) / 3.0}))
+client.close(); router.close()
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux /proc")
+def test_idle_session_threads_sleep_shared_memory_off():
+    """An idle router and client (this module's config) leave zenoh's ``net`` threads
+    asleep: shared memory is off, whose watchdogs woke them ~20 times a second."""
+    def per_s(shm: str) -> float:
+        out = subprocess.run([sys.executable, "-c", _WAKES, shm], cwd=ROOT, text=True,
+                             capture_output=True, timeout=60,
+                             env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout.splitlines()[-1])["per_s"]
+
+    assert per_s("default") < 3.0          # make_config's own setting
+    assert per_s("true") > 10.0            # the measurement sees the watchdogs when on
