@@ -446,3 +446,39 @@ def test_second_launch_of_a_running_fleet_refused_and_a_dead_launch_reclaimed(
         code, _, err = run_cli("status")
         assert code == 2 and "no running fleet found" in err
         assert not reg_file.exists()       # ... and reclaimed by the next command
+
+
+@pytest.mark.skipif(not hasattr(os, "pidfd_open"), reason="needs pidfds (Linux 5.3+)")
+def test_parent_watch_sleeps_until_the_launcher_exits(tmp_path):
+    """The watch thread does not wake up while its launcher lives (it sleeps on a pidfd),
+    and still sees the launcher go."""
+    script = tmp_path / "child.py"
+    script.write_text(
+        "import os, sys, threading, time\n"
+        "from vehicle_sim.parent_watch import watch_parent\n"
+        "th = watch_parent()\n"
+        "time.sleep(0.5)\n"
+        "def wakes():\n"
+        "    with open(f'/proc/self/task/{th.native_id}/status') as f:\n"
+        "        return int(f.read().split('voluntary_ctxt_switches:')[1].split()[0])\n"
+        "a = wakes(); time.sleep(2.0); b = wakes()\n"
+        "print(b - a, flush=True)\n"
+        "time.sleep(60)\n")
+    launcher = tmp_path / "launcher.py"
+    launcher.write_text(
+        "import os, subprocess, sys\n"
+        f"env = dict(os.environ, {PARENT_ENV}=str(os.getpid()))\n"
+        "p = subprocess.Popen([sys.executable, sys.argv[1]], env=env, stdout=subprocess.PIPE,\n"
+        "                     text=True)\n"
+        "print(p.pid, p.stdout.readline().strip(), flush=True)\n"
+        "os._exit(0)\n")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, str(launcher), str(script)], capture_output=True,
+                         text=True, env=env, cwd=str(ROOT), timeout=60)
+    child, wakes = (int(w) for w in out.stdout.split())
+    try:
+        assert wakes == 0                        # polling every POLL_S: 3-4 in these 2 s
+        assert _wait_until(lambda: gone(child), 5.0), "the child outlived its launcher"
+    finally:
+        if not gone(child):
+            os.kill(child, signal.SIGKILL)

@@ -15,7 +15,8 @@ the environment variable :data:`PARENT_ENV` (``AUV_FLEET_PARENT_PID``):
 2. **The vehicle's own watch.** :func:`watch_parent`, called at the vehicle's start
    (``vehicle_sim/__main__.py``), sets the signal again (harmless), leaves at once when its
    parent is already not the launcher, and starts a daemon thread that compares
-   ``getppid()`` with the launcher's pid every :data:`POLL_S` seconds. When they differ
+   ``getppid()`` with the launcher's pid (sleeping on a pidfd of the launcher until it
+   exits, where the kernel has pidfds; else every :data:`POLL_S` seconds). When they differ
    (the launcher is gone and the vehicle was adopted by init or a sub-reaper: a platform
    without ``PR_SET_PDEATHSIG``, or the signal lost), the vehicle stops itself: SIGTERM to
    itself (its handler ends the loop, exit 0), and ``os._exit`` after :data:`GRACE_S`.
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import select
 import signal
 import threading
 import time
@@ -85,10 +87,36 @@ def watch_parent(environ=None) -> threading.Thread | None:
     return th
 
 
+def _parent_exit_fd(parent: int) -> int | None:
+    """A pidfd of ``parent`` (Linux 5.3+: readable once it has exited), or None. The pid
+    is checked to still be this process's parent after the fd is opened, so the fd is
+    the launcher's and not a later process's that reused its pid."""
+    if not hasattr(os, "pidfd_open"):
+        return None
+    try:
+        fd = os.pidfd_open(parent)
+    except OSError:
+        return None
+    if os.getppid() != parent:
+        os.close(fd)
+        return None
+    return fd
+
+
 def _watch(parent: int) -> None:
-    # time.sleep, not an Event's wait: one C call per wake-up, where Event.wait(timeout)
-    # runs threading.Condition's Python code (a lock made, a waiter list, a timed
-    # acquire) with the GIL, twice a second for the vehicle's whole life
+    # Where the kernel has pidfds the thread sleeps in one select() until the launcher
+    # exits: no wake-up at all while it lives (every wake-up of an idle vCPU here costs
+    # a cold cache, BENCHMARKS.md session 6). Otherwise it polls getppid() in
+    # time.sleep, not an Event's wait: one C call per wake-up, where
+    # Event.wait(timeout) runs threading.Condition's Python code with the GIL.
+    fd = _parent_exit_fd(parent)
+    if fd is not None:
+        try:
+            select.select([fd], [], [])     # returns when the launcher has exited
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
     while os.getppid() == parent:
         time.sleep(POLL_S)
     os.kill(os.getpid(), signal.SIGTERM)
