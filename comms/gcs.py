@@ -760,10 +760,12 @@ class GroundStation:
 
     def send(self, vehicle_id: int, msg) -> bytes:
         """Pack and send one message to a vehicle (and log it in its .tlog); the frame."""
-        link = self.vehicle(vehicle_id)
+        return self._pack_and_send(vehicle_id, self.vehicle(vehicle_id).address, msg)
+
+    def _pack_and_send(self, vid: int, addr, msg) -> bytes:
         with self._order_lock:      # numbered, sent and logged in one order (any thread)
-            buf = self.pack(msg, vehicle_id)
-            self._send_raw(vehicle_id, link.address, buf)
+            buf = self.pack(msg, vid)
+            self._send_raw(vid, addr, buf)
         return buf
 
     def send_raw(self, vehicle_id: int, data: bytes) -> None:
@@ -788,8 +790,7 @@ class GroundStation:
         with self._lock:
             targets = [(vid, v.address) for vid, v in self._vehicles.items()]
         for vid, addr in targets:
-            with self._order_lock:
-                self._send_raw(vid, addr, self.pack(msg, vid))
+            self._pack_and_send(vid, addr, msg)
 
     # ------------------------------------------------------------------ receive thread
     def _run(self) -> None:
