@@ -21,7 +21,8 @@ The robot (3.13), (3.15) is ``xdot = u cos psi``, ``ydot = u sin psi``, ``psidot
 Time derivatives of the virtual controls (the backstepping stage needs
 ``alphadot_u``, ``alphadot_r``) are exact, not numerical: every kinematic law is
 evaluated once on dual numbers ``a + a' eps`` (forward-mode automatic differentiation
-in scalar Python) whose derivative parts are seeded with the true rates of the errors
+in scalar Python; in :class:`UnicyclePT`, the law of every chapter-6 fleet period, the
+duals are written out as (value, rate) pairs) whose derivative parts are seeded with the true rates of the errors
 (4.2, 4.6, 4.18, evaluated with the measured ``u``, ``r``), of the path quantities
 (``ubar' taudot``, ``wbar' taudot``, ``gc s_dot``), of the reference (``tau_d_ddot``,
 ``u_d_dot``) and of the virtual target (``tau_ddot``). No previous command is kept, so
@@ -331,11 +332,6 @@ def _cos(a: _D) -> _D:
     return _D(math.cos(a.v), -math.sin(a.v) * a.d)
 
 
-def _tanh(a: _D) -> _D:
-    t = math.tanh(a.v)
-    return _D(t, (1.0 - t * t) * a.d)
-
-
 def _sinc(a: _D) -> _D:
     """``sin(a)/a`` (1 at 0), smooth, with its derivative."""
     x = a.v
@@ -344,11 +340,6 @@ def _sinc(a: _D) -> _D:
         return _D(1.0 - x2 / 6.0, (-x / 3.0 + x * x2 / 30.0) * a.d)
     s, c = math.sin(x), math.cos(x)
     return _D(s / x, (x * c - s) / (x * x) * a.d)
-
-
-def _sinc_like(a: _D, b: _D) -> _D:
-    """``(sin a - sin b)/(a - b) = cos((a+b)/2) sinc((a-b)/2)``, smooth at ``a = b``."""
-    return _cos(0.5 * (a + b)) * _sinc(0.5 * (a - b))
 
 
 def _clip(a: _D, lo: float, hi: float) -> _D:
@@ -859,42 +850,89 @@ class UnicyclePT:
             tau_dot = tdd_r + w
             # (4.38)
             w_dot = -g.lambda_f * (w + g.mu * phi)
-        # Duals seeded with the true rates (4.18), measured u and r.
+        # The dual numbers of the module doc, written out as (value, rate) pairs: this law
+        # runs every period of every ch. 6 robot (bench_fleet.py), and the dual objects'
+        # calls cost more than the law. Each pair below is the dual expression in its
+        # comment, term for term in the same order (tests/test_hot_paths.py checks the
+        # bits against the dual-number form). Seeds: the true rates (4.18), measured u, r.
         xe_d, ye_d, th_d = tracking_error_rates(r, xe, ye, u, ub, tau_dot, cth, sth, wb)
-        XE = _D(xe, xe_d)
-        YE = _D(ye, ye_d)
-        TH = _D(the, th_d)
-        UB = _D(ub, ub_p * tau_dot)
-        WB = _D(wb, wb_p * tau_dot)
+        ub_d = ub_p * tau_dot                                   # UB = (ub, ubar' taudot)
+        wb_d = wb_p * tau_dot                                   # WB = (wb, wbar' taudot)
         if capped:
             # d/dt (u_max/ubar(tau)) = -(u_max/ubar) ubar' taudot / ubar
-            TDD = _D(tdd_r, -tdd_r * ub_p * tau_dot / ub)
+            td_v, td_d = tdd_r, -tdd_r * ub_p * tau_dot / ub    # TDD
         else:
-            TDD = _D(tdd, ref.tau_d_ddot)
-        DEL, DS = _delta_dual(YE, tdd_r, g.theta_a, g.k_delta)
-        CTH, STH = _cos(TH), _sin(TH)
+            td_v, td_d = tdd, ref.tau_d_ddot
+        # DEL = delta (4.22) and DS = d delta/d ye, each with its rate (ye_dot)
+        sgn = -1.0 if tdd_r < 0.0 else 1.0
+        th_k = math.tanh(g.k_delta * ye)
+        del_v = -sgn * g.theta_a * th_k
+        ds_v = -sgn * g.theta_a * g.k_delta * (1.0 - th_k * th_k) * 1.0
+        del_d = ds_v * ye_d
+        ds_d = (2.0 * sgn * g.theta_a * g.k_delta * g.k_delta * th_k * (1.0 - th_k * th_k)) * ye_d
+        cth_d, sth_d = -sth * th_d, cth * th_d                  # CTH, STH = cos, sin(TH)
+        eh, eh_d = the - del_v, th_d - del_d                    # EH = TH - DEL
         if g.tau_law is TauLaw.STATIC:
-            PHI = (XE * UB * CTH + YE * UB * STH + (TH - DEL) * WB / g.gamma
-                   + g.k_tau * _D(tau_err, tau_dot - tdd))
-            TD = TDD - g.k_v * _tanh(PHI)
+            # PHI = XE UB CTH + YE UB STH + EH WB / gamma + k_tau (tau_err, taudot - taud_dot)
+            a_v, a_d = xe * ub, xe_d * ub + xe * ub_d
+            a_v, a_d = a_v * cth, a_d * cth + a_v * cth_d
+            b_v, b_d = ye * ub, ye_d * ub + ye * ub_d
+            b_v, b_d = b_v * sth, b_d * sth + b_v * sth_d
+            e_v, e_d = eh * wb, eh_d * wb + eh * wb_d
+            p_d = (a_d + b_d) + e_d / g.gamma + (tau_dot - tdd) * g.k_tau
+            p_v = (a_v + b_v) + e_v / g.gamma + tau_err * g.k_tau
+            # TD = TDD - k_v tanh(PHI)
+            t_h = math.tanh(p_v)
+            tdo_d = td_d - ((1.0 - t_h * t_h) * p_d) * g.k_v
         else:
-            TD = _D(tau_dot, TDD.d + w_dot)
-        CF = 1.0 - DS * XE
-        if CF.v < g.c_min:
-            CF = _D(g.c_min, 0.0)
-        EH = TH - DEL
-        B = WB * TDD + g.gamma * YE * UB * TDD * _sinc_like(TH, DEL) + g.k_theta * EH
-        AW = (B - DS * UB * TD * STH) / CF
+            tdo_d = td_d + w_dot                                # TD = (taudot, TDD' + w')
+        # CF = 1 - DS XE, floored at c_min
+        cf_v = 1.0 - ds_v * xe
+        cf_d = -(ds_d * xe + ds_v * xe_d)
+        if cf_v < g.c_min:
+            cf_v, cf_d = g.c_min, 0.0
+        # B = WB TDD + gamma YE UB TDD S(TH, DEL) + k_theta EH, S = cos(h) sinc(q)
+        h_v, h_d = (the + del_v) * 0.5, (th_d + del_d) * 0.5
+        q_v, q_d = eh * 0.5, eh_d * 0.5
+        c_v, c_d = math.cos(h_v), -math.sin(h_v) * h_d
+        if abs(q_v) < 1e-4:
+            q2 = q_v * q_v
+            s_v, s_d = 1.0 - q2 / 6.0, (-q_v / 3.0 + q_v * q2 / 30.0) * q_d
+        else:
+            sq, cq = math.sin(q_v), math.cos(q_v)
+            s_v, s_d = sq / q_v, (q_v * cq - sq) / (q_v * q_v) * q_d
+        sl_v, sl_d = c_v * s_v, c_d * s_v + c_v * s_d
+        g_v, g_d = ye * g.gamma, ye_d * g.gamma
+        g_v, g_d = g_v * ub, g_d * ub + g_v * ub_d
+        g_v, g_d = g_v * td_v, g_d * td_v + g_v * td_d
+        b_v = wb * td_v + g_v * sl_v + eh * g.k_theta
+        b_d = (wb_d * td_v + wb * td_d) + (g_d * sl_v + g_v * sl_d) + eh_d * g.k_theta
+        # AW = (B - DS UB TD STH) / CF
+        n_v, n_d = ds_v * ub, ds_d * ub + ds_v * ub_d
+        n_v, n_d = n_v * tau_dot, n_d * tau_dot + n_v * tdo_d
+        n_v, n_d = n_v * sth, n_d * sth + n_v * sth_d
+        aw_v = (b_v - n_v) / cf_v
+        aw_d = ((b_d - n_d) - aw_v * cf_d) / cf_v
         if g.surge_law is SurgeLaw.LINEAR:
-            # (4.31)
-            AU = g.k_x * XE + UB * TDD * CTH
+            # (4.31) AU = k_x XE + UB TDD CTH
+            k_v_, k_d_ = xe * g.k_x, xe_d * g.k_x
         else:
-            # (4.32)
-            AU = g.k_x * _tanh(XE) + UB * TDD * CTH
-        AU = _clip(AU, g.u_min_m_s, g.u_max_m_s)
-        AW = _clip(AW, -g.r_max_rad_s, g.r_max_rad_s)
-        zu, zw = u - AU.v, r - AW.v
-        eh = EH.v
+            # (4.32) AU = k_x tanh(XE) + UB TDD CTH
+            t_x = math.tanh(xe)
+            k_v_, k_d_ = t_x * g.k_x, ((1.0 - t_x * t_x) * xe_d) * g.k_x
+        m_v, m_d = ub * td_v, ub_d * td_v + ub * td_d
+        au_v = k_v_ + m_v * cth
+        au_d = k_d_ + (m_d * cth + m_v * cth_d)
+        # the clipped command's rate is 0 while it is clipped
+        if au_v > g.u_max_m_s:
+            au_v, au_d = g.u_max_m_s, 0.0
+        elif au_v < g.u_min_m_s:
+            au_v, au_d = g.u_min_m_s, 0.0
+        if aw_v > g.r_max_rad_s:
+            aw_v, aw_d = g.r_max_rad_s, 0.0
+        elif aw_v < -g.r_max_rad_s:
+            aw_v, aw_d = -g.r_max_rad_s, 0.0
+        zu, zw = u - au_v, r - aw_v
         # (4.23)
         V = 0.5 * (xe * xe + ye * ye + eh * eh / g.gamma + g.k_tau * tau_err * tau_err)
         k3, k4 = g.k3, g.k4
@@ -902,8 +940,8 @@ class UnicyclePT:
             # rate-aware gains (module doc, BOUNDED (iii))
             k3, k4 = _rate_gain(k3, m, dt), _rate_gain(k4, inertia, dt)
         # (4.40), with c = 1 - D xe in N (module doc)
-        F = m * AU.d + xe - k3 * zu
-        N = inertia * AW.d + CF.v * eh / g.gamma - k4 * zw
+        F = m * au_d + xe - k3 * zu
+        N = inertia * aw_d + cf_v * eh / g.gamma - k4 * zw
         if bounded:
             # forces held inside the limits (BOUNDED (i))
             F = _hold(F, u, g.u_min_m_s, g.u_max_m_s, m, k3)
@@ -919,10 +957,10 @@ class UnicyclePT:
         out = ControlOutput(
             tau_u=F, tau_v=0.0, tau_r=N, xe=xe, ye=ye, psie=the,
             path_param=tau_new, path_param_ref=ref.tau_d, lyapunov=lyap,
-            u_cmd=AU.v, r_cmd=AW.v,
+            u_cmd=au_v, r_cmd=aw_v,
             extras={"V": V, "V_dyn": lyap + 0.5 * (m * zu * zu + inertia * zw * zw),
                     "phi_e": phi, "delta": delta, "tau_dot": tau_dot, "w_tau_dot": w_dot,
                     "tau_d_dot_r": tdd_r,
-                    "c": CF.v, "alpha_u_dot": AU.d, "alpha_r_dot": AW.d, "z_u": zu, "z_r": zw},
+                    "c": cf_v, "alpha_u_dot": au_d, "alpha_r_dot": aw_d, "z_u": zu, "z_r": zw},
         )
         return out, UnicyclePTMemory(tau=tau_new, w_tau=w_new)

@@ -37,6 +37,12 @@ from autopilot.loop import Mode
 from autopilot.models import INFANTE, INFANTE_FULL, SIRENE
 from autopilot.paths import Circle, OffsetPath, Sinusoid, StraightLine
 from autopilot.types import ControlOutput, Reference, VehicleState
+from autopilot.frenet import tracking_error_rates
+from autopilot.guidance import approach_angle
+from autopilot.models import UNICYCLE_CH4, UNICYCLE_CH6
+from autopilot.unicycle import (SurgeLaw, TauLaw, UnicyclePT, UnicyclePTGains, UnicyclePTMemory,
+                                Variant, _D, _check_dt, _clip, _cos, _delta_dual, _hold,
+                                _point, _rate_gain, _sin, _sinc, _wrap)
 from comms.mavlink_codec import (STREAMS, LocalGeo, NavOutput, VehicleSnapshot, mavlink,
                                  pack_fields, pack_frame)
 from vehicle_sim.plant import rk4_forced, rk4_step
@@ -226,3 +232,183 @@ def test_path_scale_reads_ubar_and_its_rate_as_point_does():
                         (float(pt.ubar_p) * ub0 - float(pt.ubar) * float(p0.ubar_p)) / (ub0 * ub0),
                         ub0)
                 assert path_scale(p, base, tau) == want
+
+
+# --------------------------------------------------------------------------------------
+# UnicyclePT.step: its dual numbers written out, against the dual-number form it replaced
+# --------------------------------------------------------------------------------------
+def _tanh(a):
+    t = math.tanh(a.v)
+    return _D(t, (1.0 - t * t) * a.d)
+
+
+def _sinc_like(a, b):
+    return _cos(0.5 * (a + b)) * _sinc(0.5 * (a - b))
+
+
+def _pt_step_on_duals(law, state, path, ref, memory, dt):
+    """``UnicyclePT.step`` as it was written on :class:`autopilot.unicycle._D` (session 6)."""
+    _check_dt(dt)
+    g = law.gains
+    xr, yr, thr, ub, wb, _cc, _gc, ub_p, wb_p = _point(path, memory.tau)
+    u, r = state.u, state.r
+    m, inertia = law.model.m_u, law.model.m_r
+    tdd = ref.tau_d_dot
+    bounded = g.variant is Variant.BOUNDED
+    # BOUNDED (ii): the reference rate the kinematic law uses, capped so that the
+    # speed it asks along the path, ubar taud_dot_r, is at most u_max
+    tdd_r = tdd
+    capped = bounded and ub > 0.0 and tdd > g.u_max_m_s / ub
+    if capped:
+        tdd_r = g.u_max_m_s / ub
+    c, s = math.cos(state.psi), math.sin(state.psi)
+    dx, dy = xr - state.x, yr - state.y
+    # (4.15)
+    xe = c * dx + s * dy
+    ye = -s * dx + c * dy
+    the = _wrap(thr - state.psi)
+    cth, sth = math.cos(the), math.sin(the)
+    tau_err = memory.tau - ref.tau_d
+    delta, _ = approach_angle(ye, 0.0, tdd_r, g.theta_a, g.k_delta)
+    phi = xe * ub * cth + ye * ub * sth + (the - delta) * wb / g.gamma + g.k_tau * tau_err
+    w = memory.w_tau
+    if g.tau_law is TauLaw.STATIC:
+        # (4.28)
+        tau_dot = tdd_r - g.k_v * math.tanh(phi)
+        w_dot = 0.0
+    else:
+        tau_dot = tdd_r + w
+        # (4.38)
+        w_dot = -g.lambda_f * (w + g.mu * phi)
+    # Duals seeded with the true rates (4.18), measured u and r.
+    xe_d, ye_d, th_d = tracking_error_rates(r, xe, ye, u, ub, tau_dot, cth, sth, wb)
+    XE = _D(xe, xe_d)
+    YE = _D(ye, ye_d)
+    TH = _D(the, th_d)
+    UB = _D(ub, ub_p * tau_dot)
+    WB = _D(wb, wb_p * tau_dot)
+    if capped:
+        # d/dt (u_max/ubar(tau)) = -(u_max/ubar) ubar' taudot / ubar
+        TDD = _D(tdd_r, -tdd_r * ub_p * tau_dot / ub)
+    else:
+        TDD = _D(tdd, ref.tau_d_ddot)
+    DEL, DS = _delta_dual(YE, tdd_r, g.theta_a, g.k_delta)
+    CTH, STH = _cos(TH), _sin(TH)
+    if g.tau_law is TauLaw.STATIC:
+        PHI = (XE * UB * CTH + YE * UB * STH + (TH - DEL) * WB / g.gamma
+               + g.k_tau * _D(tau_err, tau_dot - tdd))
+        TD = TDD - g.k_v * _tanh(PHI)
+    else:
+        TD = _D(tau_dot, TDD.d + w_dot)
+    CF = 1.0 - DS * XE
+    if CF.v < g.c_min:
+        CF = _D(g.c_min, 0.0)
+    EH = TH - DEL
+    B = WB * TDD + g.gamma * YE * UB * TDD * _sinc_like(TH, DEL) + g.k_theta * EH
+    AW = (B - DS * UB * TD * STH) / CF
+    if g.surge_law is SurgeLaw.LINEAR:
+        # (4.31)
+        AU = g.k_x * XE + UB * TDD * CTH
+    else:
+        # (4.32)
+        AU = g.k_x * _tanh(XE) + UB * TDD * CTH
+    AU = _clip(AU, g.u_min_m_s, g.u_max_m_s)
+    AW = _clip(AW, -g.r_max_rad_s, g.r_max_rad_s)
+    zu, zw = u - AU.v, r - AW.v
+    eh = EH.v
+    # (4.23)
+    V = 0.5 * (xe * xe + ye * ye + eh * eh / g.gamma + g.k_tau * tau_err * tau_err)
+    k3, k4 = g.k3, g.k4
+    if bounded:
+        # rate-aware gains (module doc, BOUNDED (iii))
+        k3, k4 = _rate_gain(k3, m, dt), _rate_gain(k4, inertia, dt)
+    # (4.40), with c = 1 - D xe in N (module doc)
+    F = m * AU.d + xe - k3 * zu
+    N = inertia * AW.d + CF.v * eh / g.gamma - k4 * zw
+    if bounded:
+        # forces held inside the limits (BOUNDED (i))
+        F = _hold(F, u, g.u_min_m_s, g.u_max_m_s, m, k3)
+        N = _hold(N, r, -g.r_max_rad_s, g.r_max_rad_s, inertia, k4)
+    if g.tau_law is TauLaw.STATIC:
+        lyap = V
+        w_new = 0.0
+    else:
+        # (4.34)
+        lyap = V + w * w / (2.0 * g.lambda_f * g.mu)
+        w_new = (w + g.mu * phi) * math.exp(-g.lambda_f * dt) - g.mu * phi
+    tau_new = memory.tau + tau_dot * dt
+    out = ControlOutput(
+        tau_u=F, tau_v=0.0, tau_r=N, xe=xe, ye=ye, psie=the,
+        path_param=tau_new, path_param_ref=ref.tau_d, lyapunov=lyap,
+        u_cmd=AU.v, r_cmd=AW.v,
+        extras={"V": V, "V_dyn": lyap + 0.5 * (m * zu * zu + inertia * zw * zw),
+                "phi_e": phi, "delta": delta, "tau_dot": tau_dot, "w_tau_dot": w_dot,
+                "tau_d_dot_r": tdd_r,
+                "c": CF.v, "alpha_u_dot": AU.d, "alpha_r_dot": AW.d, "z_u": zu, "z_r": zw},
+    )
+    return out, UnicyclePTMemory(tau=tau_new, w_tau=w_new)
+
+
+def _bits(x):
+    return float(x).hex()
+
+
+def _pt_cases():
+    rng = random.Random(5)
+    paths = [StraightLine((0.0, 0.0), 0.0, 1.0), StraightLine((1.0, -2.0), 0.3, 1.5),
+             Circle((5.0, 5.0), 40.0), Sinusoid()]
+    gains = []
+    for variant in Variant:
+        for tau_law in TauLaw:
+            for surge in SurgeLaw:
+                gains.append(UnicyclePTGains(variant=variant, tau_law=tau_law,
+                                             surge_law=surge))
+    gains.append(UnicyclePTGains(tau_law=TauLaw.FILTERED, lambda_f=2.0, mu=0.6,
+                                 u_min_m_s=-math.inf, u_max_m_s=math.inf,
+                                 r_max_rad_s=math.inf))
+    gains.append(UnicyclePTGains(k_delta=2.0, c_min=0.9, theta_a=0.3))
+    for k in range(1200):
+        g = gains[k % len(gains)]
+        model = (UNICYCLE_CH4, UNICYCLE_CH6)[k % 2]
+        path = paths[(k // 2) % len(paths)]
+        tau = rng.uniform(0.0, 60.0)
+        p = path.point(tau)
+        if k % 7 == 0:      # on the PT point, heading along the path: th_e = delta = 0
+            x, y, psi = float(p.x), float(p.y), float(p.psi)
+        else:
+            x = float(p.x) + rng.uniform(-8.0, 8.0)
+            y = float(p.y) + rng.uniform(-8.0, 8.0)
+            psi = float(p.psi) + rng.uniform(-3.5, 3.5)
+        state = VehicleState(x=x, y=y, psi=psi, u=rng.uniform(-0.5, 2.0),
+                             r=rng.uniform(-2.0, 2.0))
+        tdd = rng.choice([0.0, 0.02, 0.5, 3.0, -0.4, rng.uniform(-2.0, 2.0)])
+        ref = Reference(t=rng.uniform(0.0, 100.0), tau_d=tau + rng.uniform(-5.0, 5.0),
+                        tau_d_dot=tdd, tau_d_ddot=rng.choice([0.0, rng.uniform(-1.0, 1.0)]))
+        mem = UnicyclePTMemory(tau=tau, w_tau=rng.choice([0.0, rng.uniform(-1.0, 1.0)]))
+        yield UnicyclePT(model, g), state, path, ref, mem, rng.choice([0.0, 0.02, 0.1, 0.2])
+
+
+def test_unicycle_pt_step_is_its_dual_number_form_bitwise():
+    """The path-tracking law's written-out duals give every output's bits of the dual
+    objects they replaced: all variants, both tau laws, both surge laws, limits on and
+    off, capped and negative reference rates, the sinc's series branch (th_e = delta),
+    the floor of c, four path kinds, two robots, dt = 0 included."""
+    n = series = floored = clipped = 0
+    for law, state, path, ref, mem, dt in _pt_cases():
+        out, new = law.step(state, path, ref, mem, dt)
+        want, want_new = _pt_step_on_duals(law, state, path, ref, mem, dt)
+        for f in dataclasses.fields(out):
+            a, b = getattr(out, f.name), getattr(want, f.name)
+            if f.name == "extras":
+                assert a.keys() == b.keys()
+                assert [_bits(a[k]) for k in a] == [_bits(b[k]) for k in a], f.name
+            else:
+                assert _bits(a) == _bits(b), (f.name, a, b)
+        assert (_bits(new.tau), _bits(new.w_tau)) == (_bits(want_new.tau),
+                                                      _bits(want_new.w_tau))
+        n += 1
+        series += abs(0.5 * (out.psie - out.extras["delta"])) < 1e-4
+        floored += out.extras["c"] == law.gains.c_min
+        clipped += out.u_cmd in (law.gains.u_min_m_s, law.gains.u_max_m_s)
+    assert n == 1200 and series >= 100 and floored >= 10 and clipped >= 100, \
+        (series, floored, clipped)
