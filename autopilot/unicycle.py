@@ -21,8 +21,9 @@ The robot (3.13), (3.15) is ``xdot = u cos psi``, ``ydot = u sin psi``, ``psidot
 Time derivatives of the virtual controls (the backstepping stage needs
 ``alphadot_u``, ``alphadot_r``) are exact, not numerical: every kinematic law is
 evaluated once on dual numbers ``a + a' eps`` (forward-mode automatic differentiation
-in scalar Python; in :class:`UnicyclePT`, the law of every chapter-6 fleet period, the
-duals are written out as (value, rate) pairs) whose derivative parts are seeded with the true rates of the errors
+in scalar Python; in :class:`UnicyclePF` and :class:`UnicyclePT`, which run every period
+of the chapter-6 fleets, the duals are written out as (value, rate) pairs) whose
+derivative parts are seeded with the true rates of the errors
 (4.2, 4.6, 4.18, evaluated with the measured ``u``, ``r``), of the path quantities
 (``ubar' taudot``, ``wbar' taudot``, ``gc s_dot``), of the reference (``tau_d_ddot``,
 ``u_d_dot``) and of the virtual target (``tau_ddot``). No previous command is kept, so
@@ -350,18 +351,18 @@ def _clip(a: _D, lo: float, hi: float) -> _D:
     return a
 
 
-def _delta_dual(ye: _D, direction: float, theta_a: float, k_delta: float) -> tuple[_D, _D]:
-    """Approach angle ``delta`` (4.8, 4.22) and its slope ``D = d delta/d ye`` as duals.
-
-    The value is :func:`autopilot.guidance.approach_angle`'s; ``delta.d = D ye.d`` and
-    ``D.d = (d^2 delta/d ye^2) ye.d``.
-    """
+def _delta_rates(ye: float, ye_d: float, direction: float, theta_a: float,
+                 k_delta: float) -> tuple[float, float, float, float]:
+    """Approach angle ``delta`` (4.8, 4.22) and its slope ``D = d delta/d ye``, each with
+    its time derivative for the cross-track rate ``ye_d``: ``(delta, D ye_d, D,
+    (d^2 delta/d ye^2) ye_d)``. The value and slope are
+    :func:`autopilot.guidance.approach_angle`'s."""
     # (4.8), (4.22)
-    delta_v, slope = approach_angle(ye.v, 1.0, direction, theta_a, k_delta)
-    th = math.tanh(k_delta * ye.v)
     sgn = -1.0 if direction < 0.0 else 1.0
+    th = math.tanh(k_delta * ye)
+    slope = -sgn * theta_a * k_delta * (1.0 - th * th) * 1.0
     curv = 2.0 * sgn * theta_a * k_delta * k_delta * th * (1.0 - th * th)  # d2 delta/d ye2
-    return _D(delta_v, slope * ye.d), _D(slope, curv * ye.d)
+    return -sgn * theta_a * th, slope * ye_d, slope, curv * ye_d
 
 
 def _point(path, tau: float):
@@ -625,31 +626,46 @@ class UnicyclePF:
         cpe, spe = math.cos(pse), math.sin(pse)
         # (4.10), measured u
         sd, _xe_d, ye_d, pse_d = frenet_error_rates(g.k_x, cc, xe, ye, u, cpe, spe, r)
-        # Surge: alpha_u = u_d (4.11), F (4.13).
-        AU = _clip(_D(ref.u_d, ref.u_d_dot), g.u_min_m_s, g.u_max_m_s)
-        zu = u - AU.v
+        # The duals of the module doc written out as (value, rate) pairs, term for term
+        # (tests/test_hot_paths.py checks the bits against the dual-number form).
+        # Surge: alpha_u = u_d (4.11), F (4.13); a clipped command's rate is 0.
+        au_v, au_d = ref.u_d, ref.u_d_dot
+        if au_v > g.u_max_m_s:
+            au_v, au_d = g.u_max_m_s, 0.0
+        elif au_v < g.u_min_m_s:
+            au_v, au_d = g.u_min_m_s, 0.0
+        zu = u - au_v
         bounded = g.variant is Variant.BOUNDED
         k3 = _rate_gain(g.k3, m, dt) if bounded else g.k3
         k4 = _rate_gain(g.k4, inertia, dt) if bounded else g.k4
-        F = m * AU.d - k3 * zu
+        F = m * au_d - k3 * zu
         if bounded:
             F = _hold(F, u, g.u_min_m_s, g.u_max_m_s, m, k3)
-        # Yaw: alpha_r (4.9) on duals; udot = F/m closes alphadot_r.
-        U = _D(u, F / m)
-        # (4.6), on duals: xe_dot as printed there; frenet_error_rates' AUV arrangement
-        # (5.2) rounds differently, and this one is what the figures were made with
-        XE = _D(xe, cc * sd * ye - sd + u * cpe)
-        YE = _D(ye, ye_d)
-        PSI = _D(pse, pse_d)
-        CC = _D(cc, gc * sd)
-        SD = U * _cos(PSI) + g.k_x * XE
-        YED = -(CC * SD * XE) + U * _sin(PSI)
-        DEL, DS = _delta_dual(YE, u, g.theta_a, g.k_delta)
-        AR = CC * SD + DS * YED - g.k_theta * (PSI - DEL)
-        AR = _clip(AR, -g.r_max_rad_s, g.r_max_rad_s)
-        zr = r - AR.v
-        eh = pse - DEL.v
-        N = inertia * AR.d - eh - k4 * zr
+        # Yaw: alpha_r (4.9) with its rate; udot = F/m closes alphadot_r. U = (u, F/m)
+        u_d = F / m
+        # (4.6): xe_dot as printed there; frenet_error_rates' AUV arrangement (5.2) rounds
+        # differently, and this one is what the figures were made with
+        xe_d = cc * sd * ye - sd + u * cpe
+        cc_d = gc * sd                                          # CC = (cc, gc s_dot)
+        # SD = U cos(PSI) + k_x XE
+        sd_v = u * cpe + xe * g.k_x
+        sd_d = (u_d * cpe + u * (-spe * pse_d)) + xe_d * g.k_x
+        # YED = -(CC SD XE) + U sin(PSI)
+        cs_v, cs_d = cc * sd_v, cc_d * sd_v + cc * sd_d
+        yed_v = -(cs_v * xe) + u * spe
+        yed_d = -(cs_d * xe + cs_v * xe_d) + (u_d * spe + u * (cpe * pse_d))
+        # DEL = delta (4.8) and DS = d delta/d ye, each with its rate
+        del_v, del_d, ds_v, ds_d = _delta_rates(ye, ye_d, u, g.theta_a, g.k_delta)
+        # AR = CC SD + DS YED - k_theta (PSI - DEL)
+        ar_v = (cs_v + ds_v * yed_v) - (pse - del_v) * g.k_theta
+        ar_d = (cs_d + (ds_d * yed_v + ds_v * yed_d)) - (pse_d - del_d) * g.k_theta
+        if ar_v > g.r_max_rad_s:
+            ar_v, ar_d = g.r_max_rad_s, 0.0
+        elif ar_v < -g.r_max_rad_s:
+            ar_v, ar_d = -g.r_max_rad_s, 0.0
+        zr = r - ar_v
+        eh = pse - del_v
+        N = inertia * ar_d - eh - k4 * zr
         if bounded:
             N = _hold(N, r, -g.r_max_rad_s, g.r_max_rad_s, inertia, k4)
         # (4.12), V1 + V2
@@ -660,10 +676,10 @@ class UnicyclePF:
         out = ControlOutput(
             tau_u=F, tau_v=0.0, tau_r=N, xe=xe, ye=ye, psie=pse,
             path_param=tau_new, path_param_ref=tau_new, lyapunov=v1 + v2,
-            u_cmd=AU.v, r_cmd=AR.v,
+            u_cmd=au_v, r_cmd=ar_v,
             extras={"V1": v1, "V2": v2,
                     "V_dyn": v1 + v2 + 0.5 * (m * zu * zu + inertia * zr * zr),
-                    "delta": DEL.v, "s_dot": sd, "tau_dot": tau_dot, "alpha_r_dot": AR.d,
+                    "delta": del_v, "s_dot": sd, "tau_dot": tau_dot, "alpha_r_dot": ar_d,
                     "z_u": zu, "z_r": zr},
         )
         return out, UnicyclePFMemory(tau=tau_new)
@@ -863,13 +879,8 @@ class UnicyclePT:
             td_v, td_d = tdd_r, -tdd_r * ub_p * tau_dot / ub    # TDD
         else:
             td_v, td_d = tdd, ref.tau_d_ddot
-        # DEL = delta (4.22) and DS = d delta/d ye, each with its rate (ye_dot)
-        sgn = -1.0 if tdd_r < 0.0 else 1.0
-        th_k = math.tanh(g.k_delta * ye)
-        del_v = -sgn * g.theta_a * th_k
-        ds_v = -sgn * g.theta_a * g.k_delta * (1.0 - th_k * th_k) * 1.0
-        del_d = ds_v * ye_d
-        ds_d = (2.0 * sgn * g.theta_a * g.k_delta * g.k_delta * th_k * (1.0 - th_k * th_k)) * ye_d
+        # DEL = delta (4.22) and DS = d delta/d ye, each with its rate
+        del_v, del_d, ds_v, ds_d = _delta_rates(ye, ye_d, tdd_r, g.theta_a, g.k_delta)
         cth_d, sth_d = -sth * th_d, cth * th_d                  # CTH, STH = cos, sin(TH)
         eh, eh_d = the - del_v, th_d - del_d                    # EH = TH - DEL
         if g.tau_law is TauLaw.STATIC:

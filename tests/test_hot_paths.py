@@ -41,8 +41,10 @@ from autopilot.frenet import tracking_error_rates
 from autopilot.guidance import approach_angle
 from autopilot.models import UNICYCLE_CH4, UNICYCLE_CH6
 from autopilot.unicycle import (SurgeLaw, TauLaw, UnicyclePT, UnicyclePTGains, UnicyclePTMemory,
-                                Variant, _D, _check_dt, _clip, _cos, _delta_dual, _hold,
-                                _point, _rate_gain, _sin, _sinc, _wrap)
+                                UnicyclePF, UnicyclePFGains, UnicyclePFMemory, Variant, _D,
+                                _check_dt, _clip, _cos, _hold, _point, _rate_gain, _sin,
+                                _sinc, _wrap)
+from autopilot.frenet import frenet_error_rates
 from comms.mavlink_codec import (STREAMS, LocalGeo, NavOutput, VehicleSnapshot, mavlink,
                                  pack_fields, pack_frame)
 from vehicle_sim.plant import rk4_forced, rk4_step
@@ -246,6 +248,20 @@ def _sinc_like(a, b):
     return _cos(0.5 * (a + b)) * _sinc(0.5 * (a - b))
 
 
+def _delta_dual(ye: _D, direction: float, theta_a: float, k_delta: float) -> tuple[_D, _D]:
+    """Approach angle ``delta`` (4.8, 4.22) and its slope ``D = d delta/d ye`` as duals.
+
+    The value is :func:`autopilot.guidance.approach_angle`'s; ``delta.d = D ye.d`` and
+    ``D.d = (d^2 delta/d ye^2) ye.d``.
+    """
+    # (4.8), (4.22)
+    delta_v, slope = approach_angle(ye.v, 1.0, direction, theta_a, k_delta)
+    th = math.tanh(k_delta * ye.v)
+    sgn = -1.0 if direction < 0.0 else 1.0
+    curv = 2.0 * sgn * theta_a * k_delta * k_delta * th * (1.0 - th * th)  # d2 delta/d ye2
+    return _D(delta_v, slope * ye.d), _D(slope, curv * ye.d)
+
+
 def _pt_step_on_duals(law, state, path, ref, memory, dt):
     """``UnicyclePT.step`` as it was written on :class:`autopilot.unicycle._D` (session 6)."""
     _check_dt(dt)
@@ -412,3 +428,105 @@ def test_unicycle_pt_step_is_its_dual_number_form_bitwise():
         clipped += out.u_cmd in (law.gains.u_min_m_s, law.gains.u_max_m_s)
     assert n == 1200 and series >= 100 and floored >= 10 and clipped >= 100, \
         (series, floored, clipped)
+
+
+def _pf_step_on_duals(law, state, path, ref, memory, dt):
+    """``UnicyclePF.step`` as it was written on :class:`autopilot.unicycle._D` (session 6)."""
+    _check_dt(dt)
+    g = law.gains
+    xf, yf, psf, ub, _wb, cc, gc, _ub_p, _wb_p = _point(path, memory.tau)
+    u, r = state.u, state.r
+    m, inertia = law.model.m_u, law.model.m_r
+    cf, sf = math.cos(psf), math.sin(psf)
+    dx, dy = state.x - xf, state.y - yf
+    # (4.5)
+    xe = cf * dx + sf * dy
+    ye = -sf * dx + cf * dy
+    pse = _wrap(state.psi - psf)
+    cpe, spe = math.cos(pse), math.sin(pse)
+    # (4.10), measured u
+    sd, _xe_d, ye_d, pse_d = frenet_error_rates(g.k_x, cc, xe, ye, u, cpe, spe, r)
+    # Surge: alpha_u = u_d (4.11), F (4.13).
+    AU = _clip(_D(ref.u_d, ref.u_d_dot), g.u_min_m_s, g.u_max_m_s)
+    zu = u - AU.v
+    bounded = g.variant is Variant.BOUNDED
+    k3 = _rate_gain(g.k3, m, dt) if bounded else g.k3
+    k4 = _rate_gain(g.k4, inertia, dt) if bounded else g.k4
+    F = m * AU.d - k3 * zu
+    if bounded:
+        F = _hold(F, u, g.u_min_m_s, g.u_max_m_s, m, k3)
+    # Yaw: alpha_r (4.9) on duals; udot = F/m closes alphadot_r.
+    U = _D(u, F / m)
+    # (4.6), on duals: xe_dot as printed there; frenet_error_rates' AUV arrangement
+    # (5.2) rounds differently, and this one is what the figures were made with
+    XE = _D(xe, cc * sd * ye - sd + u * cpe)
+    YE = _D(ye, ye_d)
+    PSI = _D(pse, pse_d)
+    CC = _D(cc, gc * sd)
+    SD = U * _cos(PSI) + g.k_x * XE
+    YED = -(CC * SD * XE) + U * _sin(PSI)
+    DEL, DS = _delta_dual(YE, u, g.theta_a, g.k_delta)
+    AR = CC * SD + DS * YED - g.k_theta * (PSI - DEL)
+    AR = _clip(AR, -g.r_max_rad_s, g.r_max_rad_s)
+    zr = r - AR.v
+    eh = pse - DEL.v
+    N = inertia * AR.d - eh - k4 * zr
+    if bounded:
+        N = _hold(N, r, -g.r_max_rad_s, g.r_max_rad_s, inertia, k4)
+    # (4.12), V1 + V2
+    v1 = 0.5 * eh * eh
+    v2 = 0.5 * (xe * xe + ye * ye)
+    tau_dot = sd / ub
+    tau_new = memory.tau + tau_dot * dt
+    out = ControlOutput(
+        tau_u=F, tau_v=0.0, tau_r=N, xe=xe, ye=ye, psie=pse,
+        path_param=tau_new, path_param_ref=tau_new, lyapunov=v1 + v2,
+        u_cmd=AU.v, r_cmd=AR.v,
+        extras={"V1": v1, "V2": v2,
+                "V_dyn": v1 + v2 + 0.5 * (m * zu * zu + inertia * zr * zr),
+                "delta": DEL.v, "s_dot": sd, "tau_dot": tau_dot, "alpha_r_dot": AR.d,
+                "z_u": zu, "z_r": zr},
+    )
+    return out, UnicyclePFMemory(tau=tau_new)
+
+
+def test_unicycle_pf_step_is_its_dual_number_form_bitwise():
+    """The path-following law's written-out duals give every output's bits of the dual
+    objects they replaced: both variants, limits on and off, speeds below, inside and
+    above the limits (clipped commands), reversing, four path kinds, two robots."""
+    rng = random.Random(9)
+    paths = [StraightLine((0.0, 0.0), 0.0, 1.0), StraightLine((1.0, -2.0), 0.3, 1.5),
+             Circle((5.0, 5.0), 40.0), Sinusoid()]
+    gains = [UnicyclePFGains(variant=v) for v in Variant]
+    gains.append(UnicyclePFGains(u_min_m_s=-math.inf, u_max_m_s=math.inf, r_max_rad_s=math.inf))
+    gains.append(UnicyclePFGains(k_delta=2.0, theta_a=0.3, variant=Variant.THESIS))
+    gains.append(UnicyclePFGains(r_max_rad_s=0.3))
+    n = clipped_u = clipped_r = 0
+    for k in range(1200):
+        law = UnicyclePF((UNICYCLE_CH4, UNICYCLE_CH6)[k % 2], gains[k % len(gains)])
+        path = paths[(k // 2) % len(paths)]
+        tau = rng.uniform(0.0, 60.0)
+        p = path.point(tau)
+        state = VehicleState(x=float(p.x) + rng.uniform(-8.0, 8.0),
+                             y=float(p.y) + rng.uniform(-8.0, 8.0),
+                             psi=float(p.psi) + rng.uniform(-3.5, 3.5),
+                             u=rng.choice([rng.uniform(-0.5, 2.0), 0.0, -0.2]),
+                             r=rng.uniform(-6.0, 6.0))
+        ref = Reference(t=rng.uniform(0.0, 100.0), u_d=rng.choice([0.5, 1.0, 2.0, -0.1]),
+                        u_d_dot=rng.choice([0.0, rng.uniform(-0.5, 0.5)]))
+        mem = UnicyclePFMemory(tau=tau)
+        dt = rng.choice([0.0, 0.02, 0.1])
+        out, new = law.step(state, path, ref, mem, dt)
+        want, want_new = _pf_step_on_duals(law, state, path, ref, mem, dt)
+        for f in dataclasses.fields(out):
+            a, b = getattr(out, f.name), getattr(want, f.name)
+            if f.name == "extras":
+                assert a.keys() == b.keys()
+                assert [_bits(a[k]) for k in a] == [_bits(b[k]) for k in a], f.name
+            else:
+                assert _bits(a) == _bits(b), (f.name, a, b)
+        assert _bits(new.tau) == _bits(want_new.tau)
+        n += 1
+        clipped_u += out.u_cmd in (law.gains.u_min_m_s, law.gains.u_max_m_s)
+        clipped_r += abs(out.r_cmd) == law.gains.r_max_rad_s
+    assert n == 1200 and clipped_u >= 100 and clipped_r >= 100, (clipped_u, clipped_r)
