@@ -369,6 +369,17 @@ def _bits(x):
     return float(x).hex()
 
 
+def _same_bits(out, want):
+    """Every field of two ControlOutputs, and every entry of their extras, bit for bit."""
+    for f in dataclasses.fields(out):
+        a, b = getattr(out, f.name), getattr(want, f.name)
+        if f.name == "extras":
+            assert a.keys() == b.keys()
+            assert [_bits(a[k]) for k in a] == [_bits(b[k]) for k in a], f.name
+        else:
+            assert _bits(a) == _bits(b), (f.name, a, b)
+
+
 def _pt_cases():
     rng = random.Random(5)
     paths = [StraightLine((0.0, 0.0), 0.0, 1.0), StraightLine((1.0, -2.0), 0.3, 1.5),
@@ -413,13 +424,7 @@ def test_unicycle_pt_step_is_its_dual_number_form_bitwise():
     for law, state, path, ref, mem, dt in _pt_cases():
         out, new = law.step(state, path, ref, mem, dt)
         want, want_new = _pt_step_on_duals(law, state, path, ref, mem, dt)
-        for f in dataclasses.fields(out):
-            a, b = getattr(out, f.name), getattr(want, f.name)
-            if f.name == "extras":
-                assert a.keys() == b.keys()
-                assert [_bits(a[k]) for k in a] == [_bits(b[k]) for k in a], f.name
-            else:
-                assert _bits(a) == _bits(b), (f.name, a, b)
+        _same_bits(out, want)
         assert (_bits(new.tau), _bits(new.w_tau)) == (_bits(want_new.tau),
                                                       _bits(want_new.w_tau))
         n += 1
@@ -518,13 +523,7 @@ def test_unicycle_pf_step_is_its_dual_number_form_bitwise():
         dt = rng.choice([0.0, 0.02, 0.1])
         out, new = law.step(state, path, ref, mem, dt)
         want, want_new = _pf_step_on_duals(law, state, path, ref, mem, dt)
-        for f in dataclasses.fields(out):
-            a, b = getattr(out, f.name), getattr(want, f.name)
-            if f.name == "extras":
-                assert a.keys() == b.keys()
-                assert [_bits(a[k]) for k in a] == [_bits(b[k]) for k in a], f.name
-            else:
-                assert _bits(a) == _bits(b), (f.name, a, b)
+        _same_bits(out, want)
         assert _bits(new.tau) == _bits(want_new.tau)
         n += 1
         clipped_u += out.u_cmd in (law.gains.u_min_m_s, law.gains.u_max_m_s)
