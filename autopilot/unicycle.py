@@ -351,18 +351,22 @@ def _clip(a: _D, lo: float, hi: float) -> _D:
     return a
 
 
-def _delta_rates(ye: float, ye_d: float, direction: float, theta_a: float,
-                 k_delta: float) -> tuple[float, float, float, float]:
-    """Approach angle ``delta`` (4.8, 4.22) and its slope ``D = d delta/d ye``, each with
-    its time derivative for the cross-track rate ``ye_d``: ``(delta, D ye_d, D,
-    (d^2 delta/d ye^2) ye_d)``. The value and slope are
-    :func:`autopilot.guidance.approach_angle`'s."""
+def _approach_curvature(ye: float, direction: float, theta_a: float, k_delta: float) -> float:
+    """``d^2 delta/d ye^2`` of the approach angle (4.8, 4.22); ``delta`` and its slope
+    ``D = d delta/d ye`` are :func:`autopilot.guidance.approach_angle`'s (``ye_dot = 1``)."""
     # (4.8), (4.22)
     sgn = -1.0 if direction < 0.0 else 1.0
     th = math.tanh(k_delta * ye)
-    slope = -sgn * theta_a * k_delta * (1.0 - th * th) * 1.0
-    curv = 2.0 * sgn * theta_a * k_delta * k_delta * th * (1.0 - th * th)  # d2 delta/d ye2
-    return -sgn * theta_a * th, slope * ye_d, slope, curv * ye_d
+    return 2.0 * sgn * theta_a * k_delta * k_delta * th * (1.0 - th * th)
+
+
+def _clip_rate(v: float, d: float, lo: float, hi: float) -> tuple[float, float]:
+    """A command ``v`` with its rate ``d``, clipped to ``[lo, hi]`` (rate 0 while clipped)."""
+    if v > hi:
+        return hi, 0.0
+    if v < lo:
+        return lo, 0.0
+    return v, d
 
 
 def _point(path, tau: float):
@@ -629,11 +633,7 @@ class UnicyclePF:
         # The duals of the module doc written out as (value, rate) pairs, term for term
         # (tests/test_hot_paths.py checks the bits against the dual-number form).
         # Surge: alpha_u = u_d (4.11), F (4.13); a clipped command's rate is 0.
-        au_v, au_d = ref.u_d, ref.u_d_dot
-        if au_v > g.u_max_m_s:
-            au_v, au_d = g.u_max_m_s, 0.0
-        elif au_v < g.u_min_m_s:
-            au_v, au_d = g.u_min_m_s, 0.0
+        au_v, au_d = _clip_rate(ref.u_d, ref.u_d_dot, g.u_min_m_s, g.u_max_m_s)
         zu = u - au_v
         bounded = g.variant is Variant.BOUNDED
         k3 = _rate_gain(g.k3, m, dt) if bounded else g.k3
@@ -641,28 +641,27 @@ class UnicyclePF:
         F = m * au_d - k3 * zu
         if bounded:
             F = _hold(F, u, g.u_min_m_s, g.u_max_m_s, m, k3)
-        # Yaw: alpha_r (4.9) with its rate; udot = F/m closes alphadot_r. U = (u, F/m)
-        u_d = F / m
+        # Yaw: alpha_r (4.9) with its rate; udot = F/m closes alphadot_r. U = (u, udot)
+        udot = F / m
         # (4.6): xe_dot as printed there; frenet_error_rates' AUV arrangement (5.2) rounds
         # differently, and this one is what the figures were made with
         xe_d = cc * sd * ye - sd + u * cpe
         cc_d = gc * sd                                          # CC = (cc, gc s_dot)
         # SD = U cos(PSI) + k_x XE
         sd_v = u * cpe + xe * g.k_x
-        sd_d = (u_d * cpe + u * (-spe * pse_d)) + xe_d * g.k_x
+        sd_d = (udot * cpe + u * (-spe * pse_d)) + xe_d * g.k_x
         # YED = -(CC SD XE) + U sin(PSI)
         cs_v, cs_d = cc * sd_v, cc_d * sd_v + cc * sd_d
         yed_v = -(cs_v * xe) + u * spe
-        yed_d = -(cs_d * xe + cs_v * xe_d) + (u_d * spe + u * (cpe * pse_d))
+        yed_d = -(cs_d * xe + cs_v * xe_d) + (udot * spe + u * (cpe * pse_d))
         # DEL = delta (4.8) and DS = d delta/d ye, each with its rate
-        del_v, del_d, ds_v, ds_d = _delta_rates(ye, ye_d, u, g.theta_a, g.k_delta)
+        del_v, ds_v = approach_angle(ye, 1.0, u, g.theta_a, g.k_delta)
+        del_d = ds_v * ye_d
+        ds_d = _approach_curvature(ye, u, g.theta_a, g.k_delta) * ye_d
         # AR = CC SD + DS YED - k_theta (PSI - DEL)
         ar_v = (cs_v + ds_v * yed_v) - (pse - del_v) * g.k_theta
         ar_d = (cs_d + (ds_d * yed_v + ds_v * yed_d)) - (pse_d - del_d) * g.k_theta
-        if ar_v > g.r_max_rad_s:
-            ar_v, ar_d = g.r_max_rad_s, 0.0
-        elif ar_v < -g.r_max_rad_s:
-            ar_v, ar_d = -g.r_max_rad_s, 0.0
+        ar_v, ar_d = _clip_rate(ar_v, ar_d, -g.r_max_rad_s, g.r_max_rad_s)
         zr = r - ar_v
         eh = pse - del_v
         N = inertia * ar_d - eh - k4 * zr
@@ -855,7 +854,8 @@ class UnicyclePT:
         the = _wrap(thr - state.psi)
         cth, sth = math.cos(the), math.sin(the)
         tau_err = memory.tau - ref.tau_d
-        delta, _ = approach_angle(ye, 0.0, tdd_r, g.theta_a, g.k_delta)
+        # (4.22): delta and its slope D = d delta/d ye
+        delta, ds_v = approach_angle(ye, 1.0, tdd_r, g.theta_a, g.k_delta)
         phi = xe * ub * cth + ye * ub * sth + (the - delta) * wb / g.gamma + g.k_tau * tau_err
         w = memory.w_tau
         if g.tau_law is TauLaw.STATIC:
@@ -879,8 +879,9 @@ class UnicyclePT:
             td_v, td_d = tdd_r, -tdd_r * ub_p * tau_dot / ub    # TDD
         else:
             td_v, td_d = tdd, ref.tau_d_ddot
-        # DEL = delta (4.22) and DS = d delta/d ye, each with its rate
-        del_v, del_d, ds_v, ds_d = _delta_rates(ye, ye_d, tdd_r, g.theta_a, g.k_delta)
+        # DEL = (delta, D ye_dot), DS = (D, d^2 delta/d ye^2 ye_dot)
+        del_v, del_d = delta, ds_v * ye_d
+        ds_d = _approach_curvature(ye, tdd_r, g.theta_a, g.k_delta) * ye_d
         cth_d, sth_d = -sth * th_d, cth * th_d                  # CTH, STH = cos, sin(TH)
         eh, eh_d = the - del_v, th_d - del_d                    # EH = TH - DEL
         if g.tau_law is TauLaw.STATIC:
@@ -926,23 +927,17 @@ class UnicyclePT:
         aw_d = ((b_d - n_d) - aw_v * cf_d) / cf_v
         if g.surge_law is SurgeLaw.LINEAR:
             # (4.31) AU = k_x XE + UB TDD CTH
-            k_v_, k_d_ = xe * g.k_x, xe_d * g.k_x
+            ax_v, ax_d = xe * g.k_x, xe_d * g.k_x
         else:
             # (4.32) AU = k_x tanh(XE) + UB TDD CTH
             t_x = math.tanh(xe)
-            k_v_, k_d_ = t_x * g.k_x, ((1.0 - t_x * t_x) * xe_d) * g.k_x
+            ax_v, ax_d = t_x * g.k_x, ((1.0 - t_x * t_x) * xe_d) * g.k_x
         m_v, m_d = ub * td_v, ub_d * td_v + ub * td_d
-        au_v = k_v_ + m_v * cth
-        au_d = k_d_ + (m_d * cth + m_v * cth_d)
+        au_v = ax_v + m_v * cth
+        au_d = ax_d + (m_d * cth + m_v * cth_d)
         # the clipped command's rate is 0 while it is clipped
-        if au_v > g.u_max_m_s:
-            au_v, au_d = g.u_max_m_s, 0.0
-        elif au_v < g.u_min_m_s:
-            au_v, au_d = g.u_min_m_s, 0.0
-        if aw_v > g.r_max_rad_s:
-            aw_v, aw_d = g.r_max_rad_s, 0.0
-        elif aw_v < -g.r_max_rad_s:
-            aw_v, aw_d = -g.r_max_rad_s, 0.0
+        au_v, au_d = _clip_rate(au_v, au_d, g.u_min_m_s, g.u_max_m_s)
+        aw_v, aw_d = _clip_rate(aw_v, aw_d, -g.r_max_rad_s, g.r_max_rad_s)
         zu, zw = u - au_v, r - aw_v
         # (4.23)
         V = 0.5 * (xe * xe + ye * ye + eh * eh / g.gamma + g.k_tau * tau_err * tau_err)
