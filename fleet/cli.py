@@ -107,6 +107,7 @@ def describe(mission: Mission) -> dict:
         "physics_dt_s": mission.sim.physics_dt_s,
         "control_rate_hz": mission.sim.control_rate_hz,
         "log_rate_hz": mission.sim.log_rate_hz,
+        "pace_quantum_s": mission.sim.pace_quantum_s,
         "path": {"type": mission.path_spec.type.value,
                  **{k: list(v) if isinstance(v, tuple) else v
                     for k, v in mission.path_spec.params.items()}},

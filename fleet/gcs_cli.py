@@ -936,7 +936,8 @@ def _cmd_launch(args) -> int:
                     extra_args=extra))
             gcs = stack.enter_context(GroundStation(
                 fl.endpoints(), heartbeat_hz=max(1.0, args.speedup),
-                min_heartbeat_period_s=heartbeat_floor_s(args.speedup), **gcs_kw))
+                min_heartbeat_period_s=heartbeat_floor_s(
+                    args.speedup, mission.sim.pace_quantum_s), **gcs_kw))
             try:
                 gcs.wait_heartbeats(timeout=10.0 + 2.0 * len(ids),
                                     wake=lambda: _launch_check(fl))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from vehicle_sim.__main__ import PACE_QUANTUM_S
+from vehicle_sim.mission import PACE_QUANTUM_S
 
 __all__ = ["SPEEDUP_RANGE", "SPEEDUP_EXPECTED", "check_speedup", "heartbeat_floor_s"]
 
@@ -28,11 +28,12 @@ def check_speedup(value, what: str = "--speedup") -> float:
     return float(value)
 
 
-def heartbeat_floor_s(speedup: float) -> float:
+def heartbeat_floor_s(speedup: float, pace_quantum_s: float = PACE_QUANTUM_S) -> float:
     """The least wall time between a SITL's heartbeats at ``speedup``, s: its heartbeat is
-    1 Hz of simulation time, sent from wake-ups ``PACE_QUANTUM_S`` apart. The ground
+    1 Hz of simulation time, sent from wake-ups ``pace_quantum_s`` apart (the mission's
+    ``[sim] pace_quantum_s``, ``PACE_QUANTUM_S`` by default). The ground
     station's period estimate is never taken below it (``comms.gcs.GroundStation``'s
     ``min_heartbeat_period_s``), so a vehicle catching up after a freeze or a stall (its
     heartbeats in a burst) does not shrink the estimate and then look LOST at its
     normal pace."""
-    return max(1.0 / speedup, PACE_QUANTUM_S)
+    return max(1.0 / speedup, pace_quantum_s)

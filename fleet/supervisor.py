@@ -352,7 +352,8 @@ class Supervisor:
         self.gcs = stack.enter_context(GroundStation(
             self.ids, heartbeat_hz=max(1.0, self.opt.speedup),
             heartbeat_period_s=None, lost_periods=self.opt.lost_periods,
-            min_heartbeat_period_s=heartbeat_floor_s(self.opt.speedup),
+            min_heartbeat_period_s=heartbeat_floor_s(
+                self.opt.speedup, mission.sim.pace_quantum_s),
             tlog_dir=self.tlog_dir if self.opt.tlogs else None,
             timing=Timing(command_timeout_s=max(0.3, min(1.0, 5 * period)))))
         self.gcs.add_listener(self.log)
@@ -389,7 +390,8 @@ class Supervisor:
         self.gcs = stack.enter_context(GroundStation(
             {}, bind=(plan.address, 0), heartbeat_hz=max(1.0, self.opt.speedup),
             heartbeat_period_s=None, lost_periods=self.opt.lost_periods,
-            min_heartbeat_period_s=heartbeat_floor_s(self.opt.speedup),
+            min_heartbeat_period_s=heartbeat_floor_s(
+                self.opt.speedup, mission.sim.pace_quantum_s),
             tlog_dir=self.tlog_dir if self.opt.tlogs else None, signing_key=key,
             timing=Timing(command_timeout_s=max(0.3, min(1.0, 5.0 / self.opt.speedup)))))
         self.gcs.add_listener(self.log)

@@ -163,7 +163,7 @@ def test_validate_ok_and_json(tmp_path):
     assert stdout.count("auv-pt (PATH_TRACKING)") == 3
     code, stdout, _ = run_cli("validate", "--json", os.path.join(EX, "line_tt_pf_pt.toml"))
     desc = json.loads(stdout)
-    assert code == 0 and desc["plant"] == "kinematic"
+    assert code == 0 and desc["plant"] == "kinematic" and desc["pace_quantum_s"] == 0.1
     assert [v["controller"] for v in desc["vehicles"]] == ["unicycle-pt", "unicycle-pf",
                                                            "unicycle-pt"]
 

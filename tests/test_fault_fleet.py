@@ -217,6 +217,8 @@ def _lost_events(floor_s: float | None) -> list[LinkState]:
 def test_catch_up_burst_after_a_freeze_gives_no_false_lost_synthetic():
     assert heartbeat_floor_s(5.0) == pytest.approx(0.2)
     assert heartbeat_floor_s(40.0) == pytest.approx(0.1)    # the SITL's 0.1 s wake-ups
+    assert heartbeat_floor_s(40.0, 0.5) == pytest.approx(0.5)   # [sim] pace_quantum_s
+    assert heartbeat_floor_s(1.0, 0.5) == pytest.approx(1.0)
     assert _lost_events(heartbeat_floor_s(5.0)) == [LinkState.OK, LinkState.LOST, LinkState.OK]
     # without the floor the burst shrinks the estimate: false LOST / heard-again pairs
     unfloored = _lost_events(None)

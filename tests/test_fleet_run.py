@@ -148,6 +148,30 @@ def test_independent_vehicles_match_fleet_sim_sample_by_sample(tmp_path):
         assert s["vehicles"][vid]["converged"] and s["vehicles"][vid]["params_uploaded"] > 0
 
 
+def test_pace_quantum_of_the_mission_no_false_lost_at_speedup_5(tmp_path):
+    """``[sim] pace_quantum_s = 0.5`` at speed-up 5: each vehicle runs 2.5 s of simulation
+    a wake, so its 1 Hz heartbeats come two or three at a time; the supervisor's
+    heartbeat-period floor is the mission's quantum (fleet.speedup.heartbeat_floor_s), so
+    no vehicle is marked lost, and the fleet still coordinates."""
+    text = UNICYCLES.replace('plant = "kinematic"\n',
+                             'plant = "kinematic"\npace_quantum_s = 0.5\n')
+    assert text != UNICYCLES
+    mission = write_mission(tmp_path / "slow-wake.toml", text)
+    out = tmp_path / "run"
+    code, _, err = run_cli("run", str(mission), "--out", str(out), "--speedup", "5",
+                           "--base-port", "auto", "--duration", "30", "--no-plots", "--quiet")
+    assert code == 0, err
+    s = _summary(out)
+    assert _events(s, "lost") == [], _events(s, "lost")
+    for vid in ("1", "2", "3"):
+        assert s["vehicles"][vid]["final_mode"] == "COORDINATED"
+        assert s["vehicles"][vid]["messages_heard_by_supervisor"] >= 25   # 1 Hz, 30 s
+    tel = np.genfromtxt(out / "telemetry.csv", delimiter=",", names=True, dtype=None,
+                        encoding="utf-8")
+    assert np.max(tel["formation_error"][tel["t"] == tel["t"].max()]) < 0.5
+    assert all(gone(p) for p in _all_pids(s))
+
+
 # --------------------------------------------------------------------------------------
 # Faults
 # --------------------------------------------------------------------------------------

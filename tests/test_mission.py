@@ -233,6 +233,23 @@ def test_out_of_range(tmp_path):
     assert err.key == "sim.control_rate_hz" and "whole number of physics steps" in str(err)
 
 
+def test_pace_quantum_default_range_and_errors(tmp_path):
+    """``[sim] pace_quantum_s``: the SITL's wake-up period (0.1 s unless set), in [0, 1] s;
+    anything else names the key, the value and the range."""
+    assert load_mission(write(tmp_path, BASE)).sim.pace_quantum_s == 0.1
+    m = load_mission(write(tmp_path, BASE + "[sim]\npace_quantum_s = 0.5\n"))
+    assert m.sim.pace_quantum_s == 0.5
+    assert load_mission(write(tmp_path, BASE + "[sim]\npace_quantum_s = 0\n")) \
+        .sim.pace_quantum_s == 0.0
+    for bad, why in (("1.5", "out of range"), ("-0.1", "out of range"),
+                     ('"fast"', "wrong type")):
+        err = error_of(tmp_path, BASE + f"[sim]\npace_quantum_s = {bad}\n")
+        assert err.key == "sim.pace_quantum_s" and why in str(err), str(err)
+        assert str(err).endswith("expected a number in [0, 1] (s of wall time)"), str(err)
+    err = error_of(tmp_path, BASE + "[sim]\npace_quantum = 0.5\n")
+    assert err.key == "sim.pace_quantum" and "did you mean 'pace_quantum_s'?" in str(err)
+
+
 def test_unknown_choice_suggests(tmp_path):
     err = error_of(tmp_path, BASE.replace('controller = "auv-pf"', 'controller = "auv-pff"'))
     assert err.key == "defaults.controller" and 'did you mean "auv-pf"?' in str(err)

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -155,6 +156,56 @@ def test_telemetry_of_one_period_shares_a_datagram_and_pymavlink_mavutil_reads_i
     finally:
         raw.close()
         conn.close()
+
+
+def _attitude_bursts(tmp_path, quantum_line: str, *args: str, wall_s: float = 2.5) -> list[int]:
+    """ATTITUDE frames (10 Hz by default) per burst of datagrams, over ``wall_s`` of a
+    vehicle at real time, pushed to a plain socket; a burst is the datagrams less than
+    30 ms apart. The mission is examples/auv_pf_case1.toml with ``quantum_line`` in its
+    ``[sim]``."""
+    import socket
+
+    text = (Path(ROOT) / "examples" / "auv_pf_case1.toml").read_text()
+    mission = tmp_path / "m.toml"
+    mission.write_text(text.replace("[sim]\n", "[sim]\n" + quantum_line + "\n", 1))
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.bind(("127.0.0.1", 0))
+    raw.settimeout(5.0)
+    bursts: list[int] = []
+    try:
+        with SitlProcess(1, "--mission", str(mission), "--gcs",
+                         f"udpout:127.0.0.1:{raw.getsockname()[1]}", *args, speedup=1.0):
+            parser = mavlink.MAVLink(None)
+            raw.recv(65535)                     # the first datagram: the vehicle is up
+            last, end = time.monotonic(), time.monotonic() + wall_s
+            while time.monotonic() < end:
+                data = raw.recv(65535)
+                now = time.monotonic()
+                n = sum(m.get_type() == "ATTITUDE" for m in parser.parse_buffer(data) or [])
+                if not bursts or now - last > 0.03:
+                    bursts.append(0)
+                bursts[-1] += n
+                last = now
+    finally:
+        raw.close()
+    return [b for b in bursts[1:-1] if b]        # whole bursts with an ATTITUDE
+
+
+def test_pace_quantum_from_the_mission_and_the_command_line(tmp_path):
+    """``[sim] pace_quantum_s = 0.5``: the vehicle wakes twice a second, and the 10 Hz
+    ATTITUDE leaves five at a time; ``--pace-quantum 0.1`` overrides the mission: one a
+    wake, ten wakes a second (docs/mission.md)."""
+    import statistics
+
+    # (medians: on a busy machine a burst can be cut by the scheduler now and then)
+    slow = _attitude_bursts(tmp_path, "pace_quantum_s = 0.5")
+    assert statistics.median(slow) == 5 and max(slow) == 5 and len(slow) <= 8, slow
+    fast = _attitude_bursts(tmp_path, "pace_quantum_s = 0.5", "--pace-quantum", "0.1")
+    assert statistics.median(fast) == 1 and max(fast) <= 2 and len(fast) >= 15, fast
+    r = _run_cli("--id", "1", "--mission", "examples/auv_pf_case1.toml",
+                 "--pace-quantum", "2")
+    assert r.returncode == 2 and "--pace-quantum" in r.stderr \
+        and "expected a number in [0, 1] (s of wall time)" in r.stderr, r.stderr
 
 
 def _run_cli(*args: str) -> subprocess.CompletedProcess:

@@ -45,7 +45,8 @@ from comms.mavlink_signing import load_key
 from comms.zenoh_transport import CoordTransport, ZenohAuth, ZenohMode
 
 from .fleet_link import FLEET_MAX_LAG_S, FleetLink, fleet_key
-from .mission import LAWS, Mission, MissionError, load_mission, parse_mission
+from .mission import (LAWS, MAX_PACE_QUANTUM_S, PACE_QUANTUM_S, Mission, MissionError,
+                      load_mission, parse_mission)
 from .mission_plan import PathPlan, PlanKind
 from .parent_watch import watch_parent
 from .rig import build_rig
@@ -57,11 +58,12 @@ __all__ = ["main", "build_parser", "default_mission", "build_setup", "DEFAULT_PO
 
 #: Vehicle N listens on 127.0.0.1:(DEFAULT_PORT_BASE + N) by default.
 DEFAULT_PORT_BASE = 14560
-#: The paced loop's wake-up period, wall s. A longer one (0.25 s) saves about 12 % of a
-#: fleet member's CPU at real time, but its telemetry then comes in bursts of more than one
-#: heartbeat at speed-ups of 4 and more, and the supervisor's heartbeat-period estimate
-#: (hence its LOST detection) is fooled: tests/test_fleet_run.py failed with it.
-PACE_QUANTUM_S = 0.1
+# PACE_QUANTUM_S (from vehicle_sim.mission.schema): the paced loop's default wake-up
+# period, wall s, which a mission's ``[sim] pace_quantum_s`` and ``--pace-quantum`` change.
+# A longer one costs less CPU at real time (BENCHMARKS.md, "Session 8"), but the telemetry
+# then comes in bursts, and at speed-ups of 4 and more more than one heartbeat a burst: the
+# ground station's heartbeat-period floor is the quantum (fleet.speedup.heartbeat_floor_s),
+# else its LOST detection is fooled (tests/test_fleet_run.py failed before that floor).
 
 
 def default_mission(vehicle_id: int) -> dict:
@@ -91,6 +93,14 @@ def _home(text: str) -> tuple[float, float]:
         raise argparse.ArgumentTypeError(
             f"--home {text!r}: expected latitude in [-90, 90] and longitude in [-180, 180]")
     return lat, lon
+
+
+def _quantum(text: str) -> float:
+    v = _nonneg_float(text)
+    if v > MAX_PACE_QUANTUM_S:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected a number in [0, {MAX_PACE_QUANTUM_S:g}] (s of wall time)")
+    return v
 
 
 def _nonneg_float(text: str) -> float:
@@ -131,9 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mission upload: wall-clock seconds before re-requesting an item (1.5)")
     p.add_argument("--mission-retries", type=int, default=5, metavar="N",
                    help="mission upload: re-requests before giving up (5)")
-    p.add_argument("--pace-quantum", type=_nonneg_float, default=None, metavar="S",
+    p.add_argument("--pace-quantum", type=_quantum, default=None, metavar="S",
                    help="wall-clock seconds between the paced loop's wake-ups; the simulation "
-                        "runs ahead of the wall clock by at most this (default 0.1)")
+                        "runs ahead of the wall clock by at most this (default: the "
+                        f"mission's [sim] pace_quantum_s, else {PACE_QUANTUM_S:g})")
     p.add_argument("--print-params", action="store_true",
                    help="print the parameter table (Markdown) and exit")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
@@ -198,6 +209,12 @@ def build_setup(mission: Mission, spec: Any, *, has_path: bool = True,
                         name=spec.name, fixed_gains=fixed, link=link)
 
 
+def pace_quantum(args: argparse.Namespace, mission: Mission) -> float:
+    """The paced loop's wake-up period, wall s: ``--pace-quantum`` when given, else the
+    mission's ``[sim] pace_quantum_s`` (:data:`PACE_QUANTUM_S` when the file has none)."""
+    return mission.sim.pace_quantum_s if args.pace_quantum is None else args.pace_quantum
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one vehicle (see the module docstring); returns the exit status."""
     args = build_parser().parse_args(argv)
@@ -260,8 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 duration_s=args.duration, signing_key=key,
                                 mission_timeout_s=args.mission_timeout,
                                 mission_retries=args.mission_retries,
-                                pace_quantum_s=(PACE_QUANTUM_S if args.pace_quantum is None
-                                                else args.pace_quantum), **extra)
+                                pace_quantum_s=pace_quantum(args, mission), **extra)
     except ValueError as exc:
         print(f"auv-sitl: {exc}", file=sys.stderr)
         return 2

@@ -47,7 +47,8 @@ from .errors import MissionError
 from .laws import LAWS, ControllerKind, LawInfo
 from .laws import _law_classes  # noqa: F401 - the tests ask it whether a law is there
 from .reader import load_mission, parse_mission
-from .schema import (COORDINATION_TABLES, MAX_VEHICLE_ID, RESERVED_TABLES, ChannelSpec,
+from .schema import (COORDINATION_TABLES, MAX_PACE_QUANTUM_S, MAX_VEHICLE_ID,
+                     PACE_QUANTUM_S, RESERVED_TABLES, ChannelSpec,
                      CoordinationSpec, FailsafeSettings, Mission, MissionInfo, PathSpec,
                      PathType, PlantKind,
                      ReferenceSpec, ReportSettings, SimSettings, ThrusterSettings, VehicleSpec,
@@ -76,6 +77,8 @@ __all__ = [
     "parse_mission",
     "build_task",
     "MAX_VEHICLE_ID",
+    "PACE_QUANTUM_S",
+    "MAX_PACE_QUANTUM_S",
     "RESERVED_TABLES",
     "COORDINATION_TABLES",
 ]

@@ -31,6 +31,15 @@ MAX_VEHICLE_ID = 250
 #: Longest mission, s of simulation time (``[mission] duration_s``, ``--duration``): a day.
 #: A longer one is a typo or a unit slip (1e12 s would run, and log, without end).
 MAX_DURATION_S = 86400.0
+#: The SITL's paced loop wakes every ``pace_quantum_s`` of wall time (``[sim]``, default):
+#: each wake runs the control periods due before the next one, so the simulation runs
+#: ahead of the wall clock by at most this. Fewer wake-ups cost less CPU at real time
+#: (BENCHMARKS.md, "Session 8"), at the price of latency: a command takes effect up to a
+#: quantum later, and the telemetry due within one quantum leaves together.
+PACE_QUANTUM_S = 0.1
+#: The longest quantum accepted, s: beyond the 1 Hz heartbeat, a vehicle's heartbeats would
+#: come in bursts more than a second apart.
+MAX_PACE_QUANTUM_S = 1.0
 #: Top-level tables of a coordinated mission (``[formation]`` makes it coordinated).
 RESERVED_TABLES = ("formation", "graph", "channel")
 COORDINATION_TABLES = RESERVED_TABLES
@@ -67,7 +76,9 @@ class MissionInfo:
 
 @dataclass(frozen=True)
 class SimSettings:
-    """``[sim]``: fixed physics step (s), control and log rates (Hz), plant kind.
+    """``[sim]``: fixed physics step (s), control and log rates (Hz), plant kind, and the
+    SITL's pacing quantum (wall s, :data:`PACE_QUANTUM_S`; the in-process ``fleet sim``
+    has no wall clock and does not read it).
 
     The control period ``1/control_rate_hz`` and the log period ``1/log_rate_hz`` are whole
     multiples of ``physics_dt_s`` (checked).
@@ -77,6 +88,7 @@ class SimSettings:
     control_rate_hz: float = 50.0
     log_rate_hz: float = 10.0
     plant: PlantKind = PlantKind.DYNAMIC
+    pace_quantum_s: float = PACE_QUANTUM_S
 
     @property
     def control_dt_s(self) -> float:

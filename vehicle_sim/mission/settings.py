@@ -6,8 +6,9 @@ import difflib
 
 from autopilot.loop import Mode
 
-from .schema import (MAX_DURATION_S, FailsafeSettings, MissionInfo, PlantKind, ReportSettings,
-                     SimSettings, ThrusterSettings, WorldSettings)
+from .schema import (MAX_DURATION_S, MAX_PACE_QUANTUM_S, PACE_QUANTUM_S, FailsafeSettings,
+                     MissionInfo, PlantKind, ReportSettings, SimSettings, ThrusterSettings,
+                     WorldSettings)
 from .table import _Table
 
 #: The values of ``[failsafe] safe_mode``.
@@ -40,6 +41,8 @@ def _read_sim(root: _Table) -> SimSettings:
     ctl = t.number("control_rate_hz", 50.0, lo=0.0, hi=1000.0, lo_open=True, unit="Hz")
     log = t.number("log_rate_hz", 10.0, lo=0.0, hi=1000.0, lo_open=True, unit="Hz")
     plant = PlantKind(t.string("plant", "dynamic", choices=[p.value for p in PlantKind]))
+    quantum = t.number("pace_quantum_s", PACE_QUANTUM_S, lo=0.0, hi=MAX_PACE_QUANTUM_S,
+                       unit="s of wall time")
     if not _whole_multiple(1.0 / ctl, dt):
         raise t.error("control_rate_hz", f"the control period {1.0 / ctl:g} s is not a whole "
                       f"number of physics steps of {dt:g} s", value=ctl,
@@ -49,7 +52,8 @@ def _read_sim(root: _Table) -> SimSettings:
                       f"number of physics steps of {dt:g} s", value=log,
                       expected="1/log_rate_hz = n * physics_dt_s, n >= 1")
     t.finish()
-    return SimSettings(physics_dt_s=dt, control_rate_hz=ctl, log_rate_hz=log, plant=plant)
+    return SimSettings(physics_dt_s=dt, control_rate_hz=ctl, log_rate_hz=log, plant=plant,
+                       pace_quantum_s=quantum)
 
 
 
