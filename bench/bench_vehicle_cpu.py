@@ -16,6 +16,10 @@ median over the vehicles (the figure), their min and max, the medians of the mai
 thread's share and of the other threads' (zenoh's runtimes), the vehicles' own late control
 steps over the run (NAMED_VALUE_INT ``STEPS``/``LATE_STEPS``), and the 1-minute load.
 
+``--pace-quantum S`` writes ``[sim] pace_quantum_s = S`` into the mission (the vehicles'
+wake-up period; trees from c7ed2c4 on read it). In ``--trees``, an entry ``TREE@S`` runs
+that tree with that quantum: ``--trees /work/base,.,.@0.5``.
+
 ``--trees A,B,...`` runs the same measurement once per tree and repeat, in the order
 A, B, A, B, ... (each in a child process with ``PYTHONPATH=<tree>``, so the supervisor
 and the vehicles are that tree's code), and prints every run and, per tree, the median of
@@ -83,7 +87,7 @@ def _threads_cpu_s(pid: int, tick: float) -> tuple[float, float] | None:
     return main, other
 
 
-def measure(n: int, warmup: float, window: float) -> dict:
+def measure(n: int, warmup: float, window: float, quantum: float | None = None) -> dict:
     """One fleet of ``n`` vehicles; the CPU share of each vehicle over the window."""
     from fleet.supervisor import RunOptions, Supervisor
 
@@ -91,7 +95,10 @@ def measure(n: int, warmup: float, window: float) -> dict:
     tick = float(os.sysconf("SC_CLK_TCK"))
     with tempfile.TemporaryDirectory(prefix="bench-cpu-") as d:
         p = Path(d) / "cpu.toml"
-        p.write_text(_mission(n, duration))
+        text = _mission(n, duration)
+        if quantum is not None:
+            text = text.replace("[sim]\n", f"[sim]\npace_quantum_s = {quantum!r}\n", 1)
+        p.write_text(text)
         mission = _load_mission(p)
         sup = Supervisor(mission, RunOptions(speedup=1.0, base_port=None, live=False,
                                              tlogs=False, lost_periods=1.8,
@@ -187,30 +194,38 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--pause", type=float, default=5.0, help="rest between two fleets, s")
     ap.add_argument("--json", action="store_true", help="one JSON line (for --trees)")
+    ap.add_argument("--pace-quantum", type=float, default=None, metavar="S",
+                    help="[sim] pace_quantum_s of the mission (default: none, the tree's own)")
     a = ap.parse_args(argv)
     if a.trees is None:
-        r = measure(a.n, a.warmup, a.window)
+        r = measure(a.n, a.warmup, a.window, a.pace_quantum)
         if a.json:
             print(json.dumps(r))
         else:
             print(HEAD)
             print(_line(os.environ.get("PYTHONPATH") or str(ROOT), r))
         return 0 if r["error"] is None else 1
-    trees = [str(Path(t).resolve()) for t in a.trees.split(",")]
+    entries = []            # (label, tree, quantum)
+    for e in a.trees.split(","):
+        path, _, q = e.partition("@")
+        tree = str(Path(path).resolve())
+        entries.append((tree + (f"@{q}" if q else ""), tree, float(q) if q else a.pace_quantum))
+    trees = [label for label, _, _ in entries]
     print(f"(load average at start: {os.getloadavg()[0]:.2f}; {os.cpu_count()} cores; "
           f"{a.n} vehicles, {a.window:g} s window after {a.warmup:g} s)\n")
     print(HEAD, flush=True)
     runs: dict[str, list[float]] = {t: [] for t in trees}
     first = True
     for _ in range(a.repeats):
-        for t in trees:
+        for t, tree, q in entries:
             if not first:
                 time.sleep(a.pause)
             first = False
-            env = dict(os.environ, PYTHONPATH=t)
+            env = dict(os.environ, PYTHONPATH=tree)
             p = subprocess.run([sys.executable, __file__, "--n", str(a.n), "--warmup",
-                                str(a.warmup), "--window", str(a.window), "--json"],
-                               env=env, cwd=t, capture_output=True, text=True)
+                                str(a.warmup), "--window", str(a.window), "--json"]
+                               + ([] if q is None else ["--pace-quantum", repr(q)]),
+                               env=env, cwd=tree, capture_output=True, text=True)
             try:
                 r = json.loads(p.stdout.strip().splitlines()[-1])
             except (ValueError, IndexError):
