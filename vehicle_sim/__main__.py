@@ -14,8 +14,9 @@ contract of ``docs/mavlink.md``. Exit status: 0 after SIGINT/SIGTERM or ``--dura
 vehicle cannot start (e.g. the port is taken).
 
 Mission file: the vehicle with id N of the mission (its model, controller, gains,
-actuation, start state, rates, thrusters and current) and the mission's path, which the
-vehicle holds as its initial path (replaced by a MAVLink mission upload). The mission's
+actuation, start state, rates, thrusters and current; ``[sim] pace_quantum_s``, the paced
+loop's wake-up period unless ``--pace-quantum`` is given) and the mission's path, which
+the vehicle holds as its initial path (replaced by a MAVLink mission upload). The mission's
 duration, seed, report settings and other vehicles are not used; a speed profile
 contributes its first speed as the cruise speed. Without ``--mission`` the vehicle is
 :func:`default_mission`: the chapter-6 unicycle model with its thrusters, the unicycle
