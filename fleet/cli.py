@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import traceback
 from importlib.metadata import version
@@ -189,9 +190,23 @@ def _cmd_sim(args) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``fleet`` console script; returns the exit status."""
+    """Entry point of the ``fleet`` console script; returns the exit status.
+
+    A reader that closes standard output early (``fleet validate M.toml | head -1``) ends
+    the command with status 1 and no traceback; what was being written is dropped."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        return _dispatch(parser, args)
+    except BrokenPipeError:
+        # the interpreter's own flush at exit would raise again: stdout goes nowhere now
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_FAILED
+
+
+def _dispatch(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.command == "sim":
         return _cmd_sim(args)
     if args.command == "validate":

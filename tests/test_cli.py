@@ -168,6 +168,29 @@ def test_validate_ok_and_json(tmp_path):
                                                            "unicycle-pt"]
 
 
+def test_stdout_closed_early_exits_1_without_a_traceback():
+    """``fleet validate M.toml | head -0``: the reader has gone before the first line;
+    the command ends with status 1 and says nothing on stderr (it printed a
+    BrokenPipeError traceback before)."""
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "fleet", "validate",
+                          os.path.join(EX, "fleet_pipeline.toml")], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()                    # before the interpreter has started up
+    try:
+        err = p.stderr.read().decode()
+        rc = p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        p.stderr.close()
+    assert rc == 1, (rc, err)
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
 def test_validate_bad_mission(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(BAD)
